@@ -1,0 +1,2 @@
+//! skin-protocol: the skin interface-box wire format (SPEC.md).
+#![cfg_attr(not(feature = "std"), no_std)]

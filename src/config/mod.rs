@@ -1,0 +1,31 @@
+//! One TOML file per arm. This is the only module that knows TOML.
+//!
+//! [`load`] reads the file (and the cells file it names), deserialises it into [`schema`] types,
+//! validates every value and resolves it into a [`Config`]. Every problem found becomes a
+//! [`ConfigError`] naming the file, line, column, key and what is allowed; all of them are
+//! reported at once.
+
+mod error;
+mod locate;
+mod resolve;
+pub mod schema;
+mod validate;
+
+pub use error::{ConfigError, ConfigErrors};
+pub use resolve::{Cell, Config, SkinConfig};
+pub use schema::{
+    BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
+};
+
+use std::path::Path;
+
+/// Reads, validates and resolves the configuration at `path`.
+pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigErrors> {
+    resolve::load(path.as_ref())
+}
+
+/// Validates and resolves configuration text as if read from `path` (cells files are read
+/// relative to it).
+pub fn parse(text: &str, path: impl AsRef<Path>) -> Result<Config, ConfigErrors> {
+    resolve::parse(text, path.as_ref())
+}

@@ -1,0 +1,294 @@
+//! The TOML schema of one arm's configuration file, as `serde` sees it.
+//!
+//! Every table rejects unknown keys; value checks that serde cannot express (ranges, uniqueness,
+//! unit quaternions) live in [`super::validate`]. Field names follow the first paper where it
+//! names them (`f_c_th` is F_c,th of Alg. 1, `alpha_c` is alpha_c, ...).
+
+use serde::{Deserialize, Serialize};
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    pub robot: RobotSection,
+    pub skin: SkinSection,
+    pub thresholds: Thresholds,
+    pub gains: Gains,
+    #[serde(default)]
+    pub rtde: RtdeSection,
+    #[serde(default)]
+    pub runtime: RuntimeSection,
+    #[serde(default)]
+    pub control: ControlSection,
+}
+
+/// `[robot]`: a built-in model or an explicit DH table.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// `"ur5"`, `"ur5e"` or `"custom"` (then `joint` must hold 6 entries).
+    pub model: String,
+    /// Explicit joints for `model = "custom"`, or per-joint overrides are not supported: a custom
+    /// robot lists all six.
+    #[serde(default, rename = "joint", skip_serializing_if = "Vec::is_empty")]
+    pub joints: Vec<JointEntry>,
+}
+
+/// One `[[robot.joint]]` row: standard DH parameters, the link's rigid-body data and limits.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JointEntry {
+    /// DH a [m].
+    pub a: f64,
+    /// DH d [m].
+    pub d: f64,
+    /// DH alpha [rad].
+    pub alpha: f64,
+    /// Constant offset added to q before the DH rotation [rad].
+    #[serde(default)]
+    pub theta_offset: f64,
+    /// Link mass [kg].
+    pub mass: f64,
+    /// Centre of mass in the link's DH frame [m].
+    pub com: [f64; 3],
+    /// Inertia about the centre of mass, axes of the DH frame: [ixx, iyy, izz, ixy, ixz, iyz] [kg m^2].
+    pub inertia: [f64; 6],
+    /// Position limits [rad].
+    pub q_min: f64,
+    pub q_max: f64,
+    /// Velocity limit [rad/s].
+    pub qd_max: f64,
+    /// Torque limit [N m].
+    pub tau_max: f64,
+}
+
+/// Skin transport mode of a cell: fixed-rate samples or send-on-delta events.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SkinMode {
+    #[default]
+    Data,
+    Event,
+}
+
+/// `[skin]`: interface boxes and the cell calibration table.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SkinSection {
+    /// Mode the daemon commands the boxes into at start (`--mode` overrides it).
+    #[serde(default)]
+    pub mode: SkinMode,
+    /// Cell sample rate in data mode [Hz].
+    #[serde(default = "default_sample_rate")]
+    pub sample_rate_hz: f64,
+    /// Cell table file, relative to this file. Exclusive with inline `[[skin.cell]]` rows.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cells_file: Option<String>,
+    #[serde(default, rename = "box")]
+    pub boxes: Vec<BoxEntry>,
+    #[serde(default, rename = "cell", skip_serializing_if = "Vec::is_empty")]
+    pub cells: Vec<CellEntry>,
+}
+
+fn default_sample_rate() -> f64 {
+    250.0
+}
+
+/// How a box reaches the PC.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Transport {
+    #[default]
+    Udp,
+    Ethernet,
+}
+
+/// One `[[skin.box]]`: an interface box.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BoxEntry {
+    /// Interface-box id as carried in every frame header (SPEC.md).
+    pub id: u16,
+    #[serde(default)]
+    pub transport: Transport,
+    /// UDP: local address the ingress binds, `IP:PORT`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub listen: Option<String>,
+    /// UDP: the only source IP accepted from this box. Ethernet: the box's MAC `aa:bb:cc:dd:ee:ff`.
+    pub source: String,
+    /// UDP: the box's command address `IP:PORT` (PC -> box COMMAND frames).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
+    /// Ethernet: the network interface to bind (`eth1`, `lo`); UDP: optional SO_BINDTODEVICE.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interface: Option<String>,
+    /// Socket receive buffer [bytes].
+    #[serde(default = "default_recv_buffer")]
+    pub recv_buffer: usize,
+}
+
+fn default_recv_buffer() -> usize {
+    4 << 20
+}
+
+/// One row of the cell calibration table (`[[cell]]` in a cells file, `[[skin.cell]]` inline).
+///
+/// Pose representation: `translation` [m] and `rotation` as a unit quaternion `[w, x, y, z]`,
+/// together ^iT_k: the cell frame i expressed in the DH frame of link k. The cell's z axis is its
+/// outward surface normal.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CellEntry {
+    /// 14-bit cell id (1..=0x3FFE; 0x3FFF means "all cells" on the wire).
+    pub id: u16,
+    /// Link (= last active joint) k, 1..=6.
+    pub link: u8,
+    pub translation: [f64; 3],
+    pub rotation: [f64; 4],
+    /// Interface box this cell reports through; defaults to the first box.
+    #[serde(default, rename = "box", skip_serializing_if = "Option::is_none")]
+    pub box_id: Option<u16>,
+    /// Per-channel baseline [force1, force2, force3, proximity] in normalised units (raw / full scale).
+    #[serde(default)]
+    pub baseline: [f64; 4],
+    /// Per-channel scale applied after the baseline is removed.
+    #[serde(default = "unit_scale")]
+    pub scale: [f64; 4],
+}
+
+fn unit_scale() -> [f64; 4] {
+    [1.0; 4]
+}
+
+/// A separate cells file: just `[[cell]]` rows.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CellsFile {
+    #[serde(rename = "cell")]
+    pub cells: Vec<CellEntry>,
+}
+
+/// `[thresholds]`: the noise-cancelling and event thresholds of the first paper.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    /// F_c,th of Alg. 1 (normalised force).
+    pub f_c_th: f64,
+    /// F_p,th of Alg. 1 (normalised proximity).
+    pub f_p_th: f64,
+    /// F_z,th of Alg. 1 [N].
+    pub f_z_th: f64,
+    /// F_z,e,th of Alg. 5: smallest change of F_z,i that updates tau [N].
+    pub f_z_e_th: f64,
+    /// q_e,th of Alg. 6: smallest joint change that counts as a joint event [rad].
+    pub q_e_th: f64,
+}
+
+/// `[gains]`: alpha_c and alpha_p of Alg. 1 (normalised units -> N).
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    pub alpha_c: f64,
+    pub alpha_p: f64,
+}
+
+/// `[rtde]`: the UR controller.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtdeSection {
+    pub host: String,
+    pub port: u16,
+    /// Secondary interface, where the robot program is uploaded.
+    pub script_port: u16,
+    pub dashboard_port: u16,
+    /// Requested output frequency [Hz]; the controller's own maximum caps it.
+    pub frequency: f64,
+    /// First input register used for commands (24..=47 are free for RTDE clients).
+    pub input_register_base: u8,
+    /// First output register the robot program reports through.
+    pub output_register_base: u8,
+    pub connect_timeout_ms: u64,
+    /// No data package for this long = stream lost.
+    pub stale_after_ms: u64,
+    /// speedj acceleration [rad/s^2].
+    pub acceleration: f64,
+}
+
+impl Default for RtdeSection {
+    fn default() -> Self {
+        Self {
+            host: "127.0.0.1".into(),
+            port: 30004,
+            script_port: 30002,
+            dashboard_port: 29999,
+            frequency: 500.0,
+            input_register_base: 24,
+            output_register_base: 24,
+            connect_timeout_ms: 2000,
+            stale_after_ms: 50,
+            acceleration: 4.0,
+        }
+    }
+}
+
+/// What happens after a fault once its cause has cleared.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Recovery {
+    #[default]
+    Auto,
+    Manual,
+}
+
+/// `[runtime]`: the control thread and supervision.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeSection {
+    /// Control period [us] (2000 = 500 Hz).
+    pub period_us: u64,
+    /// CPU core the control thread is pinned to.
+    pub core: Option<usize>,
+    /// SCHED_FIFO priority of the control thread (1..=99).
+    pub rt_priority: i32,
+    /// Capacity of the ingress -> control record queue, per box.
+    pub queue_capacity: usize,
+    /// Data mode: no skin frame for this long is a fault [ms].
+    pub skin_silence_ms: u64,
+    /// Event mode: no heartbeat for this long is a fault [ms].
+    pub heartbeat_timeout_ms: u64,
+    /// Deceleration of the ramp to zero on a fault [rad/s^2].
+    pub fault_deceleration: f64,
+    pub recovery: Recovery,
+    /// Control socket path; default `$RUNTIME_DIRECTORY/skind.sock`.
+    pub control_socket: Option<String>,
+}
+
+impl Default for RuntimeSection {
+    fn default() -> Self {
+        Self {
+            period_us: 2000,
+            core: None,
+            rt_priority: 80,
+            queue_capacity: 65536,
+            skin_silence_ms: 100,
+            heartbeat_timeout_ms: 500,
+            fault_deceleration: 3.0,
+            recovery: Recovery::Auto,
+            control_socket: None,
+        }
+    }
+}
+
+/// `[control]`: behaviour and fusion weights (eq. 16 of the second paper). Filled by the
+/// controller-fusion work; the behaviour name is reserved here.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSection {
+    pub behaviour: String,
+}
+
+impl Default for ControlSection {
+    fn default() -> Self {
+        Self { behaviour: "reactive".into() }
+    }
+}

@@ -1,0 +1,308 @@
+//! Value checks that serde cannot express. Each check reports a key path and a message that says
+//! what is allowed; the caller turns paths into file positions.
+
+use std::net::{IpAddr, SocketAddr};
+
+use super::locate::Seg::{self, Index, Key};
+use super::schema::{CellEntry, ConfigFile, JointEntry, Transport};
+
+/// Behaviour presets known to the controller fusion.
+pub const BEHAVIOURS: &[&str] = &["reactive", "joint-compliant", "joint-spline", "kinesthetic"];
+
+/// Largest cell id; 0x3FFF is the wire's "all cells".
+pub const MAX_CELL_ID: u16 = 0x3FFE;
+
+/// Tolerance on |q| = 1 for cell rotations.
+pub const UNIT_QUATERNION_TOL: f64 = 1e-6;
+
+/// A problem at a key path.
+pub struct Problem {
+    pub path: Vec<Seg>,
+    pub message: String,
+}
+
+#[derive(Default)]
+pub struct Problems(pub Vec<Problem>);
+
+impl Problems {
+    fn push(&mut self, path: Vec<Seg>, message: impl Into<String>) {
+        self.0.push(Problem { path, message: message.into() });
+    }
+
+    fn finite_at_least(&mut self, path: Vec<Seg>, v: f64, min: f64, what: &str) {
+        if !v.is_finite() || v < min {
+            self.push(path, format!("{what} must be a finite number >= {min}, got {v}"));
+        }
+    }
+
+    fn positive(&mut self, path: Vec<Seg>, v: f64, what: &str) {
+        if !v.is_finite() || v <= 0.0 {
+            self.push(path, format!("{what} must be a finite number > 0, got {v}"));
+        }
+    }
+}
+
+fn p(segs: &[Seg]) -> Vec<Seg> {
+    segs.to_vec()
+}
+
+/// Checks everything in the main file except the cell rows (see [`check_cells`]).
+pub fn check(file: &ConfigFile, problems: &mut Problems) {
+    check_robot(file, problems);
+    check_skin(file, problems);
+    let t = &file.thresholds;
+    for (name, v) in [
+        ("f_c_th", t.f_c_th),
+        ("f_p_th", t.f_p_th),
+        ("f_z_th", t.f_z_th),
+        ("f_z_e_th", t.f_z_e_th),
+        ("q_e_th", t.q_e_th),
+    ] {
+        problems.finite_at_least(p(&[Key("thresholds"), Key(name)]), v, 0.0, "a threshold");
+    }
+    let g = &file.gains;
+    for (name, v) in [("alpha_c", g.alpha_c), ("alpha_p", g.alpha_p)] {
+        problems.finite_at_least(p(&[Key("gains"), Key(name)]), v, 0.0, "a gain");
+    }
+    let r = &file.rtde;
+    if !(r.frequency.is_finite() && r.frequency > 0.0 && r.frequency <= 500.0) {
+        problems.push(p(&[Key("rtde"), Key("frequency")]), format!("must be in (0, 500] Hz, got {}", r.frequency));
+    }
+    if !(24..=40).contains(&r.input_register_base) {
+        problems.push(
+            p(&[Key("rtde"), Key("input_register_base")]),
+            format!(
+                "must be in 24..=40 (registers 0-23 belong to fieldbus interfaces; skind uses 8 registers from the base), got {}",
+                r.input_register_base
+            ),
+        );
+    }
+    if !(24..=40).contains(&r.output_register_base) {
+        problems.push(
+            p(&[Key("rtde"), Key("output_register_base")]),
+            format!("must be in 24..=40, got {}", r.output_register_base),
+        );
+    }
+    if r.host.trim().is_empty() {
+        problems.push(p(&[Key("rtde"), Key("host")]), "must name the robot controller (IP or host name)");
+    }
+    problems.positive(p(&[Key("rtde"), Key("acceleration")]), r.acceleration, "speedj acceleration");
+    if r.acceleration > 40.0 {
+        problems.push(
+            p(&[Key("rtde"), Key("acceleration")]),
+            format!("speedj accepts at most 40 rad/s^2, got {}", r.acceleration),
+        );
+    }
+    if r.stale_after_ms == 0 {
+        problems.push(p(&[Key("rtde"), Key("stale_after_ms")]), "must be > 0 ms");
+    }
+    let rt = &file.runtime;
+    if !(100..=100_000).contains(&rt.period_us) {
+        problems.push(
+            p(&[Key("runtime"), Key("period_us")]),
+            format!("the control period must be positive, in 100..=100000 us, got {}", rt.period_us),
+        );
+    }
+    if !(1..=99).contains(&rt.rt_priority) {
+        problems.push(
+            p(&[Key("runtime"), Key("rt_priority")]),
+            format!("SCHED_FIFO priorities are 1..=99, got {}", rt.rt_priority),
+        );
+    }
+    if rt.queue_capacity < 16 {
+        problems.push(
+            p(&[Key("runtime"), Key("queue_capacity")]),
+            format!("must be at least 16 records, got {}", rt.queue_capacity),
+        );
+    }
+    problems.positive(p(&[Key("runtime"), Key("fault_deceleration")]), rt.fault_deceleration, "the fault deceleration");
+    if rt.skin_silence_ms == 0 {
+        problems.push(p(&[Key("runtime"), Key("skin_silence_ms")]), "must be > 0 ms");
+    }
+    if rt.heartbeat_timeout_ms == 0 {
+        problems.push(p(&[Key("runtime"), Key("heartbeat_timeout_ms")]), "must be > 0 ms");
+    }
+    if !BEHAVIOURS.contains(&file.control.behaviour.as_str()) {
+        problems.push(
+            p(&[Key("control"), Key("behaviour")]),
+            format!("unknown behaviour `{}`; allowed: {}", file.control.behaviour, BEHAVIOURS.join(", ")),
+        );
+    }
+}
+
+fn check_robot(file: &ConfigFile, problems: &mut Problems) {
+    let r = &file.robot;
+    match r.model.as_str() {
+        "ur5" | "ur5e" => {
+            if !r.joints.is_empty() {
+                problems.push(
+                    p(&[Key("robot"), Key("joint")]),
+                    format!(
+                        "`[[robot.joint]]` rows are only allowed with model = \"custom\" (model is \"{}\")",
+                        r.model
+                    ),
+                );
+            }
+        }
+        "custom" => {
+            if r.joints.len() != 6 {
+                problems.push(
+                    p(&[Key("robot"), Key("joint")]),
+                    format!("a custom robot needs exactly 6 `[[robot.joint]]` rows, found {}", r.joints.len()),
+                );
+            }
+            for (n, j) in r.joints.iter().enumerate() {
+                check_joint(n, j, problems);
+            }
+        }
+        other => problems.push(
+            p(&[Key("robot"), Key("model")]),
+            format!("unknown robot model `{other}`; allowed: ur5, ur5e, custom"),
+        ),
+    }
+}
+
+fn check_joint(n: usize, j: &JointEntry, problems: &mut Problems) {
+    let at = |k: &'static str| p(&[Key("robot"), Key("joint"), Index(n), Key(k)]);
+    for (k, v) in [("a", j.a), ("d", j.d), ("alpha", j.alpha), ("theta_offset", j.theta_offset)] {
+        if !v.is_finite() {
+            problems.push(at(k), format!("must be finite, got {v}"));
+        }
+    }
+    problems.finite_at_least(at("mass"), j.mass, 0.0, "a link mass");
+    if j.com.iter().any(|v| !v.is_finite()) {
+        problems.push(at("com"), "centre of mass must be 3 finite numbers [m]");
+    }
+    if j.inertia.iter().any(|v| !v.is_finite()) || j.inertia[..3].iter().any(|&v| v < 0.0) {
+        problems.push(at("inertia"), "inertia is [ixx, iyy, izz, ixy, ixz, iyz], finite, with ixx, iyy, izz >= 0");
+    }
+    if !(j.q_min.is_finite() && j.q_max.is_finite() && j.q_min < j.q_max) {
+        problems.push(at("q_min"), format!("need finite q_min < q_max, got {} and {}", j.q_min, j.q_max));
+    }
+    problems.positive(at("qd_max"), j.qd_max, "a velocity limit");
+    problems.positive(at("tau_max"), j.tau_max, "a torque limit");
+}
+
+fn check_skin(file: &ConfigFile, problems: &mut Problems) {
+    let s = &file.skin;
+    if !(s.sample_rate_hz.is_finite() && s.sample_rate_hz > 0.0 && s.sample_rate_hz <= 1000.0) {
+        problems.push(
+            p(&[Key("skin"), Key("sample_rate_hz")]),
+            format!("must be in (0, 1000] Hz, got {}", s.sample_rate_hz),
+        );
+    }
+    if s.boxes.is_empty() {
+        problems.push(p(&[Key("skin")]), "at least one `[[skin.box]]` is needed");
+    }
+    match (&s.cells_file, s.cells.is_empty()) {
+        (Some(_), false) => problems.push(
+            p(&[Key("skin"), Key("cells_file")]),
+            "give the cell table either as `cells_file` or as inline `[[skin.cell]]` rows, not both",
+        ),
+        (None, true) => problems.push(p(&[Key("skin")]), "no cells: set `cells_file` or add `[[skin.cell]]` rows"),
+        _ => {}
+    }
+    for (n, b) in s.boxes.iter().enumerate() {
+        let at = |k: &'static str| p(&[Key("skin"), Key("box"), Index(n), Key(k)]);
+        if s.boxes[..n].iter().any(|o| o.id == b.id) {
+            problems.push(at("id"), format!("duplicate interface-box id {}", b.id));
+        }
+        match b.transport {
+            Transport::Udp => {
+                match &b.listen {
+                    None => problems
+                        .push(at("transport"), "a UDP box needs `listen = \"IP:PORT\"` (the address skind binds)"),
+                    Some(l) if l.parse::<SocketAddr>().is_err() => {
+                        problems.push(at("listen"), format!("`{l}` is not an IP:PORT socket address"))
+                    }
+                    _ => {}
+                }
+                if b.source.parse::<IpAddr>().is_err() {
+                    problems
+                        .push(at("source"), format!("a UDP box's source must be an IP address, got `{}`", b.source));
+                }
+                if let Some(c) = &b.command {
+                    if c.parse::<SocketAddr>().is_err() {
+                        problems.push(at("command"), format!("`{c}` is not an IP:PORT socket address"));
+                    }
+                }
+            }
+            Transport::Ethernet => {
+                if b.interface.as_deref().is_none_or(str::is_empty) {
+                    problems.push(at("transport"), "an Ethernet box needs `interface = \"NAME\"`");
+                }
+                if parse_mac(&b.source).is_none() {
+                    problems.push(
+                        at("source"),
+                        format!("an Ethernet box's source must be a MAC aa:bb:cc:dd:ee:ff, got `{}`", b.source),
+                    );
+                }
+            }
+        }
+        if b.recv_buffer < 65536 {
+            problems.push(at("recv_buffer"), format!("must be at least 65536 bytes, got {}", b.recv_buffer));
+        }
+    }
+}
+
+/// Checks cell rows; `root` is the path of the array (`skin.cell` or `cell`).
+pub fn check_cells(cells: &[CellEntry], box_ids: &[u16], root: &[Seg], problems: &mut Problems) {
+    let mut seen = std::collections::HashMap::with_capacity(cells.len());
+    for (n, c) in cells.iter().enumerate() {
+        let at = |k: &'static str| {
+            let mut v = root.to_vec();
+            v.push(Index(n));
+            v.push(Key(k));
+            v
+        };
+        if c.id == 0 || c.id > MAX_CELL_ID {
+            problems.push(
+                at("id"),
+                format!("cell ids are 14-bit, 1..={MAX_CELL_ID} (0x3FFF means all cells), got {}", c.id),
+            );
+        }
+        if let Some(first) = seen.insert(c.id, n) {
+            problems.push(at("id"), format!("duplicate cell id {} (first at row {first})", c.id));
+        }
+        if !(1..=6).contains(&c.link) {
+            problems.push(at("link"), format!("link index k must be 1..=6 (the robot has 6 joints), got {}", c.link));
+        }
+        if c.translation.iter().any(|v| !v.is_finite()) {
+            problems.push(at("translation"), "translation must be 3 finite numbers [m]");
+        }
+        let norm = c.rotation.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !norm.is_finite() || (norm - 1.0).abs() > UNIT_QUATERNION_TOL {
+            problems.push(
+                at("rotation"),
+                format!(
+                    "rotation is a unit quaternion [w, x, y, z]; its norm is {norm}, allowed 1 +- {UNIT_QUATERNION_TOL}"
+                ),
+            );
+        }
+        if let Some(b) = c.box_id {
+            if !box_ids.contains(&b) {
+                problems.push(at("box"), format!("interface box {b} is not configured; boxes: {box_ids:?}"));
+            }
+        }
+        if c.baseline.iter().any(|v| !v.is_finite() || !(0.0..=1.0).contains(v)) {
+            problems.push(at("baseline"), "baselines are normalised values in [0, 1] (raw / full scale)");
+        }
+        if c.scale.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+            problems.push(at("scale"), "scales must be finite and > 0");
+        }
+    }
+}
+
+/// Parses `aa:bb:cc:dd:ee:ff`.
+pub fn parse_mac(s: &str) -> Option<[u8; 6]> {
+    let mut out = [0u8; 6];
+    let mut parts = s.split(':');
+    for byte in &mut out {
+        let part = parts.next()?;
+        if part.len() != 2 {
+            return None;
+        }
+        *byte = u8::from_str_radix(part, 16).ok()?;
+    }
+    parts.next().is_none().then_some(out)
+}

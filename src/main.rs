@@ -1,0 +1,4 @@
+fn main() {
+    eprintln!("skind: the daemon arrives with the runtime issue");
+    std::process::exit(2);
+}

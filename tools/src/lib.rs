@@ -1,0 +1,1 @@
+//! skind-tools: skinctl, skin-sim and ur-sim.
