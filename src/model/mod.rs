@@ -1,5 +1,7 @@
-//! Robot models: parameters, forward kinematics, dynamics.
+//! Robot models: parameters, forward kinematics, Jacobians, dynamics.
 
+pub mod dynamics;
+pub mod jacobian;
 pub mod kinematics;
 pub mod robot;
 

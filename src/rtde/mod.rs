@@ -1,1 +1,1 @@
-//! (filled by its issue)
+//! RTDE: codec, async client, the robot program.

@@ -1,1 +1,1 @@
-//! (filled by its issue)
+//! Runtime: ingress, queues, the control thread, supervisor, control socket, systemd.

@@ -1,1 +1,7 @@
-//! skind-tools: skinctl, skin-sim and ur-sim.
+//! skind-tools: the operator CLI (`skinctl`) and the simulators that stand in for the hardware
+//! (`skin-sim`: skin interface boxes; `ur-sim`: a UR controller).
+
+pub mod layout;
+pub mod skinctl;
+pub mod skinsim;
+pub mod ursim;

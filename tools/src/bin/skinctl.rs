@@ -1,1 +1,31 @@
-fn main() {}
+//! skinctl: the operator's command line for skind.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use skind_tools::skinctl;
+
+#[derive(Parser)]
+#[command(name = "skinctl", version, about = "Operate, inspect and tune skind")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Validate a configuration file and print a summary, or every error found.
+    CheckConfig(skinctl::check_config::Args),
+    /// Skin torque of JSON-lines stimuli, offline (first paper's controllers).
+    Torque(skinctl::torque::Args),
+    /// M, C qd, G and inverse dynamics of JSON-lines joint states.
+    Dynamics(skinctl::dynamics::Args),
+}
+
+fn main() -> ExitCode {
+    match Cli::parse().command {
+        Command::CheckConfig(a) => skinctl::check_config::run(a),
+        Command::Torque(a) => skinctl::torque::run(a),
+        Command::Dynamics(a) => skinctl::dynamics::run(a),
+    }
+}

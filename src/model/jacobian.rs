@@ -1,0 +1,1 @@
+//! Geometric Jacobians of points on the arm (first paper, eq. 3-4).

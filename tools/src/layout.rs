@@ -1,0 +1,1 @@
+//! Deterministic skin cell layouts: hexagonal cells on cylinders fitted to the links.

@@ -1,0 +1,5 @@
+//! skinctl subcommands, one module each.
+
+pub mod check_config;
+pub mod dynamics;
+pub mod torque;

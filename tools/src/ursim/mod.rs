@@ -1,0 +1,1 @@
+//! The UR controller simulator: RTDE server, secondary interface, dashboard.
