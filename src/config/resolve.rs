@@ -108,13 +108,41 @@ impl Source {
             let (line, column, key) = match e.span() {
                 Some(span) => {
                     let (l, c) = locate::line_col(&self.text, span.start);
-                    (l, c, self.text.get(span.clone()).unwrap_or("").trim().to_string())
+                    (l, c, key_on_line(&self.text, span.start))
                 }
                 None => (0, 0, String::new()),
             };
-            ConfigError { file: self.path.clone(), line, column, key, message: e.message().to_string() }
+            ConfigError { file: self.path.clone(), line, column, key, message: plain_types(e.message()) }
         })
     }
+}
+
+/// The key of the `key = value` line holding byte `pos` (the span of a serde error points at the
+/// key or at the value).
+fn key_on_line(text: &str, pos: usize) -> String {
+    let pos = pos.min(text.len());
+    let start = text[..pos].rfind('\n').map_or(0, |p| p + 1);
+    let line = text[start..].lines().next().unwrap_or("");
+    match line.split_once('=') {
+        Some((k, _)) if !k.trim_start().starts_with('[') => k.trim().to_string(),
+        _ => line.trim().trim_matches(|c| c == '[' || c == ']').to_string(),
+    }
+}
+
+/// serde names Rust types; say what a config author can write instead.
+fn plain_types(message: &str) -> String {
+    let mut m = message.trim_end().to_string();
+    for (rust, plain) in [
+        ("expected u64", "expected a non-negative integer"),
+        ("expected usize", "expected a non-negative integer"),
+        ("expected u16", "expected an integer in 0..=65535"),
+        ("expected u8", "expected an integer in 0..=255"),
+        ("expected i32", "expected an integer"),
+        ("expected f64", "expected a number"),
+    ] {
+        m = m.replace(rust, plain);
+    }
+    m
 }
 
 fn read(path: &Path) -> Result<Source, ConfigErrors> {

@@ -20,6 +20,8 @@ enum Command {
     Torque(skinctl::torque::Args),
     /// M, C qd, G and inverse dynamics of JSON-lines joint states.
     Dynamics(skinctl::dynamics::Args),
+    /// Generate a skin cell table with the deterministic layout routine.
+    Layout(skinctl::layout::Args),
 }
 
 fn main() -> ExitCode {
@@ -27,5 +29,6 @@ fn main() -> ExitCode {
         Command::CheckConfig(a) => skinctl::check_config::run(a),
         Command::Torque(a) => skinctl::torque::run(a),
         Command::Dynamics(a) => skinctl::dynamics::run(a),
+        Command::Layout(a) => skinctl::layout::run(a),
     }
 }

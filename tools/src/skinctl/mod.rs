@@ -2,4 +2,5 @@
 
 pub mod check_config;
 pub mod dynamics;
+pub mod layout;
 pub mod torque;

@@ -1,0 +1,124 @@
+//! The example configurations load; broken ones are rejected with located, explained errors.
+
+use skind::config::{self, ConfigError};
+
+const MINIMAL: &str = "config/minimal.toml";
+
+fn minimal() -> String {
+    std::fs::read_to_string(MINIMAL).unwrap()
+}
+
+/// Replaces `from` (which must occur exactly once) and returns the errors of the result.
+fn errors_with(from: &str, to: &str) -> (String, Vec<ConfigError>) {
+    let text = minimal();
+    assert_eq!(text.matches(from).count(), 1, "`{from}` occurs once in minimal.toml");
+    let text = text.replace(from, to);
+    let errs = config::parse(&text, MINIMAL).expect_err("the broken config is rejected").0;
+    (text, errs)
+}
+
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).expect("needle present") + 1
+}
+
+#[test]
+fn example_configs_load() {
+    let cfg = config::load(MINIMAL).expect("minimal.toml is valid");
+    assert_eq!(cfg.skin.cells.len(), 4);
+    assert_eq!(cfg.robot.name, "ur5");
+    let c2 = &cfg.skin.cells[1];
+    assert!((c2.normal() - nalgebra::Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-12);
+
+    let tomm = config::load("config/tomm-right-arm.toml").expect("tomm-right-arm.toml is valid");
+    assert_eq!(tomm.skin.cells.len(), 253);
+    assert!(tomm.skin.cells.iter().all(|c| (2..=5).contains(&c.link)));
+    assert!(tomm.skin.cells.iter().all(|c| c.box_id == 1));
+}
+
+#[test]
+fn negative_threshold_names_key_line_and_range() {
+    let (text, errs) = errors_with("f_c_th = 0.015", "f_c_th = -1.0");
+    let e = errs.iter().find(|e| e.key == "thresholds.f_c_th").expect("error names the key");
+    assert_eq!((e.line, e.column), (line_of(&text, "f_c_th = -1.0"), 1));
+    assert!(e.message.contains(">= 0"), "says what is allowed: {}", e.message);
+    assert!(e.to_string().starts_with("config/minimal.toml:"), "names the file: {e}");
+}
+
+#[test]
+fn unknown_key_is_located() {
+    let (text, errs) = errors_with("alpha_p = 5.0", "alpha_p = 5.0\nalpha_q = 1.0");
+    assert_eq!(errs.len(), 1);
+    assert_eq!(errs[0].line, line_of(&text, "alpha_q"));
+    assert!(errs[0].message.contains("unknown field `alpha_q`"), "{}", errs[0].message);
+    assert!(errs[0].message.contains("alpha_c"), "lists the allowed keys: {}", errs[0].message);
+}
+
+#[test]
+fn wrong_type_is_located() {
+    let (text, errs) = errors_with("period_us = 2000", "period_us = \"fast\"");
+    assert_eq!(errs.len(), 1);
+    assert_eq!(errs[0].line, line_of(&text, "period_us = \"fast\""));
+    assert!(errs[0].message.contains("expected a non-negative integer"), "{}", errs[0].message);
+    assert_eq!(errs[0].key, "period_us");
+}
+
+#[test]
+fn non_positive_period_is_rejected() {
+    let (text, errs) = errors_with("period_us = 2000", "period_us = 0");
+    let e = errs.iter().find(|e| e.key == "runtime.period_us").expect("period error");
+    assert_eq!(e.line, line_of(&text, "period_us = 0"));
+    assert!(e.message.contains("positive"));
+}
+
+#[test]
+fn link_above_dof_and_non_unit_rotation_are_located_on_their_rows() {
+    let text = minimal().replacen("link = 5", "link = 7", 1).replacen(
+        "rotation = [1.0, 0.0, 0.0, 0.0]        # normal = +z",
+        "rotation = [1.0, 0.1, 0.0, 0.0]        # normal = +z",
+        1,
+    );
+    let errs = config::parse(&text, MINIMAL).unwrap_err().0;
+    let link = errs.iter().find(|e| e.key == "skin.cell[3].link").expect("link error on the 4th cell");
+    assert_eq!(link.line, line_of(&text, "link = 7"));
+    assert!(link.message.contains("1..=6"));
+    let rot = errs.iter().find(|e| e.key == "skin.cell[0].rotation").expect("rotation error on the 1st cell");
+    assert_eq!(rot.line, line_of(&text, "rotation = [1.0, 0.1"));
+    assert!(rot.message.contains("unit quaternion"));
+}
+
+#[test]
+fn duplicate_cell_ids_are_rejected() {
+    let (text, errs) = errors_with("id = 4\n", "id = 2\n");
+    let e = errs.iter().find(|e| e.key == "skin.cell[3].id").expect("duplicate id error");
+    assert!(e.message.contains("duplicate cell id 2"));
+    assert_eq!(e.line, text.lines().enumerate().filter(|(_, l)| *l == "id = 2").nth(1).unwrap().0 + 1);
+}
+
+#[test]
+fn every_error_is_reported_at_once() {
+    let text = minimal().replace("f_z_th = 0.2", "f_z_th = -0.2").replace("alpha_c = 40.0", "alpha_c = -40.0");
+    let errs = config::parse(&text, MINIMAL).unwrap_err().0;
+    assert_eq!(errs.len(), 2, "{errs:?}");
+}
+
+#[test]
+fn errors_in_a_cells_file_point_into_that_file() {
+    let dir = std::env::temp_dir().join(format!("skind-config-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cells =
+        std::fs::read_to_string("config/tomm-right-arm.cells.toml").unwrap().replacen("link = 3", "link = 0", 1);
+    std::fs::write(dir.join("tomm-right-arm.cells.toml"), &cells).unwrap();
+    let main = std::fs::read_to_string("config/tomm-right-arm.toml").unwrap();
+    let errs = config::parse(&main, dir.join("arm.toml")).unwrap_err().0;
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert!(errs[0].file.ends_with("tomm-right-arm.cells.toml"));
+    assert_eq!(errs[0].line, line_of(&cells, "link = 0"));
+    assert!(errs[0].key.starts_with("cell[") && errs[0].key.ends_with("].link"));
+}
+
+#[test]
+fn missing_file_is_a_clear_error() {
+    let errs = config::load("config/no-such-arm.toml").unwrap_err();
+    assert!(errs.to_string().contains("cannot read the file"));
+}

@@ -1,0 +1,71 @@
+//! `skinctl check-config` and `skinctl layout` as a user runs them.
+
+use std::process::Command;
+
+fn skinctl() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_skinctl"));
+    c.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    c
+}
+
+#[test]
+fn check_config_accepts_both_examples() {
+    for file in ["config/tomm-right-arm.toml", "config/minimal.toml"] {
+        let out = skinctl().args(["check-config", file]).output().unwrap();
+        assert!(out.status.success(), "{file}: {}", String::from_utf8_lossy(&out.stderr));
+        let text = String::from_utf8(out.stdout).unwrap();
+        assert!(text.contains(": ok"));
+        assert!(text.contains("robot      ur5"));
+    }
+    let out = skinctl().args(["check-config", "config/tomm-right-arm.toml"]).output().unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("253 cells"), "{text}");
+    assert!(text.contains("link 2: 120, link 3: 99, link 4: 20, link 5: 14"), "{text}");
+}
+
+#[test]
+fn check_config_rejects_a_broken_file_with_located_errors() {
+    let dir = std::env::temp_dir().join(format!("skinctl-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/minimal.toml"))
+        .unwrap()
+        .replace("q_e_th = 0.0005", "q_e_th = -0.1")
+        .replace("link = 5", "link = 9");
+    let file = dir.join("broken.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = skinctl().arg("check-config").arg(&file).output().unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("broken.toml:"), "{err}");
+    assert!(err.contains("`thresholds.q_e_th`"), "{err}");
+    assert!(err.contains("`skin.cell[3].link`: link index k must be 1..=6"), "{err}");
+    assert!(err.contains("2 error(s)"), "{err}");
+}
+
+#[test]
+fn committed_tomm_cell_table_is_the_layout_routines_output() {
+    let out = skinctl().args(["layout", "--preset", "tomm-right-arm"]).output().unwrap();
+    assert!(out.status.success());
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.cells.toml")).unwrap();
+    assert!(
+        String::from_utf8(out.stdout).unwrap() == committed,
+        "config/tomm-right-arm.cells.toml differs from `skinctl layout --preset tomm-right-arm`: regenerate it"
+    );
+}
+
+#[test]
+fn dense_layout_loads_as_a_cell_table() {
+    let dir = std::env::temp_dir().join(format!("skinctl-dense-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cells = dir.join("dense.cells.toml");
+    let out = skinctl().args(["layout", "--preset", "dense", "--cells", "1260", "--out"]).arg(&cells).output().unwrap();
+    assert!(out.status.success());
+    let main = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml"))
+        .unwrap()
+        .replace("tomm-right-arm.cells.toml", "dense.cells.toml");
+    let cfg = skind::config::parse(&main, dir.join("dense.toml"));
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(cfg.expect("dense layout is a valid cell table").skin.cells.len(), 1260);
+}
