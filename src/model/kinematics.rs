@@ -55,6 +55,7 @@ impl Frames {
 }
 
 /// Fills `frames` with ^lT_0(q) for every l (no allocation).
+#[allow(clippy::needless_range_loop)] // l indexes dh, q and t in step
 pub fn forward_kinematics_into(robot: &RobotModel, q: &[f64; DOF], frames: &mut Frames) {
     frames.t[0] = Matrix4::identity();
     for l in 0..DOF {
