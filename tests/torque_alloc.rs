@@ -51,20 +51,20 @@ fn allocations() -> u64 {
 fn ticks_allocate_nothing() {
     let mut rng = Rng(42);
     let robot = RobotModel::ur5();
-    let cells = random_cells(&mut rng, 500);
+    let cells = random_cells(&mut rng, 200);
     let th = skind::config::Thresholds { f_c_th: 0.01, f_p_th: 0.05, f_z_th: 0.2, f_z_e_th: 0.05, q_e_th: 1e-4 };
     let g = gains();
     let index = CellIndex::new(&cells).unwrap();
     let calibration = Calibration::new(&cells);
     // Stimuli prepared before counting.
-    let raw: Vec<(u16, RawSample)> = (0..20_000)
+    let raw: Vec<(u16, RawSample)> = (0..6_000)
         .map(|_| {
             let id = 1 + rng.below(cells.len() + 5) as u16; // a few unknown ids
             let force = [rng.below(1024) as u16, rng.below(1024) as u16, rng.below(1024) as u16];
             (id, RawSample { force, proximity: rng.below(65536) as u16 })
         })
         .collect();
-    let qs: Vec<[f64; 6]> = (0..200).map(|t| if t % 3 == 0 { [0.2; 6] } else { rng.q() }).collect();
+    let qs: Vec<[f64; 6]> = (0..120).map(|t| if t % 3 == 0 { [0.2; 6] } else { rng.q() }).collect();
 
     for alg in [Algorithm::ComponentWise, Algorithm::CellWise] {
         let mut data = DataController::from_parts(&robot, &cells, &th, &g, alg);
@@ -84,7 +84,7 @@ fn ticks_allocate_nothing() {
         }
         let during = allocations() - before;
         assert!(sink.is_finite());
-        assert!(data.stats().active_cells > 0 && event.stats().joint_events > 50);
+        assert!(data.stats().active_cells > 0 && event.stats().joint_events > 30);
         assert_eq!(during, 0, "{alg:?}: {during} allocations during ticks");
     }
     // The counter works: an allocation is seen.

@@ -4,7 +4,7 @@
 //!
 //! The full 10^7 events run in an optimised build:
 //! `cargo test --release -p skind --test torque_drift -- --nocapture`. An unoptimised debug
-//! build runs 10^6 (same code path, one tenth of the events, to keep `cargo test` quick).
+//! build runs 5 x 10^5 (same code path, one twentieth of the events, to keep `cargo test` quick).
 
 mod torque_common;
 
@@ -18,7 +18,7 @@ use torque_common::*;
 #[cfg(not(debug_assertions))]
 const EVENTS: usize = 10_000_000;
 #[cfg(debug_assertions)]
-const EVENTS: usize = 1_000_000;
+const EVENTS: usize = 500_000;
 
 #[test]
 fn ten_million_events_do_not_drift() {

@@ -99,9 +99,6 @@ pub fn cell_torque_componentwise(j: &JointTerms, cell: &CellTerms, fz: f64) -> T
     let c_0 = j.a[k - 1] * cell.c_k - j.b[k - 1] * cell.z_k; // eq. 13
     let z_r0 = j.r[k - 1] * cell.z_k; // eq. 17
     let f = contact_force(fz);
-    let mut tau = [0.0; DOF];
-    for l in 1..=k {
-        tau[l - 1] = (j.z[l - 1].dot(&c_0) - z_r0.dot(&j.c[l - 1])) * f; // eq. 20
-    }
-    tau
+    // eq. 20 for every l, then eq. 21 keeps l <= k: branch-free, so the compiler can vectorise.
+    core::array::from_fn(|l| if l < k { (j.z[l].dot(&c_0) - z_r0.dot(&j.c[l])) * f } else { 0.0 })
 }

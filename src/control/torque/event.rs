@@ -6,7 +6,7 @@
 //! returns tau at once unless some |q_p,l - q_l| > q_e,th (a joint event); then it recomputes the
 //! kinematics, the terms of joints 1..=k_max and k in K, every active tau_i, and re-sums tau.
 //!
-//! Drift: tau is a compensated sum ([`TorqueSum`]) between joint events, an exact re-sum of the
+//! Drift: tau is a compensated sum ([`TorqueSum`]) between joint events, a fresh re-sum of the
 //! tau_i at every joint event, and an exact 0 whenever no cell is active.
 //!
 //! Until the first `update(q)`, events are mapped at q = 0; the first update is always a joint
@@ -186,13 +186,18 @@ impl EventController {
             }
             self.link_fresh[k - 1] = in_k;
         }
-        // l. 15-20, as an exact re-sum of the new tau_i (no drift carried over).
-        self.tau.clear();
+        // l. 15-20, as a fresh re-sum of the new tau_i (no drift carried over; a plain sum, as
+        // accurate as the data-mode tick).
+        let mut tau = [0.0; DOF];
         for &i in self.active.as_slice() {
             let i = i as usize;
-            self.tau_i[i] = self.table.torque(&self.frames, &self.joints, i, self.fz[i]);
-            self.tau.add(&self.tau_i[i]);
+            let tau_i = self.table.torque(&self.frames, &self.joints, i, self.fz[i]);
+            for (acc, t) in tau.iter_mut().zip(&tau_i) {
+                *acc += t;
+            }
+            self.tau_i[i] = tau_i;
         }
+        self.tau.set(&tau);
     }
 
     /// The current tau (what `update` returns without a joint event).

@@ -4,7 +4,7 @@
 //! Each component is kept as a Neumaier (improved Kahan-Babuska) compensated sum `s + c`: the
 //! error of every addition is captured exactly in `c`, so the total error after n updates is
 //! bounded by about 2u|tau| + n u^2 sum|x| (u = 2^-53) instead of n u sum|x|. The event controller
-//! also re-sums exactly from the per-cell torques at every joint event and resets to exact 0 when
+//! also re-sums from scratch from the per-cell torques at every joint event and resets to exact 0 when
 //! no cell is active, which clears any residue. tests/torque_drift.rs checks 10^7 events.
 
 use super::Tau;
@@ -21,6 +21,11 @@ impl TorqueSum {
     /// Exact zero.
     pub fn clear(&mut self) {
         *self = Self::default();
+    }
+
+    /// tau := x exactly (compensation 0), e.g. after a fresh re-sum.
+    pub fn set(&mut self, x: &Tau) {
+        *self = Self { s: *x, c: [0.0; DOF] };
     }
 
     /// tau := tau + x (Neumaier).

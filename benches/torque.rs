@@ -1,0 +1,142 @@
+//! Skin torque benchmarks (first paper): per active cell cell-wise vs component-wise, per-tick
+//! cost of the data-mode and event-mode controllers, and the cost of one event.
+//! Figures and commands: docs/bench/torque.md.
+
+#[path = "../tests/torque_common/mod.rs"]
+mod torque_common;
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use skind::config::{Cell, Thresholds};
+use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
+use skind::model::{DOF, RobotModel};
+use torque_common::{Rng, gains, random_cells};
+
+const SIZES: [usize; 3] = [253, 1260, 10_000];
+const ACTIVE_PCT: [usize; 3] = [0, 10, 100];
+const FC: f64 = 0.5; // normalised force of an active cell: F_z = 20 N
+
+fn thresholds() -> Thresholds {
+    Thresholds { f_c_th: 0.015, f_p_th: 0.05, f_z_th: 0.2, f_z_e_th: 0.05, q_e_th: 5e-4 }
+}
+
+fn table(n: usize) -> Vec<Cell> {
+    random_cells(&mut Rng(0xC0FFEE ^ n as u64), n)
+}
+
+/// Two joint positions more than q_e,th apart: alternating them makes every tick a joint event.
+const Q_A: [f64; DOF] = [0.1, -1.2, 1.3, -0.4, 0.8, 0.2];
+const Q_B: [f64; DOF] = [0.101, -1.199, 1.301, -0.399, 0.801, 0.201];
+
+fn data(cells: &[Cell], active: usize, alg: Algorithm) -> DataController {
+    let robot = RobotModel::ur5();
+    let mut c = DataController::from_parts(&robot, cells, &thresholds(), &gains(), alg);
+    for i in 0..active {
+        c.on_sample(i * cells.len() / active.max(1), FC, 0.0);
+    }
+    c
+}
+
+fn event(cells: &[Cell], active: usize) -> EventController {
+    let robot = RobotModel::ur5();
+    let mut c = EventController::from_parts(&robot, cells, &thresholds(), &gains(), Algorithm::ComponentWise);
+    c.update(&Q_A);
+    for i in 0..active {
+        c.on_event(i * cells.len() / active.max(1), CellEvent::Force(FC));
+    }
+    c
+}
+
+/// ns per active cell: a data-mode tick with every cell active, both algorithms, same run.
+fn per_cell(c: &mut Criterion) {
+    let mut g = c.benchmark_group("per_active_cell");
+    for n in [1260, 10_000] {
+        let cells = table(n);
+        g.throughput(Throughput::Elements(n as u64));
+        for (name, alg) in [("cellwise", Algorithm::CellWise), ("componentwise", Algorithm::ComponentWise)] {
+            let mut ctl = data(&cells, n, alg);
+            assert_eq!(ctl.stats().active_cells, n);
+            let mut t = 0u64;
+            g.bench_function(BenchmarkId::new(name, n), |b| {
+                b.iter(|| {
+                    t += 1;
+                    black_box(ctl.update(if t % 2 == 0 { &Q_A } else { &Q_B }))
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+/// One controller tick (`update(q)`) at each size, activity and motion.
+fn ticks(c: &mut Criterion) {
+    let mut g = c.benchmark_group("tick");
+    for n in SIZES {
+        let cells = table(n);
+        for pct in ACTIVE_PCT {
+            let active = n * pct / 100;
+            for moving in [false, true] {
+                let motion = if moving { "moving" } else { "still" };
+                let id = format!("{n}/{pct}pct/{motion}");
+                let mut d = data(&cells, active, Algorithm::ComponentWise);
+                let mut t = 0u64;
+                g.bench_function(BenchmarkId::new("data", &id), |b| {
+                    b.iter(|| {
+                        t += 1;
+                        black_box(d.update(if moving && t % 2 == 0 { &Q_B } else { &Q_A }))
+                    })
+                });
+                let mut e = event(&cells, active);
+                assert_eq!(e.stats().active_cells, active);
+                let mut t = 0u64;
+                g.bench_function(BenchmarkId::new("event", &id), |b| {
+                    b.iter(|| {
+                        t += 1;
+                        black_box(e.update(if moving && t % 2 == 0 { &Q_B } else { &Q_A }))
+                    })
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
+/// One event (Alg. 5) into a 1260-cell controller with 10 % of the cells active.
+fn one_event(c: &mut Criterion) {
+    let mut g = c.benchmark_group("event");
+    let n = 1260;
+    let cells = table(n);
+    // Applied: an active cell's force alternates between two values 1 N apart (stays active).
+    let mut e = event(&cells, n / 10);
+    let mut t = 0u64;
+    g.bench_function("applied", |b| {
+        b.iter(|| {
+            t += 1;
+            black_box(e.on_event(black_box(0), CellEvent::Force(if t % 2 == 0 { FC } else { FC + 0.025 })))
+        })
+    });
+    // Ignored: a change below F_z,e,th (0.05 N).
+    let mut t = 0u64;
+    g.bench_function("ignored", |b| {
+        b.iter(|| {
+            t += 1;
+            black_box(e.on_event(black_box(0), CellEvent::Force(if t % 2 == 0 { FC } else { FC + 1e-4 })))
+        })
+    });
+    // Touch and release: a cell on an otherwise idle link alternates active / inactive, so its
+    // joint enters and leaves K (Alg. 5 l. 17-29) every time.
+    let mut e = event(&cells, 0);
+    let i = cells.iter().position(|c| c.link == 6).unwrap();
+    let mut t = 0u64;
+    g.bench_function("touch_release", |b| {
+        b.iter(|| {
+            t += 1;
+            black_box(e.on_event(black_box(i), CellEvent::Force(if t % 2 == 0 { FC } else { 0.0 })))
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, per_cell, ticks, one_event);
+criterion_main!(benches);
