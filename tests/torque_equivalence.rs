@@ -33,10 +33,10 @@ proptest! {
             let b = cell_torque_componentwise(&joints, &CellTerms::new(cell), f);
             let scale = max_abs(&a).max(f * 1e-3).max(1e-300);
             prop_assert!(max_diff(&a, &b) <= 1e-10 * scale, "cell {:?}: {:?} vs {:?}", cell.id, a, b);
-            for l in cell.link..DOF {
-                prop_assert_eq!(b[l], 0.0); // eq. 21: joints after k carry nothing
+            for v in &b[cell.link..] {
+                prop_assert_eq!(*v, 0.0); // eq. 21: joints after k carry nothing
             }
-            for l in 0..DOF { sum[l] += b[l]; }
+            for (acc, v) in sum.iter_mut().zip(b) { *acc += v; }
         }
         let reference = cellwise_torque(&frames, &cells, &fz);
         prop_assert!(max_diff(&sum, &reference) <= 1e-10 * max_abs(&reference).max(1e-12));
