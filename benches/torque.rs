@@ -1,17 +1,90 @@
 //! Skin torque benchmarks (first paper): per active cell cell-wise vs component-wise, per-tick
 //! cost of the data-mode and event-mode controllers, and the cost of one event.
 //! Figures and commands: docs/bench/torque.md.
+//!
+//! Measured in **thread CPU time** (`CLOCK_THREAD_CPUTIME_ID`), not wall time: the benchmark
+//! machine is a shared 2-core VM where other jobs deschedule this thread for long stretches, and
+//! the figures are meant as the CPU cost of one call. `SKIND_BENCH_CLOCK=wall` measures wall time.
 
 #[path = "../tests/torque_common/mod.rs"]
 mod torque_common;
 
 use std::hint::black_box;
 
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use std::time::Duration;
+
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_main};
 use skind::config::{Cell, Thresholds};
 use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
 use skind::model::{DOF, RobotModel};
 use torque_common::{Rng, gains, random_cells};
+
+/// Thread CPU time as a criterion measurement.
+struct ThreadCpu;
+
+fn thread_cpu_now() -> Duration {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime only writes the timespec we pass.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "CLOCK_THREAD_CPUTIME_ID unavailable");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+impl Measurement for ThreadCpu {
+    type Intermediate = Duration;
+    type Value = Duration;
+    fn start(&self) -> Duration {
+        thread_cpu_now()
+    }
+    fn end(&self, start: Duration) -> Duration {
+        thread_cpu_now().saturating_sub(start)
+    }
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &CpuFormatter
+    }
+}
+
+struct CpuFormatter;
+
+impl CpuFormatter {
+    fn unit(ns: f64) -> (f64, &'static str) {
+        match ns {
+            n if n < 1e3 => (1.0, "ns (cpu)"),
+            n if n < 1e6 => (1e-3, "µs (cpu)"),
+            _ => (1e-6, "ms (cpu)"),
+        }
+    }
+}
+
+impl ValueFormatter for CpuFormatter {
+    fn scale_values(&self, typical: f64, values: &mut [f64]) -> &'static str {
+        let (f, unit) = Self::unit(typical);
+        values.iter_mut().for_each(|v| *v *= f);
+        unit
+    }
+    fn scale_throughputs(&self, _typical: f64, t: &Throughput, values: &mut [f64]) -> &'static str {
+        // Elements: report ns of CPU per element (= per active cell).
+        let n = match t {
+            Throughput::Elements(n) | Throughput::Bytes(n) | Throughput::BytesDecimal(n) => *n as f64,
+            _ => 1.0,
+        };
+        values.iter_mut().for_each(|v| *v /= n);
+        "ns (cpu) per element"
+    }
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
 
 const SIZES: [usize; 3] = [253, 1260, 10_000];
 const ACTIVE_PCT: [usize; 3] = [0, 10, 100];
@@ -49,7 +122,7 @@ fn event(cells: &[Cell], active: usize) -> EventController {
 }
 
 /// ns per active cell: a data-mode tick with every cell active, both algorithms, same run.
-fn per_cell(c: &mut Criterion) {
+fn per_cell<M: Measurement>(c: &mut Criterion<M>) {
     let mut g = c.benchmark_group("per_active_cell");
     for n in [1260, 10_000] {
         let cells = table(n);
@@ -70,7 +143,7 @@ fn per_cell(c: &mut Criterion) {
 }
 
 /// One controller tick (`update(q)`) at each size, activity and motion.
-fn ticks(c: &mut Criterion) {
+fn ticks<M: Measurement>(c: &mut Criterion<M>) {
     let mut g = c.benchmark_group("tick");
     for n in SIZES {
         let cells = table(n);
@@ -103,7 +176,7 @@ fn ticks(c: &mut Criterion) {
 }
 
 /// One event (Alg. 5) into a 1260-cell controller with 10 % of the cells active.
-fn one_event(c: &mut Criterion) {
+fn one_event<M: Measurement>(c: &mut Criterion<M>) {
     let mut g = c.benchmark_group("event");
     let n = 1260;
     let cells = table(n);
@@ -138,5 +211,22 @@ fn one_event(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, per_cell, ticks, one_event);
+fn cpu_benches() {
+    let mut c = Criterion::default().with_measurement(ThreadCpu).configure_from_args();
+    per_cell(&mut c);
+    ticks(&mut c);
+    one_event(&mut c);
+}
+
+fn wall_benches() {
+    let mut c = Criterion::default().with_measurement(WallTime).configure_from_args();
+    per_cell(&mut c);
+    ticks(&mut c);
+    one_event(&mut c);
+}
+
+fn benches() {
+    if std::env::var("SKIND_BENCH_CLOCK").as_deref() == Ok("wall") { wall_benches() } else { cpu_benches() }
+}
+
 criterion_main!(benches);
