@@ -17,6 +17,10 @@ enum Command {
     /// Validate a configuration file and print a summary, or every error found.
     CheckConfig(skinctl::check_config::Args),
     /// Skin torque of JSON-lines stimuli, offline (first paper's controllers).
+    ///
+    /// Reads lines `{"q":[6 numbers],"cells":[{"id":N,"fc":x,"fp":y},...]}` (F_c, F_p normalised;
+    /// a line is the whole skin state, unlisted cells are 0) and writes `{"tau":[6 numbers]}` per
+    /// line. Malformed lines are reported on stderr as `line N: ...` and skipped (exit status 1).
     Torque(skinctl::torque::Args),
     /// M, C qd, G and inverse dynamics of JSON-lines joint states.
     Dynamics(skinctl::dynamics::Args),
