@@ -16,6 +16,7 @@ pub use resolve::{Cell, Config, SkinConfig};
 pub use schema::{
     BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
 };
+pub use schema::{ControlGains, ControlLimits, ControlWeights, ResolverEntry};
 
 use std::path::Path;
 

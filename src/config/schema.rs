@@ -279,16 +279,158 @@ impl Default for RuntimeSection {
     }
 }
 
-/// `[control]`: behaviour and fusion weights (eq. 16 of the second paper). Filled by the
-/// controller-fusion work; the behaviour name is reserved here.
+/// `[control]`: the behaviour of the second paper (Sec. IV) and its controllers, fusion weights
+/// (eq. 16), torque resolver (Fig. 4) and output conditioning. Angles in rad, per-joint values as
+/// six-element arrays (joint 1 first). Everything has a default; values marked "preset" default to
+/// the chosen behaviour's (see docs/behaviours.md).
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControlSection {
+    /// `reactive`, `joint-compliant`, `joint-spline` or `kinesthetic`.
     pub behaviour: String,
+    /// q_d of eq. 14 for `joint-compliant`; unset: the joint position at start (q(t_0)).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_d: Option<[f64; 6]>,
+    /// q_g of eq. 15, the goal of `joint-spline` (required there).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_g: Option<[f64; 6]>,
+    /// t_f of eq. 15: duration of the spline from q_i = q(t_0) to q_g [s].
+    pub t_f: f64,
+    pub weights: ControlWeights,
+    pub gains: ControlGains,
+    pub resolver: ResolverEntry,
+    pub limits: ControlLimits,
 }
 
 impl Default for ControlSection {
     fn default() -> Self {
-        Self { behaviour: "reactive".into() }
+        Self {
+            behaviour: "reactive".into(),
+            q_d: None,
+            q_g: None,
+            t_f: 5.0,
+            weights: ControlWeights::default(),
+            gains: ControlGains::default(),
+            resolver: ResolverEntry::default(),
+            limits: ControlLimits::default(),
+        }
+    }
+}
+
+/// `[control.weights]`: w_s and w_k of eq. 16; unset: the preset's.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlWeights {
+    /// w_s: skin joint control (eq. 8).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skin: Option<f64>,
+    /// Joint control (eq. 9; with the spline reference of eq. 15 in `joint-spline`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub joint: Option<f64>,
+    /// G control: gravity compensation G(q).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<f64>,
+    /// D control: damping -D qd.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
+}
+
+/// `[control.gains]`: the G & D and sliding-mode joint controllers (eq. 9-13).
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlGains {
+    /// Diagonal of the damping matrix D [N m s/rad]; unset: the preset's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damping: Option<[f64; 6]>,
+    /// Diagonal of K_d (eq. 9) [N m s/rad].
+    pub k_d: [f64; 6],
+    /// Diagonal of K_i1 (eq. 11) [1/s].
+    pub k_i1: [f64; 6],
+    /// Diagonal of K_i2 (eq. 11) [rad/s^2].
+    pub k_i2: [f64; 6],
+    /// mu of tanh(mu S_delta) (eq. 11) [s/rad].
+    pub mu: f64,
+    /// epsilon of eq. 12.
+    pub epsilon: f64,
+    /// delta of eq. 12.
+    pub delta: f64,
+    /// kappa of S_d = S(t_0) e^(-kappa t) (eq. 13) [1/s].
+    pub kappa: f64,
+    /// t_b: convergence time of the spline xi(t) of eq. 12 [s].
+    pub t_b: f64,
+}
+
+impl Default for ControlGains {
+    fn default() -> Self {
+        Self {
+            damping: None,
+            k_d: [60.0, 60.0, 40.0, 10.0, 10.0, 5.0],
+            k_i1: [4.0; 6],
+            k_i2: [0.05; 6],
+            mu: 2.0,
+            epsilon: 0.05,
+            delta: 0.05,
+            kappa: 5.0,
+            t_b: 2.0,
+        }
+    }
+}
+
+/// `[control.resolver]`: the virtual robot and the inner velocity loop of Fig. 4.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResolverEntry {
+    /// User-defined extra viscous friction of the virtual robot [N m s/rad]; unset: the preset's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub friction: Option<[f64; 6]>,
+    /// Rotor (armature) inertia added to the diagonal of the virtual robot's M [kg m^2].
+    pub armature: [f64; 6],
+    /// P gain of the inner velocity loop on qd_v - qd_e.
+    pub kp_v: f64,
+    /// I gain of the inner velocity loop on the integral of qd_v - qd (= q_v - q) [1/s].
+    pub ki_v: f64,
+    /// Cut-off of the velocity estimator E(qd_v, qd) [Hz].
+    pub estimator_hz: f64,
+    /// Bound on the integral term per joint [rad].
+    pub i_limit: f64,
+    /// |q_v - q| above this raises the tracking flag [rad].
+    pub tracking_error_max: f64,
+}
+
+impl Default for ResolverEntry {
+    fn default() -> Self {
+        Self {
+            friction: None,
+            armature: [0.4, 0.4, 0.2, 0.05, 0.05, 0.05],
+            kp_v: 0.2,
+            ki_v: 8.0,
+            estimator_hz: 50.0,
+            i_limit: 0.05,
+            tracking_error_max: 0.1,
+        }
+    }
+}
+
+/// `[control.limits]`: output conditioning, applied in this order: low-pass filter, rate
+/// (acceleration) limit, finite check, per-joint velocity clamp, soft joint-position limits.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlLimits {
+    /// Cut-off of the first-order low-pass on qd_cmd [Hz].
+    pub filter_hz: f64,
+    /// Largest change of qd_cmd per second [rad/s^2].
+    pub accel_max: [f64; 6],
+    /// Velocity clamp [rad/s]; it may not exceed the robot's limit.
+    pub qd_max: [f64; 6],
+    /// Soft position limits [rad]; unset: the robot's limits.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_min: Option<[f64; 6]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_max: Option<[f64; 6]>,
+}
+
+impl Default for ControlLimits {
+    fn default() -> Self {
+        Self { filter_hz: 25.0, accel_max: [4.0; 6], qd_max: [1.0; 6], q_min: None, q_max: None }
     }
 }

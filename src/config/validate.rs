@@ -122,11 +122,134 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
     if rt.heartbeat_timeout_ms == 0 {
         problems.push(p(&[Key("runtime"), Key("heartbeat_timeout_ms")]), "must be > 0 ms");
     }
-    if !BEHAVIOURS.contains(&file.control.behaviour.as_str()) {
+    check_control(file, problems);
+}
+
+fn check_control(file: &ConfigFile, problems: &mut Problems) {
+    let c = &file.control;
+    let at = |segs: &[&'static str]| {
+        let mut v = vec![Key("control")];
+        v.extend(segs.iter().map(|s| Key(s)));
+        v
+    };
+    if !BEHAVIOURS.contains(&c.behaviour.as_str()) {
         problems.push(
-            p(&[Key("control"), Key("behaviour")]),
-            format!("unknown behaviour `{}`; allowed: {}", file.control.behaviour, BEHAVIOURS.join(", ")),
+            at(&["behaviour"]),
+            format!("unknown behaviour `{}`; allowed: {}", c.behaviour, BEHAVIOURS.join(", ")),
         );
+    }
+    // Position limits of the robot, for q_d, q_g and the soft limits.
+    let robot_limits: Option<[(f64, f64); 6]> = match file.robot.model.as_str() {
+        "ur5" | "ur5e" => Some([(-2.0 * core::f64::consts::PI, 2.0 * core::f64::consts::PI); 6]),
+        "custom" if file.robot.joints.len() == 6 => Some(core::array::from_fn(|i| {
+            (file.robot.joints[i].q_min, file.robot.joints[i].q_max)
+        })),
+        _ => None,
+    };
+    let joint_positions = |problems: &mut Problems, key: &'static str, v: &[f64; 6]| {
+        if v.iter().any(|x| !x.is_finite()) {
+            problems.push(at(&[key]), format!("{key} must be 6 finite joint angles [rad]"));
+        } else if let Some(lim) = robot_limits {
+            if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
+                problems.push(
+                    at(&[key]),
+                    format!("joint {} of {key} is {} rad, outside the robot's [{}, {}]", j + 1, v[j], lim[j].0, lim[j].1),
+                );
+            }
+        }
+    };
+    if let Some(q_d) = &c.q_d {
+        joint_positions(problems, "q_d", q_d);
+    }
+    match &c.q_g {
+        Some(q_g) => joint_positions(problems, "q_g", q_g),
+        None if c.behaviour == "joint-spline" => {
+            problems.push(at(&["behaviour"]), "`joint-spline` needs a goal: set `q_g = [..6 angles..]` in [control]")
+        }
+        None => {}
+    }
+    problems.positive(at(&["t_f"]), c.t_f, "the spline duration t_f");
+    let w = &c.weights;
+    for (k, v) in [("skin", w.skin), ("joint", w.joint), ("gravity", w.gravity), ("damping", w.damping)] {
+        if let Some(v) = v {
+            if !v.is_finite() {
+                problems.push(at(&["weights", k]), format!("a fusion weight must be finite, got {v}"));
+            }
+        }
+    }
+    let non_negative = |problems: &mut Problems, path: Vec<Seg>, v: &[f64; 6], what: &str| {
+        if v.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            problems.push(path, format!("{what}: 6 finite numbers >= 0, got {v:?}"));
+        }
+    };
+    let positive6 = |problems: &mut Problems, path: Vec<Seg>, v: &[f64; 6], what: &str| {
+        if v.iter().any(|x| !x.is_finite() || *x <= 0.0) {
+            problems.push(path, format!("{what}: 6 finite numbers > 0, got {v:?}"));
+        }
+    };
+    let g = &c.gains;
+    if let Some(d) = &g.damping {
+        non_negative(problems, at(&["gains", "damping"]), d, "damping");
+    }
+    non_negative(problems, at(&["gains", "k_d"]), &g.k_d, "K_d");
+    non_negative(problems, at(&["gains", "k_i1"]), &g.k_i1, "K_i1");
+    non_negative(problems, at(&["gains", "k_i2"]), &g.k_i2, "K_i2");
+    problems.positive(at(&["gains", "mu"]), g.mu, "mu");
+    problems.positive(at(&["gains", "epsilon"]), g.epsilon, "epsilon");
+    problems.positive(at(&["gains", "delta"]), g.delta, "delta");
+    problems.finite_at_least(at(&["gains", "kappa"]), g.kappa, 0.0, "kappa");
+    problems.positive(at(&["gains", "t_b"]), g.t_b, "the convergence time t_b");
+    let r = &c.resolver;
+    if let Some(f) = &r.friction {
+        non_negative(problems, at(&["resolver", "friction"]), f, "extra viscous friction");
+    }
+    non_negative(problems, at(&["resolver", "armature"]), &r.armature, "armature inertia");
+    problems.finite_at_least(at(&["resolver", "kp_v"]), r.kp_v, 0.0, "kp_v");
+    problems.finite_at_least(at(&["resolver", "ki_v"]), r.ki_v, 0.0, "ki_v");
+    problems.positive(at(&["resolver", "estimator_hz"]), r.estimator_hz, "the estimator cut-off");
+    problems.finite_at_least(at(&["resolver", "i_limit"]), r.i_limit, 0.0, "i_limit");
+    problems.positive(at(&["resolver", "tracking_error_max"]), r.tracking_error_max, "tracking_error_max");
+    let l = &c.limits;
+    let nyquist = 0.5e6 / file.runtime.period_us.max(1) as f64;
+    if !(l.filter_hz.is_finite() && l.filter_hz > 0.0 && l.filter_hz < nyquist) {
+        problems.push(
+            at(&["limits", "filter_hz"]),
+            format!("the low-pass cut-off must be in (0, {nyquist}) Hz (half the control rate), got {}", l.filter_hz),
+        );
+    }
+    positive6(problems, at(&["limits", "accel_max"]), &l.accel_max, "acceleration limits [rad/s^2]");
+    positive6(problems, at(&["limits", "qd_max"]), &l.qd_max, "velocity limits [rad/s]");
+    let robot_qd_max: Option<[f64; 6]> = match file.robot.model.as_str() {
+        "ur5" | "ur5e" => Some([core::f64::consts::PI; 6]),
+        "custom" if file.robot.joints.len() == 6 => Some(core::array::from_fn(|i| file.robot.joints[i].qd_max)),
+        _ => None,
+    };
+    if let Some(lim) = robot_qd_max {
+        if let Some(j) = (0..6).find(|&j| l.qd_max[j] > lim[j]) {
+            problems.push(
+                at(&["limits", "qd_max"]),
+                format!("joint {} velocity clamp {} rad/s exceeds the robot's limit {}", j + 1, l.qd_max[j], lim[j]),
+            );
+        }
+    }
+    for (k, v) in [("q_min", &l.q_min), ("q_max", &l.q_max)] {
+        if let Some(v) = v {
+            if v.iter().any(|x| !x.is_finite()) {
+                problems.push(at(&["limits", k]), format!("{k} must be 6 finite joint angles [rad]"));
+            } else if let Some(lim) = robot_limits {
+                if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
+                    problems.push(
+                        at(&["limits", k]),
+                        format!("joint {}: soft limit {} rad lies outside the robot's [{}, {}]", j + 1, v[j], lim[j].0, lim[j].1),
+                    );
+                }
+            }
+        }
+    }
+    if let (Some(lo), Some(hi)) = (&l.q_min, &l.q_max) {
+        if let Some(j) = (0..6).find(|&j| lo[j] >= hi[j]) {
+            problems.push(at(&["limits", "q_min"]), format!("joint {}: need q_min < q_max, got {} and {}", j + 1, lo[j], hi[j]));
+        }
     }
 }
 
