@@ -358,6 +358,13 @@ pub struct ControlGains {
     pub kappa: f64,
     /// t_b: convergence time of the spline xi(t) of eq. 12 [s].
     pub t_b: f64,
+    /// Lower bound on K_p(t) [1/s]. Eq. 12 gives K_p = 0 once xi-dot = 0 (t >= t_b), which leaves no
+    /// position feedback (any offset is then an equilibrium); the floor makes S_delta = 0 at rest
+    /// imply q = q_d. 0 gives eq. 12 exactly.
+    pub kp_min: f64,
+    /// The integrals of eq. 11 are held while |w_s tau_skin| exceeds this on any joint [N m]: the
+    /// controller yields to a touch instead of integrating against it (anti-windup).
+    pub touch_threshold: f64,
 }
 
 impl Default for ControlGains {
@@ -372,6 +379,8 @@ impl Default for ControlGains {
             delta: 0.05,
             kappa: 5.0,
             t_b: 2.0,
+            kp_min: 2.5,
+            touch_threshold: 0.05,
         }
     }
 }
@@ -403,7 +412,7 @@ impl Default for ResolverEntry {
             friction: None,
             armature: [0.4, 0.4, 0.2, 0.05, 0.05, 0.05],
             kp_v: 0.2,
-            ki_v: 8.0,
+            ki_v: 15.0,
             estimator_hz: 50.0,
             i_limit: 0.05,
             tracking_error_max: 0.1,

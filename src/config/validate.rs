@@ -199,6 +199,8 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
     problems.positive(at(&["gains", "delta"]), g.delta, "delta");
     problems.finite_at_least(at(&["gains", "kappa"]), g.kappa, 0.0, "kappa");
     problems.positive(at(&["gains", "t_b"]), g.t_b, "the convergence time t_b");
+    problems.finite_at_least(at(&["gains", "kp_min"]), g.kp_min, 0.0, "kp_min");
+    problems.finite_at_least(at(&["gains", "touch_threshold"]), g.touch_threshold, 0.0, "touch_threshold");
     let r = &c.resolver;
     if let Some(f) = &r.friction {
         non_negative(problems, at(&["resolver", "friction"]), f, "extra viscous friction");

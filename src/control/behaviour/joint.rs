@@ -63,7 +63,8 @@ impl JointControl {
     }
 
     /// tau = -K_d S_q + M qdd_r + C(q, qd) qd_r (eq. 9 without its G(q) part, see the module doc),
-    /// at the state (q, qd) whose poses are `s` and mass matrix `m`; integrates eq. 11 over `dt`.
+    /// at the state (q, qd) whose poses are `s` and mass matrix `m`; integrates eq. 11 over `dt`
+    /// unless `hold` (a touch is present: the integrals keep their values, see `touch_threshold`).
     #[allow(clippy::too_many_arguments)]
     pub fn torque(
         &mut self,
@@ -75,6 +76,7 @@ impl JointControl {
         q: &[f64; DOF],
         qd: &[f64; DOF],
         r: &JointReference,
+        hold: bool,
     ) -> ([f64; DOF], JointTerms) {
         let g = self.gains;
         let dq: [f64; DOF] = core::array::from_fn(|j| q[j] - r.q_d[j]); // eq. 14
@@ -86,6 +88,8 @@ impl JointControl {
         });
         let tau_t = t - t0;
         let (kp, kp_dot) = tbg::kp(tau_t, g.t_b, g.epsilon, g.delta); // eq. 12
+        // Floor (ControlGains::kp_min): while it holds, K_p is constant.
+        let (kp, kp_dot) = if kp < g.kp_min { (g.kp_min, 0.0) } else { (kp, kp_dot) };
         let decay = (-g.kappa * tau_t).exp();
         let mut terms = JointTerms { kp, ..Default::default() };
         let mut qdd_r = [0.0; DOF];
@@ -94,13 +98,14 @@ impl JointControl {
             let s_d = self.s0[j] * decay;
             let s_delta = s_j - s_d; // eq. 13
             let th = (g.mu * s_delta).tanh();
-            self.i1[j] += s_delta * dt;
-            self.i2[j] += th * dt;
+            if !hold {
+                self.i1[j] += s_delta * dt;
+                self.i2[j] += th * dt;
+            }
             // eq. 11
             let qd_r = r.qd_d[j] - kp * dq[j] + s_d - g.k_i1[j] * self.i1[j] - g.k_i2[j] * self.i2[j];
-            qdd_r[j] = r.qdd_d[j] - kp_dot * dq[j] - kp * dqd[j] - g.kappa * s_d
-                - g.k_i1[j] * s_delta
-                - g.k_i2[j] * th;
+            let (di1, di2) = if hold { (0.0, 0.0) } else { (s_delta, th) };
+            qdd_r[j] = r.qdd_d[j] - kp_dot * dq[j] - kp * dqd[j] - g.kappa * s_d - g.k_i1[j] * di1 - g.k_i2[j] * di2;
             terms.s_delta[j] = s_delta;
             terms.qd_r[j] = qd_r;
             terms.s_q[j] = qd[j] - qd_r; // eq. 10

@@ -267,7 +267,8 @@ impl Behaviour {
             } else {
                 JointReference { q_d: self.q_d, ..Default::default() }
             };
-            let (tau_j, _) = self.joint.torque(t, dt, &self.dynamics, &s, &m, &q_v, &qd_v, &reference);
+            let touched = c.skin.iter().any(|v| (p.weights.skin * v).abs() > p.gains.touch_threshold);
+            let (tau_j, _) = self.joint.torque(t, dt, &self.dynamics, &s, &m, &q_v, &qd_v, &reference, touched);
             c.joint = tau_j;
             for (dj, kd) in d_implicit.iter_mut().zip(p.gains.k_d) {
                 *dj += p.weights.joint * kd;

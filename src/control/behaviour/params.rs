@@ -54,7 +54,7 @@ impl Preset {
         match self {
             Preset::Reactive => [30.0, 40.0, 15.0, 3.0, 3.0, 1.5],
             Preset::JointCompliant | Preset::JointSpline => [4.0, 4.0, 2.0, 0.4, 0.4, 0.2],
-            Preset::Kinesthetic => [25.0, 30.0, 12.0, 2.0, 2.0, 1.0],
+            Preset::Kinesthetic => [40.0, 50.0, 20.0, 3.0, 3.0, 1.5],
         }
     }
 
@@ -99,6 +99,10 @@ pub struct JointGains {
     pub delta: f64,
     pub kappa: f64,
     pub t_b: f64,
+    /// Floor on K_p(t) (see `ControlGains::kp_min`).
+    pub kp_min: f64,
+    /// Integrals held while |w_s tau_skin| exceeds this [N m].
+    pub touch_threshold: f64,
 }
 
 /// The virtual robot and inner velocity loop (Fig. 4).
@@ -168,6 +172,8 @@ impl BehaviourParams {
                 delta: g.delta,
                 kappa: g.kappa,
                 t_b: g.t_b,
+                kp_min: g.kp_min,
+                touch_threshold: g.touch_threshold,
             },
             q_d: c.q_d,
             q_g: c.q_g,
