@@ -43,6 +43,7 @@ pub struct JointTerms {
     pub s_delta: [f64; DOF],
     pub s_q: [f64; DOF],
     pub qd_r: [f64; DOF],
+    pub qdd_r: [f64; DOF],
 }
 
 impl JointControl {
@@ -110,6 +111,7 @@ impl JointControl {
             terms.qd_r[j] = qd_r;
             terms.s_q[j] = qd[j] - qd_r; // eq. 10
         }
+        terms.qdd_r = qdd_r;
         let c_r = coriolis_bilinear_at(dynamics, s, qd, &terms.qd_r);
         let m_r = m * Vector6::from(qdd_r);
         let tau = core::array::from_fn(|j| -g.k_d[j] * terms.s_q[j] + m_r[j] + c_r[j]);

@@ -1,0 +1,126 @@
+//! The output conditioning never lets a command exceed its limits, whatever comes in
+//! (NaN and Inf included), and the whole tick stays finite and bounded on garbage input.
+
+mod common;
+
+use common::*;
+use proptest::prelude::*;
+use skind::control::behaviour::{Conditioner, Flags, Limits};
+
+fn limits() -> Limits {
+    Limits {
+        filter_hz: 25.0,
+        accel_max: [4.0, 4.0, 5.0, 6.0, 6.0, 8.0],
+        qd_max: [1.0, 1.0, 1.2, 2.0, 2.0, 3.0],
+        q_min: [-1.0; 6],
+        q_max: [1.0; 6],
+        tau_max: [150.0, 150.0, 150.0, 28.0, 28.0, 28.0],
+    }
+}
+
+/// Any f64 with NaN, +-Inf, huge and ordinary values well represented.
+fn wild() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        3 => -5.0..5.0f64,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => any::<f64>(),
+    ]
+}
+
+fn wild6() -> impl Strategy<Value = [f64; 6]> {
+    proptest::array::uniform6(wild())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    #[test]
+    fn conditioned_commands_respect_every_limit(
+        start in proptest::array::uniform6(-1.0..1.0f64),
+        seq in proptest::collection::vec((wild6(), proptest::array::uniform6(-1.2..1.2f64), prop::bool::weighted(0.05)), 1..60),
+    ) {
+        let l = limits();
+        let dt = 0.002;
+        let mut c = Conditioner::new(l);
+        c.reset(&start);
+        let mut prev = c.last();
+        for (raw, q, nan_q) in seq {
+            let q = if nan_q { [f64::NAN; 6] } else { q };
+            let (y, flags) = c.apply(&raw, &q, dt);
+            for j in 0..6 {
+                prop_assert!(y[j].is_finite(), "non-finite output {y:?}");
+                prop_assert!(y[j].abs() <= l.qd_max[j] + 1e-12, "joint {j}: {} beyond {}", y[j], l.qd_max[j]);
+                if q[j].is_finite() {
+                    if q[j] >= l.q_max[j] { prop_assert!(y[j] <= 0.0); }
+                    if q[j] <= l.q_min[j] { prop_assert!(y[j] >= 0.0); }
+                    if (l.q_min[j]..=l.q_max[j]).contains(&q[j]) {
+                        let next = q[j] + dt * y[j];
+                        prop_assert!(next <= l.q_max[j] + 1e-12 && next >= l.q_min[j] - 1e-12, "joint {j} would cross a limit: {next}");
+                    }
+                }
+                if !flags.position_limited {
+                    prop_assert!((y[j] - prev[j]).abs() <= l.accel_max[j] * dt + 1e-12, "rate limit broken on joint {j}");
+                }
+            }
+            prev = y;
+        }
+    }
+
+    #[test]
+    fn a_tick_on_garbage_input_gives_a_bounded_finite_command(
+        steps in proptest::collection::vec((wild6(), wild6(), wild6(), wild()), 1..20),
+    ) {
+        let mut b = behaviour(&section("joint-compliant"));
+        b.reset(&q0(), &[0.0; 6]);
+        let qd_max = b.params().limits.qd_max;
+        let mut t = 0.0;
+        for (q, qd, tau, dt) in steps {
+            t += 0.002;
+            let cmd = b.tick(t, dt, &q, &qd, &tau);
+            for j in 0..6 {
+                prop_assert!(cmd.qd_cmd[j].is_finite());
+                prop_assert!(cmd.qd_cmd[j].abs() <= qd_max[j] + 1e-12);
+                prop_assert!(cmd.q_v[j].is_finite() && cmd.qd_v[j].is_finite());
+            }
+            let bad_in = q.iter().chain(qd.iter()).any(|v| !v.is_finite());
+            prop_assert_eq!(cmd.flags.contains(Flags::BAD_STATE), bad_in);
+        }
+    }
+}
+
+#[test]
+fn a_non_finite_command_decelerates_at_the_rate_limit() {
+    let l = limits();
+    let mut c = Conditioner::new(l);
+    c.reset(&[0.5; 6]);
+    let (y, flags) = c.apply(&[f64::NAN; 6], &[0.0; 6], 0.002);
+    assert!(flags.non_finite);
+    for j in 0..6 {
+        assert!((y[j] - (0.5 - l.accel_max[j] * 0.002)).abs() < 1e-12);
+    }
+    // It recovers from the next finite input on (no NaN left in the filter).
+    let (y2, f2) = c.apply(&[0.0; 6], &[0.0; 6], 0.002);
+    assert!(!f2.non_finite && y2.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn the_soft_limit_slows_down_before_the_limit_and_never_crosses_it() {
+    // Drive joint 1 towards q_max = 1 at full speed with an ideal robot: it arrives without
+    // crossing and with a speed profile bounded by sqrt(2 a d).
+    let l = limits();
+    let mut c = Conditioner::new(l);
+    c.reset(&[0.0; 6]);
+    let mut q = [0.0; 6];
+    let mut max_q: f64 = 0.0;
+    for _ in 0..3000 {
+        let (y, _) = c.apply(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], &q, 0.002);
+        let d = l.q_max[0] - q[0];
+        assert!(y[0] <= (2.0 * l.accel_max[0] * d).sqrt() + 1e-12);
+        q[0] += 0.002 * y[0];
+        max_q = max_q.max(q[0]);
+    }
+    assert!(max_q <= 1.0, "crossed the limit: {max_q}");
+    assert!(max_q > 0.999, "got close to it: {max_q}");
+}
