@@ -1,5 +1,6 @@
 //! Each behaviour shows its defining property on a simulated arm (UR velocity interface as a
 //! first-order lag with an acceleration limit), deterministically at 500 Hz.
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 mod common;
 
@@ -118,7 +119,10 @@ fn joint_spline_reaches_q_g_and_resumes_after_a_touch() {
     }
     let err = max_abs(&diff(&robot.q, &q_g));
     let over = (0..6).map(|j| past_goal[j] / delta[j].abs()).fold(0.0, f64::max);
-    println!("joint-spline: touch deviation {deviation:.4} rad, final error {err:.2e} rad, overshoot {:.2} %", 100.0 * over);
+    println!(
+        "joint-spline: touch deviation {deviation:.4} rad, final error {err:.2e} rad, overshoot {:.2} %",
+        100.0 * over
+    );
     assert!(deviation > 0.02, "the arm yields to the touch ({deviation} rad)");
     assert!(err < 2e-3, "reaches q_g (error {err} rad)");
     assert!(over < 0.05, "no overshoot past q_g ({over})");

@@ -1,5 +1,6 @@
 //! The output conditioning never lets a command exceed its limits, whatever comes in
 //! (NaN and Inf included), and the whole tick stays finite and bounded on garbage input.
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 mod common;
 

@@ -1,4 +1,5 @@
 //! The `[control]` section: defaults, preset resolution, overrides and located errors.
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use skind::control::behaviour::{Behaviour, BehaviourParams, Preset};
 
@@ -62,16 +63,21 @@ fn bad_values_are_located_with_what_is_allowed() {
     let (m, line) = error_for("[control]\nbehaviour = \"reactive\"\n[control.gains]\nmu = -1.0\n", "control.gains.mu");
     assert!(m.contains("> 0"), "{m}");
     assert!(line > 0);
-    let (m, _) = error_for("[control]\nbehaviour = \"reactive\"\n[control.limits]\nfilter_hz = 300.0\n", "control.limits.filter_hz");
+    let (m, _) = error_for(
+        "[control]\nbehaviour = \"reactive\"\n[control.limits]\nfilter_hz = 300.0\n",
+        "control.limits.filter_hz",
+    );
     assert!(m.contains("250"), "{m}");
     let (m, _) = error_for(
         "[control]\nbehaviour = \"reactive\"\n[control.limits]\nqd_max = [4.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n",
         "control.limits.qd_max",
     );
     assert!(m.contains("exceeds the robot's limit"), "{m}");
-    let (m, _) = error_for("[control]\nbehaviour = \"joint-compliant\"\nq_d = [0.0, 0.0, 9.0, 0.0, 0.0, 0.0]\n", "control.q_d");
+    let (m, _) =
+        error_for("[control]\nbehaviour = \"joint-compliant\"\nq_d = [0.0, 0.0, 9.0, 0.0, 0.0, 0.0]\n", "control.q_d");
     assert!(m.contains("joint 3"), "{m}");
-    let (m, _) = error_for("[control]\nbehaviour = \"reactive\"\n[control.weights]\nskin = nan\n", "control.weights.skin");
+    let (m, _) =
+        error_for("[control]\nbehaviour = \"reactive\"\n[control.weights]\nskin = nan\n", "control.weights.skin");
     assert!(m.contains("finite"), "{m}");
     let (m, _) = error_for("[control]\nbehaviour = \"dancing\"\n", "control.behaviour");
     assert!(m.contains("kinesthetic"), "{m}");

@@ -1,4 +1,5 @@
 //! The individual controllers and the resolver's integration scheme.
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use nalgebra::{Matrix6, Vector6};
 use skind::control::behaviour::params::Preset;

@@ -1,5 +1,6 @@
 //! skind's dynamics against golden values from Pinocchio (tools/golden/dynamics_golden.py,
 //! committed as tests/data/dynamics_golden.json; no Python needed here).
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use serde_json::Value;
 use skind::model::RobotModel;

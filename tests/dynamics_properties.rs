@@ -1,4 +1,5 @@
 //! Properties of the rigid-body dynamics that hold for any correct implementation.
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use nalgebra::{Matrix6, Vector6};
 use skind::model::RobotModel;

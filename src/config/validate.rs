@@ -141,9 +141,9 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
     // Position limits of the robot, for q_d, q_g and the soft limits.
     let robot_limits: Option<[(f64, f64); 6]> = match file.robot.model.as_str() {
         "ur5" | "ur5e" => Some([(-2.0 * core::f64::consts::PI, 2.0 * core::f64::consts::PI); 6]),
-        "custom" if file.robot.joints.len() == 6 => Some(core::array::from_fn(|i| {
-            (file.robot.joints[i].q_min, file.robot.joints[i].q_max)
-        })),
+        "custom" if file.robot.joints.len() == 6 => {
+            Some(core::array::from_fn(|i| (file.robot.joints[i].q_min, file.robot.joints[i].q_max)))
+        }
         _ => None,
     };
     let joint_positions = |problems: &mut Problems, key: &'static str, v: &[f64; 6]| {
@@ -153,7 +153,13 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
             if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
                 problems.push(
                     at(&[key]),
-                    format!("joint {} of {key} is {} rad, outside the robot's [{}, {}]", j + 1, v[j], lim[j].0, lim[j].1),
+                    format!(
+                        "joint {} of {key} is {} rad, outside the robot's [{}, {}]",
+                        j + 1,
+                        v[j],
+                        lim[j].0,
+                        lim[j].1
+                    ),
                 );
             }
         }
@@ -242,7 +248,13 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
                 if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
                     problems.push(
                         at(&["limits", k]),
-                        format!("joint {}: soft limit {} rad lies outside the robot's [{}, {}]", j + 1, v[j], lim[j].0, lim[j].1),
+                        format!(
+                            "joint {}: soft limit {} rad lies outside the robot's [{}, {}]",
+                            j + 1,
+                            v[j],
+                            lim[j].0,
+                            lim[j].1
+                        ),
                     );
                 }
             }
@@ -250,7 +262,10 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
     }
     if let (Some(lo), Some(hi)) = (&l.q_min, &l.q_max) {
         if let Some(j) = (0..6).find(|&j| lo[j] >= hi[j]) {
-            problems.push(at(&["limits", "q_min"]), format!("joint {}: need q_min < q_max, got {} and {}", j + 1, lo[j], hi[j]));
+            problems.push(
+                at(&["limits", "q_min"]),
+                format!("joint {}: need q_min < q_max, got {} and {}", j + 1, lo[j], hi[j]),
+            );
         }
     }
 }

@@ -1,6 +1,7 @@
 //! Shared harness for the closed-loop behaviour tests: a simulated UR velocity interface and a
 //! one-point skin contact computed with J^T f from forward kinematics.
 #![allow(dead_code)]
+#![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use nalgebra::{Vector3, Vector4};
 use skind::config::{Config, ControlSection};

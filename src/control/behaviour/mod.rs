@@ -18,6 +18,9 @@
 //! after every fault, then one [`Behaviour::tick`] per control period with the time passed in.
 //! Setters take effect at the next tick. See docs/behaviours.md.
 
+// Joint-indexed loops read like the equations (tau_j, M_ij); iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod conditioning;
 pub mod fusion;
 pub mod gd;
@@ -229,13 +232,7 @@ impl Behaviour {
             flags.insert(Flags::BAD_STATE);
             let (qd_cmd, c) = self.conditioner.apply(&[f64::NAN; DOF], q, dt);
             flags.set(Flags::NON_FINITE, c.non_finite);
-            return Command {
-                qd_cmd,
-                q_v: self.resolver.q_v,
-                qd_v: self.resolver.qd_v,
-                flags,
-                ..Default::default()
-            };
+            return Command { qd_cmd, q_v: self.resolver.q_v, qd_v: self.resolver.qd_v, flags, ..Default::default() };
         }
         let p = self.params;
         let (q_v, qd_v) = (self.resolver.q_v, self.resolver.qd_v);

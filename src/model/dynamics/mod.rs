@@ -12,6 +12,9 @@
 //! at q); callers that need several quantities at the same q build it once and use the `*_at`
 //! functions.
 
+// Joint-indexed loops read like the equations (tau_j, M_ij); iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 mod crba;
 mod rnea;
 

@@ -54,7 +54,12 @@ pub fn evaluate(dynamics: &Dynamics, line: &str) -> Result<String, String> {
 }
 
 /// Runs over any reader/writer pair; returns the number of bad lines.
-pub fn run_io(dynamics: &Dynamics, input: impl BufRead, mut out: impl Write, mut err: impl Write) -> std::io::Result<usize> {
+pub fn run_io(
+    dynamics: &Dynamics,
+    input: impl BufRead,
+    mut out: impl Write,
+    mut err: impl Write,
+) -> std::io::Result<usize> {
     let mut bad = 0;
     for (n, line) in input.lines().enumerate() {
         let line = line?;
