@@ -153,3 +153,53 @@ fn reactive_moves_the_touched_cell_away_from_the_stimulus_and_comes_to_rest() {
     assert!(d1 > d0 + 0.02, "the cell moved away from the stimulus ({d0} -> {d1} m)");
     assert!(max_abs(&robot.qd) < 5e-3, "and came to rest");
 }
+
+#[test]
+fn the_same_inputs_give_bit_identical_commands() {
+    // Determinism (replay): two runs of the same closed loop produce the same bits.
+    let cfg = config();
+    let run = || {
+        let mut b = behaviour(&section("joint-compliant"));
+        let mut robot = UrSim::new(q0());
+        b.reset(&robot.q, &robot.qd);
+        let cell = CellPoint::forearm();
+        let mut trace = Vec::with_capacity(1000);
+        for k in 0..1000 {
+            let t = k as f64 * DT;
+            let tau = if (0.5..1.0).contains(&t) { cell.push(&cfg, &robot.q, 20.0) } else { [0.0; 6] };
+            let cmd = step(&mut b, &mut robot, t, &tau);
+            trace.push(cmd.qd_cmd.map(f64::to_bits));
+        }
+        trace
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn kinesthetic_holds_with_a_slower_robot() {
+    // The same release test against a 50 ms velocity lag: still stops within 0.5 s, no drift.
+    let cfg = config();
+    let mut b = behaviour(&section("kinesthetic"));
+    let mut robot = UrSim::new(q0());
+    robot.lag = 0.05;
+    b.reset(&robot.q, &robot.qd);
+    let cell = CellPoint::forearm();
+    let mut stop = None;
+    let mut q_stop = robot.q;
+    let mut drift: f64 = 0.0;
+    for k in 0..4000 {
+        let t = k as f64 * DT;
+        let tau = if (0.5..1.5).contains(&t) { cell.push(&cfg, &robot.q, 15.0) } else { [0.0; 6] };
+        let cmd = step(&mut b, &mut robot, t, &tau);
+        if t > 1.5 && stop.is_none() && max_abs(&robot.qd) < 1e-3 && max_abs(&cmd.qd_cmd) < 1e-3 {
+            stop = Some(t - 1.5);
+            q_stop = robot.q;
+        }
+        if stop.is_some() {
+            drift = drift.max(max_abs(&diff(&robot.q, &q_stop)));
+        }
+    }
+    let stop = stop.expect("stops");
+    println!("kinesthetic, 50 ms lag: stopped {stop:.3} s after release, drift {drift:.2e} rad");
+    assert!(stop < 0.5 && drift < 1e-3);
+}

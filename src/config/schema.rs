@@ -411,8 +411,8 @@ impl Default for ResolverEntry {
         Self {
             friction: None,
             armature: [0.4, 0.4, 0.2, 0.05, 0.05, 0.05],
-            kp_v: 0.2,
-            ki_v: 15.0,
+            kp_v: 0.5,
+            ki_v: 20.0,
             estimator_hz: 50.0,
             i_limit: 0.05,
             tracking_error_max: 0.1,
