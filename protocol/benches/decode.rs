@@ -1,6 +1,10 @@
 //! Decode throughput on one core: full UDP frames of DATA records (90 per frame) and of EVENT
 //! records (145 per frame), from `decode` (header + record-chain check) through every record.
-//! Each record is passed through `black_box` as the whole `Record` value, as a queue push would.
+//! Each decoded `Record` is stored into a preallocated ring of slots, as a push into the daemon's
+//! bounded SPSC queue would; the ring is passed to `black_box` after each frame. `*_fill` uses
+//! `Records::fill` (values built in their slots), `*_iter` the iterator (`ring[i] = record`).
+//! `baseline_copy_16B` copies each 16-byte DATA record without decoding: the machine's floor in
+//! the same run.
 //!
 //! `cargo bench -p skin-protocol --bench decode -- --warm-up-time 1 --measurement-time 3`
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -24,7 +28,8 @@ fn data_frames() -> Vec<Vec<u8>> {
                     }
                 })
                 .collect();
-            let h = FrameHeader { box_id: 1, sequence: f as u32, timestamp_ns: 4_000_000 * f as u64, ..Default::default() };
+            let h =
+                FrameHeader { box_id: 1, sequence: f as u32, timestamp_ns: 4_000_000 * f as u64, ..Default::default() };
             pack_data_frames(&h, &samples, MAX_FRAME).unwrap().remove(0)
         })
         .collect()
@@ -50,23 +55,44 @@ fn event_frames() -> Vec<Vec<u8>> {
         .collect()
 }
 
-fn decode_all(frames: &[Vec<u8>]) -> u64 {
-    let mut n = 0u64;
+const RING: usize = 4096;
+
+fn decode_all(frames: &[Vec<u8>], ring: &mut [Record; RING]) -> u64 {
+    let mut n = 0usize;
     for f in frames {
         let (h, recs) = decode(black_box(f)).unwrap();
         black_box(h);
         for r in recs {
-            black_box(r);
+            ring[n % RING] = r;
             n += 1;
         }
+        black_box(&ring);
     }
-    n
+    n as u64
 }
 
-fn decode_unchecked(frames: &[Vec<u8>]) -> u64 {
+/// The daemon's path: `Records::fill` decodes straight into the ring's free slots.
+fn decode_fill(frames: &[Vec<u8>], ring: &mut [Record; RING]) -> u64 {
+    let mut n = 0usize;
+    for f in frames {
+        let (h, mut recs) = decode(black_box(f)).unwrap();
+        black_box(h);
+        while recs.remaining() > 0 {
+            let start = n % RING;
+            let end = (start + usize::from(recs.remaining())).min(RING);
+            n += recs.fill(&mut ring[start..end]);
+        }
+        black_box(&ring);
+    }
+    n as u64
+}
+
+/// Floor of the machine, same run: touch each 16-byte DATA record once, no decoding.
+fn baseline_copy(frames: &[Vec<u8>]) -> u64 {
     let mut n = 0u64;
     for f in frames {
-        for r in Frame::new_unchecked(&black_box(f)[..]).records() {
+        for chunk in black_box(f)[HEADER_LEN..].chunks_exact(16) {
+            let r: [u8; 16] = chunk.try_into().unwrap();
             black_box(r);
             n += 1;
         }
@@ -75,16 +101,22 @@ fn decode_unchecked(frames: &[Vec<u8>]) -> u64 {
 }
 
 fn bench(c: &mut Criterion) {
+    let mut ring = Box::new([Record::Unknown { kind: 0, len: 0 }; RING]);
+    let ring = &mut *ring;
     let data = data_frames();
     let events = event_frames();
-    assert_eq!(decode_all(&data), (FRAMES * DATA_PER_UDP_FRAME) as u64);
-    assert_eq!(decode_all(&events), (FRAMES * EVENTS_PER_UDP_FRAME) as u64);
+    assert_eq!(decode_all(&data, ring), (FRAMES * DATA_PER_UDP_FRAME) as u64);
+    assert_eq!(decode_fill(&data, ring), (FRAMES * DATA_PER_UDP_FRAME) as u64);
+    assert_eq!(decode_fill(&events, ring), (FRAMES * EVENTS_PER_UDP_FRAME) as u64);
+    assert_eq!(decode_all(&events, ring), (FRAMES * EVENTS_PER_UDP_FRAME) as u64);
     let mut g = c.benchmark_group("decode");
     g.throughput(Throughput::Elements((FRAMES * DATA_PER_UDP_FRAME) as u64));
-    g.bench_function("data_records", |b| b.iter(|| decode_all(&data)));
-    g.bench_function("data_records_unchecked", |b| b.iter(|| decode_unchecked(&data)));
+    g.bench_function("data_records_fill", |b| b.iter(|| decode_fill(&data, ring)));
+    g.bench_function("data_records_iter", |b| b.iter(|| decode_all(&data, ring)));
+    g.bench_function("baseline_copy_16B", |b| b.iter(|| baseline_copy(&data)));
     g.throughput(Throughput::Elements((FRAMES * EVENTS_PER_UDP_FRAME) as u64));
-    g.bench_function("event_records", |b| b.iter(|| decode_all(&events)));
+    g.bench_function("event_records_fill", |b| b.iter(|| decode_fill(&events, ring)));
+    g.bench_function("event_records_iter", |b| b.iter(|| decode_all(&events, ring)));
     g.finish();
 }
 

@@ -211,3 +211,29 @@ fn spec_bandwidth_figures() {
     assert!(SPEC.contains("4306 / 253 = 17.02"));
     assert!(SPEC.contains("| EVENT records per frame | 145 over UDP"));
 }
+
+#[test]
+fn fill_yields_what_the_iterator_yields() {
+    for name in ["frame-data", "frame-event", "frame-keyframe", "frame-command", "frame-forward-compat"] {
+        let bytes = vector(name);
+        let (_, recs) = decode(&bytes).unwrap();
+        let want: Vec<Record> = recs.clone().collect();
+        // Fill in pieces of 2 slots to cover resumption.
+        let mut recs = recs;
+        let mut got = Vec::new();
+        let mut slots = [Record::Unknown { kind: 0, len: 0 }; 2];
+        loop {
+            let n = recs.fill(&mut slots);
+            if n == 0 {
+                break;
+            }
+            got.extend_from_slice(&slots[..n]);
+        }
+        assert_eq!(got, want, "{name}");
+    }
+    // A broken record stops fill as it stops the iterator.
+    let mut bytes = vector("frame-event");
+    bytes.truncate(bytes.len() - 3);
+    let mut slots = [Record::Unknown { kind: 0, len: 0 }; 8];
+    assert_eq!(Frame::new_unchecked(&bytes[..]).records().fill(&mut slots), 2);
+}

@@ -11,7 +11,7 @@
 //! 15     temperature1 i8, 0.5 degC
 //! ```
 //! Decoding is two 32-bit loads, two 16-bit loads and shifts.
-use super::{DATA_LEN, RecordType, check_cell, emit_head, get16, get32, need, put16, put32};
+use super::{DATA_LEN, RecordType, check_cell, emit_head, get16, get32, put16, put32, too_short};
 use crate::{Error, Result};
 
 /// Length of the 14-byte sample body shared by DATA and KEYFRAME records.
@@ -96,9 +96,16 @@ impl CellSample {
     /// Parse a DATA record (type byte not checked; at least 16 bytes).
     #[inline(always)]
     pub fn parse(rec: &[u8]) -> Result<CellSample> {
-        need(rec, DATA_LEN)?;
-        let body: &[u8; SAMPLE_BODY_LEN] = rec[2..DATA_LEN].try_into().map_err(|_| Error::Truncated)?;
-        Ok(CellSample::parse_body(body))
+        let Some(r) = rec.first_chunk::<DATA_LEN>() else { return Err(too_short(rec)) };
+        Ok(CellSample::from_record(r))
+    }
+
+    /// Decode a 16-byte DATA record: two 32-bit loads, two 16-bit loads, shifts.
+    #[inline(always)]
+    pub(crate) fn from_record(r: &[u8; DATA_LEN]) -> CellSample {
+        // Infallible: 16 - 2 = 14 (the compiler removes the check).
+        let body: &[u8; SAMPLE_BODY_LEN] = r[2..].try_into().unwrap_or(&[0; SAMPLE_BODY_LEN]);
+        CellSample::parse_body(body)
     }
 
     /// Record length on the wire: 16.

@@ -9,7 +9,7 @@
 //! 6..8  new value, u16 (force, proximity) or i16 two's complement (acceleration, temperature)
 //! 8..10 time offset after the frame timestamp, in microseconds
 //! ```
-use super::{EVENT_LEN, RecordType, check_cell, emit_head, get16, need, put16};
+use super::{EVENT_LEN, RecordType, check_cell, emit_head, get16, put16, too_short};
 use crate::Result;
 
 /// Sensor modality of a cell (event records, thresholds, masks).
@@ -106,14 +106,20 @@ impl Event {
     /// Parse an EVENT record (type byte not checked; at least 10 bytes).
     #[inline(always)]
     pub fn parse(rec: &[u8]) -> Result<Event> {
-        need(rec, EVENT_LEN)?;
-        Ok(Event {
-            cell: get16(rec, 2) & 0x3FFF,
-            modality: Modality::from(rec[4]),
-            channel: rec[5],
-            value: get16(rec, 6),
-            time_offset_us: get16(rec, 8),
-        })
+        let Some(r) = rec.first_chunk::<EVENT_LEN>() else { return Err(too_short(rec)) };
+        Ok(Event::from_record(r))
+    }
+
+    /// Decode a 10-byte EVENT record.
+    #[inline(always)]
+    pub(crate) fn from_record(r: &[u8; EVENT_LEN]) -> Event {
+        Event {
+            cell: get16(r, 2) & 0x3FFF,
+            modality: Modality::from(r[4]),
+            channel: r[5],
+            value: get16(r, 6),
+            time_offset_us: get16(r, 8),
+        }
     }
 
     /// Record length on the wire: 10.

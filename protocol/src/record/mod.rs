@@ -157,14 +157,35 @@ impl Record {
             return Err(Error::BadRecordLength { kind, len });
         }
         let rec = bytes.get(..usize::from(len)).ok_or(Error::Truncated)?;
+        Record::parse_sized(kind, rec)
+    }
+
+    /// Parse a record whose length has been checked against its type (`rec.len() >= min_len(kind)`).
+    #[inline(always)]
+    fn parse_sized(kind: u8, rec: &[u8]) -> Result<Record> {
         Ok(match kind {
-            0x01 => Record::Data(CellSample::parse(rec)?),
-            0x02 => Record::Event(Event::parse(rec)?),
+            0x01 => match rec.first_chunk::<DATA_LEN>() {
+                Some(r) => Record::Data(CellSample::from_record(r)),
+                None => return Err(too_short(rec)),
+            },
+            0x02 => match rec.first_chunk::<EVENT_LEN>() {
+                Some(r) => Record::Event(Event::from_record(r)),
+                None => return Err(too_short(rec)),
+            },
+            _ => return Record::parse_rare(kind, rec),
+        })
+    }
+
+    /// The record types that come at most a few times per frame, kept out of line so that the
+    /// DATA/EVENT path stays small enough to inline into the caller's loop.
+    #[inline(never)]
+    fn parse_rare(kind: u8, rec: &[u8]) -> Result<Record> {
+        Ok(match kind {
             0x03 => Record::Status(Status::parse(rec)?),
             0x04 => Record::Keyframe(KeyframeEntry::parse(rec)?),
             0x05 => Record::Ack(Ack::parse(rec)?),
             0x10..=0x14 => Record::Command(Command::parse(rec)?),
-            kind => Record::Unknown { kind, len },
+            kind => Record::Unknown { kind, len: rec.len() as u8 },
         })
     }
 
@@ -239,26 +260,83 @@ impl<'a> Records<'a> {
     }
 }
 
+impl Records<'_> {
+    #[cold]
+    fn stop(&mut self) -> Option<Record> {
+        self.remaining = 0;
+        None
+    }
+
+    /// Decode the next records straight into `out` (for instance the free slots of an SPSC ring);
+    /// returns how many were written. Same records as the iterator, but each value is built in its
+    /// slot instead of being returned and copied, which is several times faster for DATA records.
+    pub fn fill(&mut self, out: &mut [Record]) -> usize {
+        let mut n = 0;
+        for slot in out.iter_mut() {
+            if !self.next_into(slot) {
+                break;
+            }
+            n += 1;
+        }
+        n
+    }
+
+    #[inline(always)]
+    fn next_into(&mut self, slot: &mut Record) -> bool {
+        if self.remaining == 0 {
+            return false;
+        }
+        let (kind, len) = match self.rest {
+            [k, l, ..] => (*k, *l),
+            _ => return self.stop().is_some(),
+        };
+        if len < min_len(kind) || usize::from(len) > self.rest.len() {
+            return self.stop().is_some();
+        }
+        let (rec, tail) = self.rest.split_at(usize::from(len));
+        self.rest = tail;
+        self.remaining -= 1;
+        // Each arm writes its value into the slot directly.
+        match kind {
+            0x01 => match rec.first_chunk::<DATA_LEN>() {
+                Some(r) => *slot = Record::Data(CellSample::from_record(r)),
+                None => return self.stop().is_some(),
+            },
+            0x02 => match rec.first_chunk::<EVENT_LEN>() {
+                Some(r) => *slot = Record::Event(Event::from_record(r)),
+                None => return self.stop().is_some(),
+            },
+            _ => match Record::parse_rare(kind, rec) {
+                Ok(r) => *slot = r,
+                Err(_) => return self.stop().is_some(),
+            },
+        }
+        true
+    }
+}
+
 impl Iterator for Records<'_> {
     type Item = Record;
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<Record> {
         if self.remaining == 0 {
             return None;
         }
-        match Record::parse(self.rest) {
-            Ok(rec) => {
-                // parse succeeded, so rest.len() >= rest[1]
-                let len = usize::from(self.rest[1]);
-                self.rest = &self.rest[len..];
-                self.remaining -= 1;
-                Some(rec)
-            }
-            Err(_) => {
-                self.remaining = 0;
-                None
-            }
+        let (kind, len) = match self.rest {
+            [k, l, ..] => (*k, *l),
+            _ => return self.stop(),
+        };
+        if len < min_len(kind) || usize::from(len) > self.rest.len() {
+            return self.stop();
+        }
+        let (rec, tail) = self.rest.split_at(usize::from(len));
+        self.rest = tail;
+        self.remaining -= 1;
+        // rec.len() >= the v1 length of `kind`, so the per-type parse cannot fail.
+        match Record::parse_sized(kind, rec) {
+            Ok(r) => Some(r),
+            Err(_) => self.stop(),
         }
     }
 
@@ -297,13 +375,16 @@ pub(crate) fn emit_head(buf: &mut [u8], kind: RecordType, len: usize) -> Result<
 /// Check a record slice has at least `len` bytes.
 #[inline(always)]
 pub(crate) fn need(rec: &[u8], len: usize) -> Result<()> {
-    if rec.len() < len {
-        return Err(match rec {
-            [k, l, ..] => Error::BadRecordLength { kind: *k, len: *l },
-            _ => Error::Truncated,
-        });
+    if rec.len() < len { Err(too_short(rec)) } else { Ok(()) }
+}
+
+/// The error for a record slice shorter than its type needs.
+#[cold]
+pub(crate) fn too_short(rec: &[u8]) -> Error {
+    match rec {
+        [k, l, ..] => Error::BadRecordLength { kind: *k, len: *l },
+        _ => Error::Truncated,
     }
-    Ok(())
 }
 
 /// Cell ids are 14 bits; emit refuses bigger values.
