@@ -76,3 +76,8 @@ pub fn decode_ethernet(frame: &[u8]) -> Result<(ethernet::EthernetHeader, FrameH
     let (header, records) = decode(payload)?;
     Ok((eth, header, records))
 }
+
+/// The README's examples compile and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
