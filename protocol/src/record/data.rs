@@ -32,9 +32,11 @@ pub struct CellSample {
     pub temperature: [i8; 2],
 }
 
+/// Sign-extend the 10-bit field whose lowest bit is bit `lsb` of `w`: shift it to the top, then
+/// arithmetic-shift it down (two instructions).
 #[inline(always)]
-fn sext10(v: u32) -> i16 {
-    (((v as u16) << 6) as i16) >> 6
+fn sext10(w: u32, lsb: u32) -> i16 {
+    (((w << (22 - lsb)) as i32) >> 22) as i16
 }
 
 #[inline(always)]
@@ -69,7 +71,7 @@ impl CellSample {
             cell: get16(b, 0) & 0x3FFF,
             force: [((f >> 20) & 0x3FF) as u16, ((f >> 10) & 0x3FF) as u16, (f & 0x3FF) as u16],
             proximity: get16(b, 6),
-            accel: [sext10(a >> 20), sext10(a >> 10), sext10(a)],
+            accel: [sext10(a, 20), sext10(a, 10), sext10(a, 0)],
             temperature: [b[12] as i8, b[13] as i8],
         }
     }
