@@ -1,1 +1,23 @@
 //! Runtime: ingress, queues, the control thread, supervisor, control socket, systemd.
+//!
+//! The pieces here are generic building blocks of the daemon's shape (docs/runtime.md):
+//!
+//! - [`slot`]: lock-free latest-value slot (robot state RTDE -> control, command control -> RTDE).
+//! - [`queue`]: bounded wait-free SPSC record queue (ingress -> control) with counted drops.
+//! - [`histogram`]: preallocated log-linear nanosecond histogram (wake-up lateness, compute time).
+//! - [`rt`]: the control thread: pinning, SCHED_FIFO, mlockall, stack pre-fault, absolute deadlines.
+//! - [`alloc_guard`]: counting allocator for tests that prove a tick allocates nothing.
+//! - [`supervisor`]: sans-IO supervisor state machine and the fault ramp to zero.
+//! - [`stats`]: per-box ingress counters and the sequence-gap tracker.
+//! - [`net`]: UDP (recvmmsg) and raw Ethernet (AF_PACKET) sockets with a source filter.
+//! - [`notify`]: systemd `sd_notify` over `$NOTIFY_SOCKET`.
+
+pub mod alloc_guard;
+pub mod histogram;
+pub mod net;
+pub mod notify;
+pub mod queue;
+pub mod rt;
+pub mod slot;
+pub mod stats;
+pub mod supervisor;

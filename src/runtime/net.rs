@@ -1,0 +1,638 @@
+//! The ingress socket layer, without decoding: UDP and raw Ethernet, batched receive, source filter.
+//!
+//! - UDP ([`IngressSocket::udp`]): a socket2 socket with the configured receive buffer (forced
+//!   beyond `net.core.rmem_max` with SO_RCVBUFFORCE when the process may), bind address and optional
+//!   SO_BINDTODEVICE, non-blocking.
+//! - Raw Ethernet ([`IngressSocket::ethernet`]): an AF_PACKET/SOCK_RAW socket for one EtherType
+//!   (0x88B5, the IEEE "local experimental" type the skin boxes use) bound to a named interface.
+//!   Needs CAP_NET_RAW. Frames the host itself sends (PACKET_OUTGOING) are ignored; the handed-over
+//!   bytes are the payload after the 14-byte Ethernet header; the source is the frame's source MAC.
+//!
+//! Both receive in batches with `recvmmsg(2)` into buffers preallocated by [`IngressSocket`]'s
+//! constructor: one system call for up to `batch` datagrams, no allocation per datagram. Every
+//! datagram is checked against a [`SourceFilter`] (the box's configured IP or MAC); rejects are
+//! counted, accepted ones are handed to the caller's closure as `(&[u8], Source)`.
+//!
+//! [`AsyncIngress`] registers the socket with tokio (`AsyncFd`) so an ingress task can
+//! `recv(...).await` a batch.
+
+use std::ffi::CString;
+use std::io;
+use std::mem::{size_of, zeroed};
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6};
+use std::os::fd::{AsRawFd, FromRawFd, RawFd};
+
+use socket2::{Domain, Protocol, Socket, Type};
+
+use crate::config::{BoxEntry, Transport};
+
+/// The skin boxes' EtherType (IEEE 802 local experimental 1).
+pub const SKIN_ETHERTYPE: u16 = 0x88B5;
+/// Length of an Ethernet II header (dst, src, type).
+pub const ETH_HEADER_LEN: usize = 14;
+
+const SO_RCVBUFFORCE: libc::c_int = 33;
+const PACKET_OUTGOING: u8 = 4;
+
+/// A MAC address.
+pub type MacAddr = [u8; 6];
+
+/// Parses `aa:bb:cc:dd:ee:ff` (or with `-`).
+pub fn parse_mac(s: &str) -> Result<MacAddr, NetError> {
+    let mut mac = [0u8; 6];
+    let mut parts = s.trim().split([':', '-']);
+    for b in &mut mac {
+        let p = parts.next().ok_or_else(|| NetError::BadMac(s.into()))?;
+        if p.len() != 2 {
+            return Err(NetError::BadMac(s.into()));
+        }
+        *b = u8::from_str_radix(p, 16).map_err(|_| NetError::BadMac(s.into()))?;
+    }
+    if parts.next().is_some() {
+        return Err(NetError::BadMac(s.into()));
+    }
+    Ok(mac)
+}
+
+/// Where a datagram came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    Udp(SocketAddr),
+    Ethernet(MacAddr),
+}
+
+/// Which sources are accepted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SourceFilter {
+    /// Everything (tests, captures).
+    Any,
+    /// UDP datagrams from this IP (any port).
+    Ip(IpAddr),
+    /// Ethernet frames with this source MAC.
+    Mac(MacAddr),
+}
+
+impl SourceFilter {
+    pub fn accepts(&self, s: &Source) -> bool {
+        match (self, s) {
+            (SourceFilter::Any, _) => true,
+            (SourceFilter::Ip(ip), Source::Udp(a)) => a.ip() == *ip || v4_mapped(a.ip()) == Some(*ip),
+            (SourceFilter::Mac(m), Source::Ethernet(x)) => m == x,
+            _ => false,
+        }
+    }
+}
+
+fn v4_mapped(ip: IpAddr) -> Option<IpAddr> {
+    match ip {
+        IpAddr::V6(v6) => v6.to_ipv4_mapped().map(IpAddr::V4),
+        IpAddr::V4(_) => None,
+    }
+}
+
+/// Configuration errors.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum NetError {
+    BadMac(String),
+    BadAddress(String),
+    Missing(&'static str),
+}
+
+impl std::fmt::Display for NetError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NetError::BadMac(s) => write!(f, "not a MAC address (aa:bb:cc:dd:ee:ff): {s:?}"),
+            NetError::BadAddress(s) => write!(f, "not an address: {s:?}"),
+            NetError::Missing(what) => write!(f, "missing {what}"),
+        }
+    }
+}
+
+impl std::error::Error for NetError {}
+
+/// How one ingress socket is opened.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SocketConfig {
+    Udp {
+        bind: SocketAddr,
+        /// SO_BINDTODEVICE.
+        interface: Option<String>,
+        recv_buffer: usize,
+        source: SourceFilter,
+    },
+    Ethernet {
+        interface: String,
+        ethertype: u16,
+        recv_buffer: usize,
+        source: SourceFilter,
+    },
+}
+
+impl SocketConfig {
+    /// From a `[[skin.box]]` entry: `listen` + `source` IP (+ `interface`) for UDP, `interface` +
+    /// `source` MAC for Ethernet.
+    pub fn from_box(b: &BoxEntry) -> Result<Self, NetError> {
+        match b.transport {
+            Transport::Udp => {
+                let listen = b.listen.as_deref().ok_or(NetError::Missing("skin.box.listen"))?;
+                let bind: SocketAddr = listen.parse().map_err(|_| NetError::BadAddress(listen.into()))?;
+                let ip: IpAddr = b.source.parse().map_err(|_| NetError::BadAddress(b.source.clone()))?;
+                Ok(SocketConfig::Udp {
+                    bind,
+                    interface: b.interface.clone(),
+                    recv_buffer: b.recv_buffer,
+                    source: SourceFilter::Ip(ip),
+                })
+            }
+            Transport::Ethernet => Ok(SocketConfig::Ethernet {
+                interface: b.interface.clone().ok_or(NetError::Missing("skin.box.interface"))?,
+                ethertype: SKIN_ETHERTYPE,
+                recv_buffer: b.recv_buffer,
+                source: SourceFilter::Mac(parse_mac(&b.source)?),
+            }),
+        }
+    }
+}
+
+/// What one batch did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct BatchResult {
+    /// Datagrams taken from the socket.
+    pub received: usize,
+    /// Handed to the closure.
+    pub accepted: usize,
+    /// From a source the filter rejected (foreign sources).
+    pub rejected: usize,
+    /// Truncated (larger than the buffer) or shorter than an Ethernet header: dropped.
+    pub malformed: usize,
+    /// Bytes handed to the closure.
+    pub bytes: usize,
+}
+
+/// Preallocated recvmmsg state: `batch` buffers of `max_len` bytes and their headers.
+struct RecvBatch {
+    data: Box<[u8]>,
+    max_len: usize,
+    addrs: Box<[libc::sockaddr_storage]>,
+    iovecs: Box<[libc::iovec]>,
+    msgs: Box<[libc::mmsghdr]>,
+}
+
+// SAFETY: the raw pointers in `iovecs`/`msgs` point only into this struct's own heap buffers
+// (`data`, `addrs`, `iovecs`), which move with it; nothing is shared.
+unsafe impl Send for RecvBatch {}
+
+impl RecvBatch {
+    fn new(batch: usize, max_len: usize) -> Self {
+        let batch = batch.max(1);
+        let max_len = max_len.max(64);
+        // SAFETY: plain C structs, all-zero is a valid value.
+        let (addrs, iovecs, msgs) = unsafe {
+            (
+                (0..batch).map(|_| zeroed::<libc::sockaddr_storage>()).collect::<Box<[_]>>(),
+                (0..batch).map(|_| zeroed::<libc::iovec>()).collect::<Box<[_]>>(),
+                (0..batch).map(|_| zeroed::<libc::mmsghdr>()).collect::<Box<[_]>>(),
+            )
+        };
+        Self { data: vec![0u8; batch * max_len].into_boxed_slice(), max_len, addrs, iovecs, msgs }
+    }
+
+    fn batch(&self) -> usize {
+        self.msgs.len()
+    }
+
+    /// One non-blocking recvmmsg; `Ok(0)` when nothing is waiting.
+    fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
+        let n = self.batch();
+        let base = self.data.as_mut_ptr();
+        for i in 0..n {
+            // SAFETY: i * max_len + max_len <= data.len().
+            self.iovecs[i] = libc::iovec { iov_base: unsafe { base.add(i * self.max_len) }.cast(), iov_len: self.max_len };
+            let h = &mut self.msgs[i].msg_hdr;
+            h.msg_name = (&mut self.addrs[i] as *mut libc::sockaddr_storage).cast();
+            h.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+            h.msg_iov = &mut self.iovecs[i];
+            h.msg_iovlen = 1;
+            h.msg_control = std::ptr::null_mut();
+            h.msg_controllen = 0;
+            h.msg_flags = 0;
+            self.msgs[i].msg_len = 0;
+        }
+        // SAFETY: n initialised headers pointing into live buffers owned by self.
+        let r = unsafe {
+            libc::recvmmsg(fd, self.msgs.as_mut_ptr(), n as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut())
+        };
+        if r < 0 {
+            let e = io::Error::last_os_error();
+            return match e.kind() {
+                io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted => Ok(0),
+                _ => Err(e),
+            };
+        }
+        Ok(r as usize)
+    }
+
+    /// Datagram i of the last recv: bytes, its address, truncated?
+    fn get(&self, i: usize) -> (&[u8], &libc::sockaddr_storage, bool) {
+        let len = (self.msgs[i].msg_len as usize).min(self.max_len);
+        let start = i * self.max_len;
+        let truncated = self.msgs[i].msg_hdr.msg_flags & libc::MSG_TRUNC != 0;
+        (&self.data[start..start + len], &self.addrs[i], truncated)
+    }
+}
+
+fn udp_source(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    match ss.ss_family as libc::c_int {
+        libc::AF_INET => {
+            // SAFETY: the family says it is a sockaddr_in; storage is large and aligned enough.
+            let a = unsafe { &*(ss as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>() };
+            Some(SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr)), u16::from_be(a.sin_port))))
+        }
+        libc::AF_INET6 => {
+            // SAFETY: as above, sockaddr_in6.
+            let a = unsafe { &*(ss as *const libc::sockaddr_storage).cast::<libc::sockaddr_in6>() };
+            Some(SocketAddr::V6(SocketAddrV6::new(
+                Ipv6Addr::from(a.sin6_addr.s6_addr),
+                u16::from_be(a.sin6_port),
+                a.sin6_flowinfo,
+                a.sin6_scope_id,
+            )))
+        }
+        _ => None,
+    }
+}
+
+fn packet_type(ss: &libc::sockaddr_storage) -> Option<u8> {
+    if ss.ss_family as libc::c_int != libc::AF_PACKET {
+        return None;
+    }
+    // SAFETY: the family says it is a sockaddr_ll.
+    let a = unsafe { &*(ss as *const libc::sockaddr_storage).cast::<libc::sockaddr_ll>() };
+    Some(a.sll_pkttype)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Udp,
+    Ethernet { ifindex: i32, ethertype: u16 },
+}
+
+/// One ingress socket with its preallocated batch buffers and source filter.
+pub struct IngressSocket {
+    socket: Socket,
+    kind: Kind,
+    filter: SourceFilter,
+    batch: RecvBatch,
+    rejected_total: u64,
+}
+
+impl std::fmt::Debug for IngressSocket {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IngressSocket").field("kind", &self.kind).field("filter", &self.filter).finish_non_exhaustive()
+    }
+}
+
+/// Default datagrams per recvmmsg call.
+pub const DEFAULT_BATCH: usize = 64;
+/// Default buffer per datagram: a jumbo frame.
+pub const DEFAULT_MAX_DATAGRAM: usize = 9216;
+
+fn set_recv_buffer(socket: &Socket, bytes: usize) -> io::Result<()> {
+    socket.set_recv_buffer_size(bytes)?;
+    // Linux reports twice the value it granted; below the request means rmem_max capped it.
+    if socket.recv_buffer_size()? < bytes {
+        let v = bytes.min(i32::MAX as usize) as libc::c_int;
+        // SAFETY: setsockopt with a valid int; failure (no CAP_NET_ADMIN) keeps the capped size.
+        unsafe {
+            libc::setsockopt(
+                socket.as_raw_fd(),
+                libc::SOL_SOCKET,
+                SO_RCVBUFFORCE,
+                (&v as *const libc::c_int).cast(),
+                size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+    }
+    Ok(())
+}
+
+/// Index of a network interface.
+pub fn interface_index(name: &str) -> io::Result<i32> {
+    let c = CString::new(name).map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "interface name with NUL"))?;
+    // SAFETY: valid C string.
+    let i = unsafe { libc::if_nametoindex(c.as_ptr()) };
+    if i == 0 {
+        return Err(io::Error::new(io::ErrorKind::NotFound, format!("no network interface {name:?}")));
+    }
+    Ok(i as i32)
+}
+
+impl IngressSocket {
+    /// Opens the socket `cfg` describes with `batch` buffers of `max_datagram` bytes.
+    pub fn open(cfg: &SocketConfig, batch: usize, max_datagram: usize) -> io::Result<Self> {
+        match cfg {
+            SocketConfig::Udp { bind, interface, recv_buffer, source } => {
+                Self::udp(*bind, interface.as_deref(), *recv_buffer, *source, batch, max_datagram)
+            }
+            SocketConfig::Ethernet { interface, ethertype, recv_buffer, source } => {
+                Self::ethernet(interface, *ethertype, *recv_buffer, *source, batch, max_datagram)
+            }
+        }
+    }
+
+    /// A non-blocking UDP socket bound to `bind` (optionally to a device).
+    pub fn udp(
+        bind: SocketAddr,
+        interface: Option<&str>,
+        recv_buffer: usize,
+        source: SourceFilter,
+        batch: usize,
+        max_datagram: usize,
+    ) -> io::Result<Self> {
+        let socket = Socket::new(Domain::for_address(bind), Type::DGRAM.cloexec(), Some(Protocol::UDP))?;
+        set_recv_buffer(&socket, recv_buffer)?;
+        if let Some(dev) = interface {
+            socket.bind_device(Some(dev.as_bytes()))?;
+        }
+        socket.set_nonblocking(true)?;
+        socket.bind(&bind.into())?;
+        Ok(Self { socket, kind: Kind::Udp, filter: source, batch: RecvBatch::new(batch, max_datagram), rejected_total: 0 })
+    }
+
+    /// A non-blocking AF_PACKET socket for `ethertype` frames on `interface`.
+    pub fn ethernet(
+        interface: &str,
+        ethertype: u16,
+        recv_buffer: usize,
+        source: SourceFilter,
+        batch: usize,
+        max_frame: usize,
+    ) -> io::Result<Self> {
+        let ifindex = interface_index(interface)?;
+        let proto = ethertype.to_be();
+        // SAFETY: plain syscall; the fd is owned by the Socket right after.
+        let fd = unsafe {
+            libc::socket(libc::AF_PACKET, libc::SOCK_RAW | libc::SOCK_NONBLOCK | libc::SOCK_CLOEXEC, i32::from(proto))
+        };
+        if fd < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: fd is a fresh, valid socket we own.
+        let socket = unsafe { Socket::from_raw_fd(fd) };
+        set_recv_buffer(&socket, recv_buffer)?;
+        // SAFETY: sockaddr_ll is plain data.
+        let mut sll: libc::sockaddr_ll = unsafe { zeroed() };
+        sll.sll_family = libc::AF_PACKET as u16;
+        sll.sll_protocol = proto;
+        sll.sll_ifindex = ifindex;
+        // SAFETY: valid sockaddr_ll of the given length.
+        let r = unsafe {
+            libc::bind(
+                fd,
+                (&sll as *const libc::sockaddr_ll).cast(),
+                size_of::<libc::sockaddr_ll>() as libc::socklen_t,
+            )
+        };
+        if r < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(Self {
+            socket,
+            kind: Kind::Ethernet { ifindex, ethertype },
+            filter: source,
+            batch: RecvBatch::new(batch, max_frame + ETH_HEADER_LEN),
+            rejected_total: 0,
+        })
+    }
+
+    /// The bound UDP address (`None` for Ethernet).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        match self.kind {
+            Kind::Udp => self.socket.local_addr().ok().and_then(|a| a.as_socket()),
+            Kind::Ethernet { .. } => None,
+        }
+    }
+
+    /// The receive buffer the kernel granted [bytes, as reported by SO_RCVBUF].
+    pub fn recv_buffer_size(&self) -> io::Result<usize> {
+        self.socket.recv_buffer_size()
+    }
+
+    /// Datagrams from rejected sources since the socket was opened.
+    pub fn rejected_total(&self) -> u64 {
+        self.rejected_total
+    }
+
+    pub fn filter(&self) -> SourceFilter {
+        self.filter
+    }
+
+    /// The underlying socket (for options this type does not cover).
+    pub fn socket(&self) -> &Socket {
+        &self.socket
+    }
+
+    /// Receives one batch without blocking (`received == 0`: nothing was waiting) and hands each
+    /// accepted datagram to `f`. One `recvmmsg` call; no allocation.
+    pub fn recv_batch(&mut self, mut f: impl FnMut(&[u8], Source)) -> io::Result<BatchResult> {
+        let n = self.batch.recv(self.socket.as_raw_fd())?;
+        let mut res = BatchResult { received: n, ..BatchResult::default() };
+        for i in 0..n {
+            let (bytes, addr, truncated) = self.batch.get(i);
+            let (payload, source) = match self.kind {
+                Kind::Udp => match udp_source(addr) {
+                    Some(a) => (bytes, Source::Udp(a)),
+                    None => {
+                        res.malformed += 1;
+                        continue;
+                    }
+                },
+                Kind::Ethernet { .. } => {
+                    if packet_type(addr) == Some(PACKET_OUTGOING) {
+                        res.received -= 1;
+                        continue;
+                    }
+                    if bytes.len() < ETH_HEADER_LEN {
+                        res.malformed += 1;
+                        continue;
+                    }
+                    let mut mac = [0u8; 6];
+                    mac.copy_from_slice(&bytes[6..12]);
+                    (&bytes[ETH_HEADER_LEN..], Source::Ethernet(mac))
+                }
+            };
+            if !self.filter.accepts(&source) {
+                res.rejected += 1;
+                continue;
+            }
+            if truncated {
+                res.malformed += 1;
+                continue;
+            }
+            res.accepted += 1;
+            res.bytes += payload.len();
+            f(payload, source);
+        }
+        self.rejected_total += res.rejected as u64;
+        Ok(res)
+    }
+
+    /// UDP: sends `buf` to `to` (COMMAND frames to a box).
+    pub fn send_to(&self, buf: &[u8], to: SocketAddr) -> io::Result<usize> {
+        self.socket.send_to(buf, &to.into())
+    }
+
+    /// Ethernet: sends one frame `dst | src | ethertype | payload` on the bound interface.
+    pub fn send_frame(&self, dst: MacAddr, src: MacAddr, payload: &[u8]) -> io::Result<usize> {
+        let Kind::Ethernet { ifindex, ethertype } = self.kind else {
+            return Err(io::Error::new(io::ErrorKind::Unsupported, "send_frame on a UDP socket"));
+        };
+        send_ethernet(self.socket.as_raw_fd(), ifindex, dst, src, ethertype, payload)
+    }
+}
+
+/// Sends one raw Ethernet frame on an AF_PACKET socket `fd`.
+pub fn send_ethernet(
+    fd: RawFd,
+    ifindex: i32,
+    dst: MacAddr,
+    src: MacAddr,
+    ethertype: u16,
+    payload: &[u8],
+) -> io::Result<usize> {
+    let mut frame = Vec::with_capacity(ETH_HEADER_LEN + payload.len());
+    frame.extend_from_slice(&dst);
+    frame.extend_from_slice(&src);
+    frame.extend_from_slice(&ethertype.to_be_bytes());
+    frame.extend_from_slice(payload);
+    // SAFETY: sockaddr_ll is plain data.
+    let mut sll: libc::sockaddr_ll = unsafe { zeroed() };
+    sll.sll_family = libc::AF_PACKET as u16;
+    sll.sll_protocol = ethertype.to_be();
+    sll.sll_ifindex = ifindex;
+    sll.sll_halen = 6;
+    sll.sll_addr[..6].copy_from_slice(&dst);
+    // SAFETY: valid buffer and address.
+    let r = unsafe {
+        libc::sendto(
+            fd,
+            frame.as_ptr().cast(),
+            frame.len(),
+            0,
+            (&sll as *const libc::sockaddr_ll).cast(),
+            size_of::<libc::sockaddr_ll>() as libc::socklen_t,
+        )
+    };
+    if r < 0 { Err(io::Error::last_os_error()) } else { Ok(r as usize) }
+}
+
+/// An [`IngressSocket`] registered with the tokio reactor.
+pub struct AsyncIngress {
+    fd: tokio::io::unix::AsyncFd<IngressSocketFd>,
+}
+
+/// Wrapper giving `AsyncFd` the raw fd.
+struct IngressSocketFd(IngressSocket);
+
+impl AsRawFd for IngressSocketFd {
+    fn as_raw_fd(&self) -> RawFd {
+        self.0.socket.as_raw_fd()
+    }
+}
+
+impl AsyncIngress {
+    /// Registers `socket` with the current tokio runtime (must be called inside one).
+    pub fn new(socket: IngressSocket) -> io::Result<Self> {
+        // SAFETY: the fd belongs to the Socket owned by the wrapper, which the AsyncFd owns; it
+        // stays open and the same until the AsyncFd is dropped or `into_inner` returns it (this
+        // type hands out no `&mut IngressSocket` through which it could be replaced).
+        let fd = unsafe {
+            tokio::io::unix::AsyncFd::register_with_interest(IngressSocketFd(socket), tokio::io::Interest::READABLE)
+        };
+        Ok(Self { fd: fd.map_err(|e| e.into_parts().1)? })
+    }
+
+    /// Waits until at least one datagram was received, then hands the batch to `f` as
+    /// [`IngressSocket::recv_batch`] does.
+    pub async fn recv(&mut self, mut f: impl FnMut(&[u8], Source)) -> io::Result<BatchResult> {
+        loop {
+            let mut guard = self.fd.readable_mut().await?;
+            let r = guard.get_inner_mut().0.recv_batch(&mut f)?;
+            if r.received == 0 {
+                guard.clear_ready();
+                continue;
+            }
+            return Ok(r);
+        }
+    }
+
+    pub fn get_ref(&self) -> &IngressSocket {
+        &self.fd.get_ref().0
+    }
+
+    pub fn into_inner(self) -> IngressSocket {
+        self.fd.into_inner().0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn macs() {
+        assert_eq!(parse_mac("02:00:5e:10:00:01").unwrap(), [2, 0, 0x5e, 0x10, 0, 1]);
+        assert_eq!(parse_mac("02-00-5E-10-00-01").unwrap(), [2, 0, 0x5e, 0x10, 0, 1]);
+        for bad in ["", "02:00:5e:10:00", "02:00:5e:10:00:01:02", "0g:00:00:00:00:00", "2:00:00:00:00:00"] {
+            assert!(parse_mac(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn filter() {
+        let a: SocketAddr = "127.0.0.1:5000".parse().unwrap();
+        let b: SocketAddr = "127.0.0.2:5000".parse().unwrap();
+        let mapped: SocketAddr = "[::ffff:127.0.0.1]:1".parse().unwrap();
+        let f = SourceFilter::Ip("127.0.0.1".parse().unwrap());
+        assert!(f.accepts(&Source::Udp(a)));
+        assert!(f.accepts(&Source::Udp(mapped)));
+        assert!(!f.accepts(&Source::Udp(b)));
+        assert!(!f.accepts(&Source::Ethernet([0; 6])));
+        let m = SourceFilter::Mac([1, 2, 3, 4, 5, 6]);
+        assert!(m.accepts(&Source::Ethernet([1, 2, 3, 4, 5, 6])));
+        assert!(!m.accepts(&Source::Ethernet([1, 2, 3, 4, 5, 7])));
+        assert!(SourceFilter::Any.accepts(&Source::Udp(b)));
+    }
+
+    #[test]
+    fn config_from_box() {
+        let mut b = BoxEntry {
+            id: 1,
+            transport: Transport::Udp,
+            listen: Some("127.0.0.1:7000".into()),
+            source: "127.0.0.1".into(),
+            command: None,
+            interface: None,
+            recv_buffer: 1 << 20,
+        };
+        assert_eq!(
+            SocketConfig::from_box(&b).unwrap(),
+            SocketConfig::Udp {
+                bind: "127.0.0.1:7000".parse().unwrap(),
+                interface: None,
+                recv_buffer: 1 << 20,
+                source: SourceFilter::Ip("127.0.0.1".parse().unwrap())
+            }
+        );
+        b.source = "nonsense".into();
+        assert!(matches!(SocketConfig::from_box(&b), Err(NetError::BadAddress(_))));
+        b.transport = Transport::Ethernet;
+        b.source = "02:00:00:00:00:01".into();
+        assert_eq!(SocketConfig::from_box(&b), Err(NetError::Missing("skin.box.interface")));
+        b.interface = Some("lo".into());
+        assert!(matches!(
+            SocketConfig::from_box(&b),
+            Ok(SocketConfig::Ethernet { ethertype: SKIN_ETHERTYPE, source: SourceFilter::Mac([2, 0, 0, 0, 0, 1]), .. })
+        ));
+    }
+}
