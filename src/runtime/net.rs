@@ -207,7 +207,8 @@ impl RecvBatch {
         let base = self.data.as_mut_ptr();
         for i in 0..n {
             // SAFETY: i * max_len + max_len <= data.len().
-            self.iovecs[i] = libc::iovec { iov_base: unsafe { base.add(i * self.max_len) }.cast(), iov_len: self.max_len };
+            self.iovecs[i] =
+                libc::iovec { iov_base: unsafe { base.add(i * self.max_len) }.cast(), iov_len: self.max_len };
             let h = &mut self.msgs[i].msg_hdr;
             h.msg_name = (&mut self.addrs[i] as *mut libc::sockaddr_storage).cast();
             h.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
@@ -246,7 +247,10 @@ fn udp_source(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
         libc::AF_INET => {
             // SAFETY: the family says it is a sockaddr_in; storage is large and aligned enough.
             let a = unsafe { &*(ss as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>() };
-            Some(SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr)), u16::from_be(a.sin_port))))
+            Some(SocketAddr::V4(SocketAddrV4::new(
+                Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr)),
+                u16::from_be(a.sin_port),
+            )))
         }
         libc::AF_INET6 => {
             // SAFETY: as above, sockaddr_in6.
@@ -356,7 +360,13 @@ impl IngressSocket {
         }
         socket.set_nonblocking(true)?;
         socket.bind(&bind.into())?;
-        Ok(Self { socket, kind: Kind::Udp, filter: source, batch: RecvBatch::new(batch, max_datagram), rejected_total: 0 })
+        Ok(Self {
+            socket,
+            kind: Kind::Udp,
+            filter: source,
+            batch: RecvBatch::new(batch, max_datagram),
+            rejected_total: 0,
+        })
     }
 
     /// A non-blocking AF_PACKET socket for `ethertype` frames on `interface`.
@@ -387,11 +397,7 @@ impl IngressSocket {
         sll.sll_ifindex = ifindex;
         // SAFETY: valid sockaddr_ll of the given length.
         let r = unsafe {
-            libc::bind(
-                fd,
-                (&sll as *const libc::sockaddr_ll).cast(),
-                size_of::<libc::sockaddr_ll>() as libc::socklen_t,
-            )
+            libc::bind(fd, (&sll as *const libc::sockaddr_ll).cast(), size_of::<libc::sockaddr_ll>() as libc::socklen_t)
         };
         if r < 0 {
             return Err(io::Error::last_os_error());

@@ -327,7 +327,12 @@ impl Supervisor {
 
     /// Starting -> Connecting (the sockets are bound; the RTDE handshake begins). The cumulative
     /// counters' current values are the base of the first storm/burst windows.
-    pub fn begin_connecting(&mut self, now_ns: u64, sequence_gaps: u64, overruns: u64) -> Result<Transition, RequestError> {
+    pub fn begin_connecting(
+        &mut self,
+        now_ns: u64,
+        sequence_gaps: u64,
+        overruns: u64,
+    ) -> Result<Transition, RequestError> {
         if self.state != SupervisorState::Starting {
             return Err(RequestError::WrongState(self.state));
         }
@@ -631,7 +636,10 @@ mod tests {
         i.now_ns += 2 * MS;
         i.robot_state_ns = Some(i.now_ns);
         let t = s.step(&i).unwrap();
-        assert_eq!((t.from, t.to), (SupervisorState::Faulted(FaultReason::SafetyModeNotNormal), SupervisorState::Recovering));
+        assert_eq!(
+            (t.from, t.to),
+            (SupervisorState::Faulted(FaultReason::SafetyModeNotNormal), SupervisorState::Recovering)
+        );
         assert!(!s.may_command());
         // Within the settle time: stays Recovering.
         i.now_ns += 199 * MS;

@@ -1,0 +1,181 @@
+//! The control thread: tick counts, monotonic absolute deadlines, skip-ahead on overruns, pinning,
+//! SCHED_FIFO and its fall-back. Assertions are on counts and deadlines, never on speed.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig, RtError, TickContext};
+
+const PERIOD: u64 = 2_000_000;
+
+fn cfg() -> RtConfig {
+    // No FIFO and no memory lock by default: tests share a small machine.
+    RtConfig { period_ns: PERIOD, priority: None, lock_memory: false, ..RtConfig::default() }
+}
+
+/// Runs `n` ticks, collecting every context (into a preallocated Vec) and the step's end time.
+fn run(
+    cfg: RtConfig,
+    n: usize,
+    mut on_tick: impl FnMut(&TickContext) + Send + 'static,
+) -> (Vec<(TickContext, u64)>, Arc<LoopStats>) {
+    let stats = Arc::new(LoopStats::new());
+    let log = Arc::new(Mutex::new(Vec::with_capacity(n)));
+    let thread_log = log.clone();
+    let mut local = Vec::with_capacity(n);
+    let t = rt::spawn(cfg, stats.clone(), move |ctx| {
+        on_tick(&ctx);
+        local.push((ctx, rt::monotonic_ns()));
+        if local.len() == n {
+            *thread_log.lock().unwrap() = std::mem::take(&mut local);
+            LoopControl::Stop
+        } else {
+            LoopControl::Continue
+        }
+    })
+    .unwrap();
+    let exit = t.join().unwrap();
+    assert!(exit.stopped_by_step);
+    assert_eq!(exit.ticks, n as u64);
+    let v = std::mem::take(&mut *log.lock().unwrap());
+    (v, stats)
+}
+
+/// Invariants every run must satisfy, whatever the machine's noise.
+fn check_grid(ticks: &[(TickContext, u64)], stats: &LoopStats) {
+    let first = ticks[0].0.deadline_ns;
+    let mut missed_total = 0;
+    for (k, (c, end)) in ticks.iter().enumerate() {
+        assert_eq!(c.tick_index, k as u64);
+        assert_eq!(c.period_ns, PERIOD);
+        assert!(c.now_ns >= c.deadline_ns, "woke before the deadline (absolute sleep)");
+        assert!(*end >= c.now_ns);
+        missed_total += c.missed;
+        // Deadlines sit on the grid of the first one: start + (k + skipped) * period.
+        assert_eq!(c.deadline_ns, first + (k as u64 + missed_total) * PERIOD, "tick {k}");
+        if k > 0 {
+            let (prev, prev_end) = &ticks[k - 1];
+            assert!(c.deadline_ns > prev.deadline_ns, "deadlines strictly increase");
+            assert_eq!(c.deadline_ns - prev.deadline_ns, (1 + c.missed) * PERIOD);
+            if c.missed > 0 {
+                // Skip-ahead: the new deadline is the first one after the late tick ended.
+                // (`prev_end` is taken inside the step, a few us before the loop's own end time.)
+                assert!(c.deadline_ns > *prev_end, "tick {k}: a passed deadline was run (burst)");
+                assert!(c.deadline_ns - PERIOD <= *prev_end + PERIOD / 2, "tick {k}: skipped too far");
+            } else {
+                assert!(*prev_end <= c.deadline_ns);
+            }
+        }
+    }
+    // The last tick's skips (if any) are counted but not seen by a following tick.
+    assert!(stats.missed() >= missed_total);
+    assert_eq!(stats.ticks(), ticks.len() as u64);
+    assert_eq!(stats.lateness.count(), ticks.len() as u64);
+    assert_eq!(stats.compute.count(), ticks.len() as u64);
+    let overrun_ticks = ticks.iter().filter(|(c, _)| c.missed > 0).count() as u64;
+    assert!(stats.overruns() >= overrun_ticks && stats.overruns() <= overrun_ticks + 1);
+}
+
+#[test]
+fn five_hundred_ticks_on_absolute_deadlines() {
+    let (ticks, stats) = run(cfg(), 500, |_| {});
+    assert_eq!(ticks.len(), 500);
+    check_grid(&ticks, &stats);
+    let s = stats.snapshot();
+    assert_eq!(s.ticks, 500);
+    assert!(!s.running);
+    assert_eq!(s.lateness.count, 500);
+    assert!(s.lateness.max_ns >= s.lateness.p99_ns && s.lateness.p99_ns >= s.lateness.p50_ns);
+    eprintln!("lateness {:?}", s.lateness);
+}
+
+#[test]
+fn forced_overrun_skips_ahead_and_is_counted() {
+    // Tick 10 sleeps 5 ms (2.5 periods): the deadlines at +2 ms and +4 ms have passed when it
+    // ends, so at least two are skipped and tick 11 waits for a deadline in the future.
+    let (ticks, stats) = run(cfg(), 30, |c| {
+        if c.tick_index == 10 {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    });
+    check_grid(&ticks, &stats);
+    let (after, _) = ticks[11];
+    let (_, end10) = ticks[10];
+    assert!(after.missed >= 2, "missed {}", after.missed);
+    assert!(after.deadline_ns > end10);
+    assert!(stats.overruns() >= 1);
+    assert!(stats.missed() >= 2);
+    assert!(stats.compute.max() >= 5_000_000);
+}
+
+#[test]
+fn pinned_fifo_locked_thread() {
+    let c = RtConfig { core: Some(0), priority: Some(10), lock_memory: true, ..cfg() };
+    let seen = Arc::new(Mutex::new(None));
+    let s2 = seen.clone();
+    let stats = Arc::new(LoopStats::new());
+    let t = rt::spawn(c, stats, move |ctx| {
+        if ctx.tick_index == 3 {
+            *s2.lock().unwrap() = Some((rt::current_cpu(), rt::current_policy()));
+            return LoopControl::Stop;
+        }
+        LoopControl::Continue
+    })
+    .unwrap();
+    let applied = t.applied().clone();
+    t.join().unwrap();
+    // Root on Linux may do all of it; elsewhere the fall-back must be reported as warnings.
+    let (cpu, (policy, prio)) = seen.lock().unwrap().unwrap();
+    if applied.core == Some(0) {
+        assert_eq!(cpu, Some(0), "pinned thread ran elsewhere");
+    }
+    if applied.fifo_priority == Some(10) {
+        assert_eq!((policy, prio), (libc::SCHED_FIFO, 10));
+    } else {
+        assert_eq!(policy, libc::SCHED_OTHER);
+        assert!(!applied.warnings.is_empty());
+    }
+    if applied.core.is_none() || applied.fifo_priority.is_none() || !applied.memory_locked {
+        assert!(!applied.warnings.is_empty(), "a fall-back without a warning: {applied:?}");
+    }
+    assert_eq!(applied.stack_prefaulted, RtConfig::default().prefault_stack);
+    eprintln!("applied: {applied:?}");
+}
+
+#[test]
+fn failed_rt_step_falls_back_or_refuses() {
+    // Priority 150 is refused by every kernel (SCHED_FIFO is 1..=99) and core 100000 exists
+    // nowhere: a deterministic way to make the real-time steps fail, even as root.
+    let bad = RtConfig { priority: Some(150), core: Some(100_000), ..cfg() };
+    let stats = Arc::new(LoopStats::new());
+    let t = rt::spawn(bad.clone(), stats.clone(), |_| LoopControl::Stop).unwrap();
+    let a = t.applied().clone();
+    assert_eq!((a.core, a.fifo_priority), (None, None));
+    assert_eq!(a.warnings.len(), 2, "{:?}", a.warnings);
+    assert!(a.warnings[0].contains("core 100000"));
+    assert!(a.warnings[1].contains("SCHED_OTHER"));
+    assert_eq!(t.join().unwrap().ticks, 1);
+
+    let strict = RtConfig { require_rt: true, core: None, ..bad };
+    match rt::spawn(strict, stats, |_| panic!("must not run")) {
+        Err(RtError::Refused(m)) => assert!(m.contains("priority 150"), "{m}"),
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("require_rt accepted a failed SCHED_FIFO"),
+    }
+}
+
+#[test]
+fn stop_request_ends_the_loop() {
+    let stats = Arc::new(LoopStats::new());
+    let t = rt::spawn(cfg(), stats.clone(), |_| LoopControl::Continue).unwrap();
+    while stats.ticks() < 5 {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(stats.running());
+    t.request_stop();
+    let exit = t.join().unwrap();
+    assert!(!exit.stopped_by_step);
+    assert!(exit.ticks >= 5);
+    assert!(!stats.running());
+    assert!(stats.last_tick_end_ns() > 0);
+}
