@@ -187,6 +187,20 @@ impl HistogramSnapshot {
         self.max
     }
 
+    /// Values recorded that are certainly above `v` (buckets entirely above it).
+    pub fn count_above(&self, v: u64) -> u64 {
+        let start = bucket_index(v) + 1;
+        self.counts.get(start..).map_or(0, |c| c.iter().sum())
+    }
+
+    /// Non-empty buckets as `(lowest value, highest value, count)`, for plots and exports.
+    pub fn buckets(&self) -> impl Iterator<Item = (u64, u64, u64)> + '_ {
+        self.counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, &c)| {
+            let (lo, hi) = bucket_range(i);
+            (lo, hi, c)
+        })
+    }
+
     /// The usual latency summary.
     pub fn summary(&self) -> LatencySummary {
         LatencySummary {
@@ -277,6 +291,9 @@ mod tests {
             h.record(40_000);
         }
         h.record(2_500_000);
+        assert_eq!(h.snapshot().count_above(2_000_000), 1);
+        assert_eq!(h.snapshot().count_above(39_000), 10_000);
+        assert_eq!(h.snapshot().buckets().map(|b| b.2).collect::<Vec<_>>(), vec![9_999, 1]);
         let s = h.snapshot().summary();
         assert!(s.p50_ns >= 40_000 && s.p50_ns <= 40_000 + 40_000 / 128);
         assert!(s.p99_ns < 41_000);

@@ -444,6 +444,24 @@ pub fn set_fifo(priority: i32) -> Result<(), String> {
     }
 }
 
+/// A held PM QoS request on `/dev/cpu_dma_latency`: while it is open the CPUs stay out of deep
+/// idle states whose exit latency exceeds the requested value (cyclictest does the same).
+/// Dropping it ends the request.
+#[derive(Debug)]
+pub struct CpuDmaLatency {
+    _file: std::fs::File,
+}
+
+impl CpuDmaLatency {
+    /// Requests at most `us` microseconds of wake-up latency from idle states (0: stay shallow).
+    pub fn request(us: u32) -> std::io::Result<Self> {
+        use std::io::Write;
+        let mut f = std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency")?;
+        f.write_all(&us.to_ne_bytes())?;
+        Ok(Self { _file: f })
+    }
+}
+
 /// Scheduling policy and priority of the calling thread (`libc::SCHED_*`, priority).
 pub fn current_policy() -> (i32, i32) {
     let mut policy = 0;
