@@ -59,9 +59,10 @@ fn check_grid(ticks: &[(TickContext, u64)], stats: &LoopStats) {
             assert_eq!(c.deadline_ns - prev.deadline_ns, (1 + c.missed) * PERIOD);
             if c.missed > 0 {
                 // Skip-ahead: the new deadline is the first one after the late tick ended.
-                // (`prev_end` is taken inside the step, a few us before the loop's own end time.)
+                // Skip-ahead, no burst: no deadline at or before the late tick's end is run.
+                // (That exactly the first future deadline is chosen is the Pacer unit test's job:
+                // `prev_end` is read inside the step, before the loop's own end time.)
                 assert!(c.deadline_ns > *prev_end, "tick {k}: a passed deadline was run (burst)");
-                assert!(c.deadline_ns - PERIOD <= *prev_end + PERIOD / 2, "tick {k}: skipped too far");
             } else {
                 assert!(*prev_end <= c.deadline_ns);
             }
@@ -172,10 +173,14 @@ fn stop_request_ends_the_loop() {
         std::thread::sleep(Duration::from_millis(1));
     }
     assert!(stats.running());
+    // Healthy: running, and the newest tick is not older than the allowed age.
+    assert!(stats.is_healthy(stats.last_tick_end_ns(), 0));
+    assert!(!stats.is_healthy(stats.last_tick_end_ns() + 2_000_000_000, 1_000_000_000), "stale loop");
     t.request_stop();
     let exit = t.join().unwrap();
     assert!(!exit.stopped_by_step);
     assert!(exit.ticks >= 5);
     assert!(!stats.running());
     assert!(stats.last_tick_end_ns() > 0);
+    assert!(!stats.is_healthy(stats.last_tick_end_ns(), 1_000_000_000), "a stopped loop is not healthy");
 }

@@ -184,6 +184,13 @@ impl LoopStats {
     pub fn running(&self) -> bool {
         self.running.load(Ordering::Acquire)
     }
+    /// `true` while the loop runs and its newest tick ended at most `max_age_ns` before `now_ns`
+    /// (the condition for pinging the systemd watchdog).
+    pub fn is_healthy(&self, now_ns: u64, max_age_ns: u64) -> bool {
+        let last = self.last_tick_end_ns();
+        self.running() && last != 0 && now_ns.saturating_sub(last) <= max_age_ns
+    }
+
     pub fn snapshot(&self) -> LoopSnapshot {
         LoopSnapshot {
             ticks: self.ticks(),
