@@ -28,7 +28,15 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-/// Counters shared by both ends of one queue (read by the stats reader at any time).
+/// Single-writer increment (see [`QueueCounters`]).
+#[inline]
+fn bump(a: &AtomicU64, by: u64) {
+    a.store(a.load(Ordering::Relaxed).wrapping_add(by), Ordering::Relaxed);
+}
+
+/// Counters shared by both ends of one queue (read by the stats reader at any time). Each counter
+/// has one writer (`pushed`/`dropped`: the producer, `popped`: the consumer), so it is updated with
+/// a relaxed load + store instead of a locked read-modify-write.
 #[derive(Debug, Default)]
 pub struct QueueCounters {
     pushed: AtomicU64,
@@ -75,11 +83,11 @@ impl<T> RecordProducer<T> {
     pub fn push(&mut self, record: T) -> bool {
         match self.inner.push(record) {
             Ok(()) => {
-                self.counters.pushed.fetch_add(1, Ordering::Relaxed);
+                bump(&self.counters.pushed, 1);
                 true
             }
             Err(rtrb::PushError::Full(_)) => {
-                self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+                bump(&self.counters.dropped, 1);
                 self.dropped_flag.store(true, Ordering::Relaxed);
                 false
             }
@@ -123,7 +131,7 @@ impl<T> RecordConsumer<T> {
     pub fn pop(&mut self) -> Option<T> {
         let r = self.inner.pop().ok();
         if r.is_some() {
-            self.counters.popped.fetch_add(1, Ordering::Relaxed);
+            bump(&self.counters.popped, 1);
         }
         r
     }
@@ -139,7 +147,7 @@ impl<T> RecordConsumer<T> {
             }
         }
         if n > 0 {
-            self.counters.popped.fetch_add(n as u64, Ordering::Relaxed);
+            bump(&self.counters.popped, n as u64);
         }
         n
     }
