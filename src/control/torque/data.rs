@@ -57,6 +57,12 @@ impl DataController {
         }
     }
 
+    /// New thresholds and gains (applied by the caller at a tick boundary). Data mode re-fuses
+    /// each cell with its next sample, so only Alg. 1's parameters change here.
+    pub fn set_params(&mut self, thresholds: &Thresholds, gains: &Gains) {
+        self.fusion = Fusion::new(thresholds, gains);
+    }
+
     /// Alg. 3: F_z,i := Alg. 1 (F_c, F_p) for cell index `i` (from [`crate::skin::CellIndex`]).
     /// Returns false (and counts it) for an index out of range.
     #[inline]

@@ -97,6 +97,21 @@ impl EventController {
         }
     }
 
+    /// New thresholds and gains (applied by the caller at a tick boundary). Every cell's F_z,i is
+    /// fused again from its last F_c and F_p with the new Alg. 1 parameters, so a changed
+    /// threshold takes effect at once instead of at the cell's next event; O(cells), once.
+    pub fn set_params(&mut self, thresholds: &Thresholds, gains: &Gains) {
+        self.fusion = Fusion::new(thresholds, gains);
+        self.f_z_e_th = thresholds.f_z_e_th;
+        self.q_e_th = thresholds.q_e_th;
+        for i in 0..self.fz.len() {
+            let fz = self.fusion.fz(self.fc[i], self.fp[i]);
+            if fz != self.fz[i] {
+                self.apply(i, fz);
+            }
+        }
+    }
+
     /// Alg. 5 for cell index `i`. Returns true when the event changed F_z,i (and tau); false
     /// when it was below F_z,e,th or rejected (index out of range).
     pub fn on_event(&mut self, i: usize, event: CellEvent) -> bool {
