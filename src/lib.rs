@@ -3,6 +3,7 @@
 //! The crate is a sans-IO core (`model`, `skin`, `control`) wrapped by IO (`rtde`, `runtime`).
 //! `config` is the only module that knows TOML. See ../README.md and docs/.
 
+pub mod calibration;
 pub mod config;
 pub mod control;
 pub mod model;

@@ -1,0 +1,304 @@
+//! From noise statistics to baselines, Alg. 1 thresholds and broken-cell flags (rule: see the
+//! module docs of [`super`]).
+
+use serde::{Deserialize, Serialize};
+
+use super::collector::{CellNoise, FC_SUM, NoiseReport, PROXIMITY};
+use super::{FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE};
+
+/// Parameters of the proposal rule.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rule {
+    /// Added to every cell's force noise before the maximum [counts of the force sum].
+    pub margin_force_counts: f64,
+    /// Added to every cell's proximity noise [proximity counts].
+    pub margin_proximity_counts: f64,
+    /// Smallest noise a cell is credited with [counts] (iCub: at least 1).
+    pub min_noise_counts: f64,
+    /// A channel with more than this fraction of its samples at 0 or at full scale is saturated.
+    pub saturated_fraction: f64,
+    /// Fewer samples than this per cell is flagged (the cell dropped samples).
+    pub min_samples: u64,
+}
+
+impl Default for Rule {
+    fn default() -> Self {
+        Self {
+            margin_force_counts: 2.0,
+            margin_proximity_counts: 64.0,
+            min_noise_counts: 1.0,
+            saturated_fraction: 0.5,
+            min_samples: 100,
+        }
+    }
+}
+
+/// Which rail a saturated channel sits on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rail {
+    Zero,
+    FullScale,
+}
+
+/// Something wrong with a cell. Channels: 0-2 force, 3 proximity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "flag", rename_all = "snake_case")]
+pub enum CellFlag {
+    /// No sample at all during the collection.
+    Silent,
+    /// Every sample of the channel had the same value: stuck, no noise.
+    Stuck { channel: u8 },
+    /// Most samples of the channel at 0 or at full scale.
+    Saturated { channel: u8, rail: Rail },
+    /// Fewer samples than [`Rule::min_samples`] (a warning; the cell still counts).
+    FewSamples { n: u64 },
+}
+
+impl CellFlag {
+    /// Broken cells are excluded from the threshold maxima and get no new baseline.
+    pub fn is_broken(&self) -> bool {
+        !matches!(self, CellFlag::FewSamples { .. })
+    }
+}
+
+impl std::fmt::Display for CellFlag {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let ch = |c: u8| if usize::from(c) == PROXIMITY { "proximity".to_string() } else { format!("force{}", c + 1) };
+        match *self {
+            CellFlag::Silent => write!(f, "silent"),
+            CellFlag::Stuck { channel } => write!(f, "stuck {}", ch(channel)),
+            CellFlag::Saturated { channel, rail: Rail::Zero } => write!(f, "{} at 0", ch(channel)),
+            CellFlag::Saturated { channel, rail: Rail::FullScale } => write!(f, "{} at full scale", ch(channel)),
+            CellFlag::FewSamples { n } => write!(f, "only {n} samples"),
+        }
+    }
+}
+
+/// The proposal for one cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CellProposal {
+    pub id: u16,
+    pub samples: u64,
+    /// Proposed `baseline` [force1, force2, force3, proximity], normalised (mean / full scale).
+    pub baseline: [f64; 4],
+    /// d_i: the cell's force-sum noise above its baseline, scaled [counts].
+    pub force_noise: f64,
+    /// The cell's proximity noise above its baseline, scaled [counts].
+    pub proximity_noise: f64,
+    pub flags: Vec<CellFlag>,
+}
+
+impl CellProposal {
+    pub fn is_broken(&self) -> bool {
+        self.flags.iter().any(CellFlag::is_broken)
+    }
+}
+
+/// The whole proposal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Proposal {
+    /// Proposed F_c,th of Alg. 1 (normalised force); `None` when no cell is healthy.
+    pub f_c_th: Option<f64>,
+    /// Proposed F_p,th of Alg. 1 (normalised proximity); `None` when no cell is healthy.
+    pub f_p_th: Option<f64>,
+    pub rule: Rule,
+    pub cells: Vec<CellProposal>,
+}
+
+impl Proposal {
+    pub fn broken(&self) -> impl Iterator<Item = &CellProposal> {
+        self.cells.iter().filter(|c| c.is_broken())
+    }
+}
+
+/// Applies the rule to a report. `scale(id)` gives a cell's per-channel `scale` from the cell
+/// table (`[1.0; 4]` when unknown).
+pub fn propose(report: &NoiseReport, rule: &Rule, scale: impl Fn(u16) -> [f64; 4]) -> Proposal {
+    let cells: Vec<CellProposal> = report.cells.iter().map(|c| cell(c, rule, scale(c.id))).collect();
+    let healthy = || cells.iter().filter(|c| !c.is_broken());
+    let max = |it: &mut dyn Iterator<Item = f64>| it.fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
+    let f_c_th = max(&mut healthy().map(|c| (c.force_noise + rule.margin_force_counts) / FORCE_FULL_SCALE));
+    let f_p_th = max(&mut healthy().map(|c| (c.proximity_noise + rule.margin_proximity_counts) / PROXIMITY_FULL_SCALE));
+    Proposal { f_c_th, f_p_th, rule: *rule, cells }
+}
+
+fn cell(c: &CellNoise, rule: &Rule, scale: [f64; 4]) -> CellProposal {
+    let mut flags = Vec::new();
+    let n = c.channels.first().map_or(0, |ch| ch.n);
+    let well_formed = c.channels.len() > FC_SUM;
+    if n == 0 || !well_formed {
+        flags.push(CellFlag::Silent);
+    } else {
+        for (k, ch) in c.channels[..=PROXIMITY].iter().enumerate() {
+            let limit = rule.saturated_fraction * ch.n as f64;
+            if ch.at_zero as f64 > limit {
+                flags.push(CellFlag::Saturated { channel: k as u8, rail: Rail::Zero });
+            } else if ch.at_full_scale as f64 > limit {
+                flags.push(CellFlag::Saturated { channel: k as u8, rail: Rail::FullScale });
+            } else if ch.n > 1 && ch.min == ch.max {
+                flags.push(CellFlag::Stuck { channel: k as u8 });
+            }
+        }
+        if n < rule.min_samples {
+            flags.push(CellFlag::FewSamples { n });
+        }
+    }
+    let mut baseline = [0.0; 4];
+    let (mut force_noise, mut proximity_noise) = (0.0, 0.0);
+    if well_formed && n > 0 {
+        for k in 0..4 {
+            let fs = if k == PROXIMITY { PROXIMITY_FULL_SCALE } else { FORCE_FULL_SCALE };
+            baseline[k] = c.channels[k].mean / fs;
+        }
+        // Noise above the baseline: P95 - mean, at least min_noise, times the channel scale.
+        let above = |k: usize| {
+            let ch = &c.channels[k];
+            (ch.p95.unwrap_or(ch.mean) - ch.mean).max(rule.min_noise_counts)
+        };
+        let force_scale = scale[..3].iter().fold(0.0f64, |m, &s| m.max(s.abs()));
+        force_noise = above(FC_SUM) * force_scale;
+        proximity_noise = above(PROXIMITY) * scale[3].abs();
+    }
+    CellProposal { id: c.id, samples: n, baseline, force_noise, proximity_noise, flags }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::NoiseCollector;
+    use super::*;
+
+    /// Deterministic noise: xorshift64* and a sum of four uniforms (roughly Gaussian).
+    struct Noise(u64);
+    impl Noise {
+        fn uniform(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        /// Zero mean, standard deviation `sigma`.
+        fn gauss(&mut self, sigma: f64) -> f64 {
+            let s: f64 = (0..4).map(|_| self.uniform()).sum::<f64>() - 2.0;
+            s * sigma * 3f64.sqrt()
+        }
+    }
+
+    const STUCK: usize = 5;
+    const SATURATED: usize = 9;
+    const CELLS: usize = 20;
+    const SAMPLES: usize = 1250; // 5 s at 250 Hz
+
+    /// An idle skin: cell i has force baselines 3 + i % 4 counts, noise sigma 0.6 + 0.1 (i % 7)
+    /// counts, proximity around 600 counts with sigma 20. Cell STUCK repeats one value; cell
+    /// SATURATED has force 2 at full scale.
+    fn sample(noise: &mut Noise, i: usize) -> [u16; 4] {
+        if i == STUCK {
+            return [4, 4, 4, 612];
+        }
+        let sigma = 0.6 + 0.1 * (i % 7) as f64;
+        let b = 3.0 + (i % 4) as f64;
+        let f = |n: &mut Noise| (b + n.gauss(sigma)).round().clamp(0.0, 1023.0) as u16;
+        let mut s = [f(noise), f(noise), f(noise), (600.0 + noise.gauss(20.0)).round() as u16];
+        if i == SATURATED {
+            s[1] = 1023;
+        }
+        s
+    }
+
+    fn collect(seed: u64) -> NoiseReport {
+        let ids: Vec<u16> = (1..=CELLS as u16).collect();
+        let mut c = NoiseCollector::new(&ids);
+        let mut noise = Noise(seed);
+        for _ in 0..SAMPLES {
+            for i in 0..CELLS {
+                c.push(i, sample(&mut noise, i));
+            }
+        }
+        c.report(false, 5.0, false)
+    }
+
+    #[test]
+    fn stuck_and_saturated_cells_are_flagged_and_thresholds_clear_every_cells_noise() {
+        let report = collect(0x9E37_79B9_7F4A_7C15);
+        let p = propose(&report, &Rule::default(), |_| [1.0; 4]);
+        let broken: Vec<(u16, Vec<CellFlag>)> = p.broken().map(|c| (c.id, c.flags.clone())).collect();
+        assert_eq!(
+            broken,
+            vec![
+                (
+                    STUCK as u16 + 1,
+                    vec![
+                        CellFlag::Stuck { channel: 0 },
+                        CellFlag::Stuck { channel: 1 },
+                        CellFlag::Stuck { channel: 2 },
+                        CellFlag::Stuck { channel: 3 }
+                    ]
+                ),
+                (SATURATED as u16 + 1, vec![CellFlag::Saturated { channel: 1, rail: Rail::FullScale }]),
+            ]
+        );
+        let f_c_th = p.f_c_th.unwrap();
+        let f_p_th = p.f_p_th.unwrap();
+        // Baselines are the means, normalised.
+        let c0 = &report.cells[0].channels;
+        assert!((p.cells[0].baseline[0] - c0[0].mean / 1024.0).abs() < 1e-15);
+        assert!((p.cells[0].baseline[3] - c0[3].mean / 65536.0).abs() < 1e-15);
+
+        // Second pass over the same stream with the proposed baselines through Alg. 1 lines 1-6:
+        // a healthy idle cell exceeds F_c,th / F_p,th in well under 5 % of its samples.
+        let mut noise = Noise(0x9E37_79B9_7F4A_7C15);
+        let mut over = [[0usize; 2]; CELLS];
+        for _ in 0..SAMPLES {
+            for i in 0..CELLS {
+                let s = sample(&mut noise, i);
+                let b = p.cells[i].baseline;
+                let f_c: f64 = (0..3).map(|k| f64::from(s[k]) / 1024.0 - b[k]).sum();
+                let f_p = f64::from(s[3]) / 65536.0 - b[3];
+                over[i][0] += usize::from(f_c >= f_c_th);
+                over[i][1] += usize::from(f_p >= f_p_th);
+            }
+        }
+        for (i, c) in p.cells.iter().enumerate() {
+            if c.is_broken() {
+                continue;
+            }
+            let fc = &report.cells[i].channels[FC_SUM];
+            assert!(f_c_th * 1024.0 > fc.p95.unwrap() - fc.mean, "cell {}: F_c,th below its P95", c.id);
+            let pr = &report.cells[i].channels[PROXIMITY];
+            assert!(f_p_th * 65536.0 > pr.p95.unwrap() - pr.mean, "cell {}", c.id);
+            assert!(over[i][0] * 100 < SAMPLES * 5, "cell {}: F_c over threshold in {} samples", c.id, over[i][0]);
+            assert!(over[i][1] * 100 < SAMPLES * 5, "cell {}: F_p over threshold in {}", c.id, over[i][1]);
+        }
+        // The noisiest healthy cells (sigma 1.2) set F_c,th: about 1.645 * sqrt(3) * 1.2 counts of
+        // sum noise plus the margin, well above the quietest cell's noise.
+        assert!(f_c_th * 1024.0 > 5.0 && f_c_th * 1024.0 < 9.0, "F_c,th = {} counts", f_c_th * 1024.0);
+    }
+
+    #[test]
+    fn scales_and_rule_parameters_enter_the_thresholds() {
+        let report = collect(42);
+        let base = propose(&report, &Rule::default(), |_| [1.0; 4]);
+        let doubled = propose(&report, &Rule::default(), |_| [2.0, 1.0, 1.0, 2.0]);
+        let m = Rule::default().margin_force_counts;
+        let noisiest = base.cells.iter().filter(|c| !c.is_broken()).map(|c| c.force_noise).fold(0.0, f64::max);
+        assert!((base.f_c_th.unwrap() * 1024.0 - (noisiest + m)).abs() < 1e-9);
+        assert!((doubled.f_c_th.unwrap() * 1024.0 - (2.0 * noisiest + m)).abs() < 1e-9);
+        let wide = propose(&report, &Rule { margin_force_counts: 10.0, ..Rule::default() }, |_| [1.0; 4]);
+        assert!((wide.f_c_th.unwrap() - base.f_c_th.unwrap() - 8.0 / 1024.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_healthy_cell_means_no_threshold_and_silent_cells_are_flagged() {
+        let c = NoiseCollector::new(&[1, 2]);
+        let p = propose(&c.report(false, 0.0, false), &Rule::default(), |_| [1.0; 4]);
+        assert_eq!((p.f_c_th, p.f_p_th), (None, None));
+        assert!(p.cells.iter().all(|c| c.flags == vec![CellFlag::Silent]));
+        let mut c = NoiseCollector::new(&[1]);
+        for i in 0..10u16 {
+            c.push(0, [3 + i % 2, 4, 5 - i % 2, 600 + i]);
+        }
+        let p = propose(&c.report(false, 0.0, false), &Rule::default(), |_| [1.0; 4]);
+        assert_eq!(p.cells[0].flags, vec![CellFlag::Stuck { channel: 1 }, CellFlag::FewSamples { n: 10 }]);
+    }
+}
