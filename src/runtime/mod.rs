@@ -1,1 +1,2 @@
 //! Runtime: ingress, queues, the control thread, supervisor, control socket, systemd.
+pub mod control_socket;

@@ -1,0 +1,162 @@
+//! An in-process [`ControlHandler`] for tests of the socket and of skinctl: it keeps its state in
+//! memory, publishes parameter sets to a real [`ParamsSlot`] and serves noise statistics from a
+//! real [`NoiseCollector`] fed by a caller-supplied sample source. It is not the daemon.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use super::params::{Params, ParamsSlot};
+use super::proto::{Behaviour, BoxCounters, CellBaseline, Percentiles, RtdeStatus, StatusReport, ThreadCpu};
+use super::server::ControlHandler;
+use crate::calibration::NoiseCollector;
+use crate::calibration::NoiseReport;
+use crate::config::SkinMode;
+
+/// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.
+/// Returns the seconds of samples it added.
+pub type Feeder = Box<dyn FnMut(&mut NoiseCollector, u64) -> f64 + Send>;
+
+struct Noise {
+    collector: NoiseCollector,
+    feeder: Option<Feeder>,
+    fetches: u64,
+    elapsed_s: f64,
+}
+
+pub struct MockHandler {
+    pub slot: Arc<ParamsSlot>,
+    pub mode: Mutex<SkinMode>,
+    pub behaviour: Mutex<Behaviour>,
+    pub faulted: Mutex<Option<String>>,
+    pub collecting: AtomicBool,
+    pub baselines: Mutex<Vec<CellBaseline>>,
+    /// Every mutating call, in order (`set_mode event`, `noise_start`, ...).
+    pub calls: Mutex<Vec<String>>,
+    noise: Mutex<Noise>,
+}
+
+impl MockHandler {
+    pub fn new(params: Params, cell_ids: &[u16], feeder: Option<Feeder>) -> Self {
+        Self {
+            slot: Arc::new(ParamsSlot::new(params)),
+            mode: Mutex::new(SkinMode::Data),
+            behaviour: Mutex::new(Behaviour::Reactive),
+            faulted: Mutex::new(None),
+            collecting: AtomicBool::new(false),
+            baselines: Mutex::new(Vec::new()),
+            calls: Mutex::new(Vec::new()),
+            noise: Mutex::new(Noise { collector: NoiseCollector::new(cell_ids), feeder, fetches: 0, elapsed_s: 0.0 }),
+        }
+    }
+
+    fn log(&self, s: String) {
+        self.calls.lock().unwrap_or_else(|e| e.into_inner()).push(s);
+    }
+
+    pub fn calls(&self) -> Vec<String> {
+        self.calls.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl ControlHandler for MockHandler {
+    fn status(&self) -> StatusReport {
+        let faulted = lock(&self.faulted).clone();
+        StatusReport {
+            state: if faulted.is_some() { "faulted".into() } else { "active".into() },
+            reason: faulted,
+            mode: *lock(&self.mode),
+            behaviour: *lock(&self.behaviour),
+            uptime_s: 12.5,
+            cells_total: lock(&self.noise).collector.cells() as u32,
+            cells_active: 3,
+            ticks: 6250,
+            overruns: 1,
+            lateness_us: Percentiles { p50: 31.0, p99: 48.0, p999: 210.0, max: 950.0 },
+            compute_us: Percentiles { p50: 12.0, p99: 20.0, p999: 41.0, max: 77.0 },
+            boxes: vec![BoxCounters { id: 1, frames: 1000, records: 25300, bytes: 404800, ..BoxCounters::default() }],
+            threads: vec![
+                ThreadCpu { name: "skind-control".into(), cpu_percent: 2.5 },
+                ThreadCpu { name: "skind-ingress-1".into(), cpu_percent: 1.25 },
+            ],
+            rtde: RtdeStatus {
+                connected: true,
+                program_running: true,
+                safety_mode: "normal".into(),
+                state_age_ms: 1.2,
+                frequency_hz: 500.0,
+            },
+            params_version: self.slot.version(),
+        }
+    }
+
+    fn params(&self) -> Params {
+        self.slot.load().1
+    }
+
+    fn set_params(&self, params: Params) -> Result<u64, String> {
+        self.log("set_params".into());
+        Ok(self.slot.publish(params))
+    }
+
+    fn set_mode(&self, mode: SkinMode) -> Result<(), String> {
+        self.log(format!("set_mode {mode:?}"));
+        *lock(&self.mode) = mode;
+        Ok(())
+    }
+
+    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
+        self.log(format!("set_behaviour {}", behaviour.name()));
+        *lock(&self.behaviour) = behaviour;
+        Ok(())
+    }
+
+    fn recover(&self) -> Result<String, String> {
+        self.log("recover".into());
+        match lock(&self.faulted).take() {
+            Some(reason) => Ok(format!("recovering from: {reason}")),
+            None => Err("not faulted".into()),
+        }
+    }
+
+    fn noise_start(&self) -> Result<(), String> {
+        self.log("noise_start".into());
+        if *lock(&self.mode) != SkinMode::Data {
+            return Err("noise statistics need data mode (event mode sends only changes)".into());
+        }
+        let mut n = lock(&self.noise);
+        n.collector.reset();
+        n.fetches = 0;
+        n.elapsed_s = 0.0;
+        self.collecting.store(true, Ordering::SeqCst);
+        Ok(())
+    }
+
+    fn noise_stop(&self) -> Result<(), String> {
+        self.log("noise_stop".into());
+        self.collecting.store(false, Ordering::SeqCst);
+        Ok(())
+    }
+
+    fn noise_report(&self, histograms: bool) -> Result<NoiseReport, String> {
+        let collecting = self.collecting.load(Ordering::SeqCst);
+        let mut guard = lock(&self.noise);
+        let n = &mut *guard;
+        if collecting {
+            n.fetches += 1;
+            if let Some(f) = n.feeder.as_mut() {
+                n.elapsed_s += f(&mut n.collector, n.fetches);
+            }
+        }
+        Ok(n.collector.report(collecting, n.elapsed_s, histograms))
+    }
+
+    fn set_baselines(&self, cells: &[CellBaseline]) -> Result<(), String> {
+        self.log(format!("set_baselines {}", cells.len()));
+        lock(&self.baselines).extend_from_slice(cells);
+        Ok(())
+    }
+}

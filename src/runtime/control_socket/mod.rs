@@ -1,0 +1,33 @@
+//! The control socket: a Unix socket, line-delimited JSON requests and replies
+//! (docs/control-socket.md).
+//!
+//! - [`proto`]: the messages, shared by the daemon and skinctl;
+//! - [`server`]: the tokio task, generic over the daemon's [`ControlHandler`];
+//! - [`params`]: [`Params`] and [`ParamsSlot`], which hands a whole set of thresholds and gains to
+//!   the control thread at a tick boundary without tearing;
+//! - [`client`]: a small blocking client (skinctl, tests);
+//! - [`writeback`]: writes values into the config file, preserving its comments.
+//!
+//! Daemon wiring, in short:
+//! ```ignore
+//! let slot = Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds, gains: cfg.gains }));
+//! let mut reader = ParamsReader::new(slot.clone());        // moved into the control thread
+//! // each tick, first thing: if let Some(p) = reader.poll() { core.set_params(p) }
+//! let path = socket_path(&cfg.runtime, std::env::var("RUNTIME_DIRECTORY").ok().as_deref())?;
+//! tokio::spawn(serve(bind(&path)?, Arc::new(MyHandler { slot, .. })));
+//! ```
+
+pub mod client;
+pub mod mock;
+pub mod params;
+pub mod proto;
+pub mod server;
+pub mod writeback;
+
+pub use client::{Client, ClientError};
+pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
+pub use proto::{
+    Behaviour, BoxCounters, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, Reply, Request,
+    RtdeStatus, StatusReport, ThreadCpu,
+};
+pub use server::{ControlHandler, Dispatcher, MAX_CONNECTIONS, bind, serve, socket_path};

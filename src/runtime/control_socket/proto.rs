@@ -1,0 +1,225 @@
+//! The control socket's messages: one JSON object per line each way (docs/control-socket.md).
+//! Shared by the daemon (server side) and skinctl (client side).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::params::Params;
+use crate::calibration::NoiseReport;
+use crate::config::SkinMode;
+
+/// Longest request line accepted [bytes, without the newline].
+pub const MAX_REQUEST_BYTES: usize = 64 * 1024;
+
+/// Behaviour presets of the controller fusion (the config's `control.behaviour`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Behaviour {
+    Reactive,
+    JointCompliant,
+    JointSpline,
+    Kinesthetic,
+}
+
+impl Behaviour {
+    pub const ALL: [Behaviour; 4] =
+        [Behaviour::Reactive, Behaviour::JointCompliant, Behaviour::JointSpline, Behaviour::Kinesthetic];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Behaviour::Reactive => "reactive",
+            Behaviour::JointCompliant => "joint-compliant",
+            Behaviour::JointSpline => "joint-spline",
+            Behaviour::Kinesthetic => "kinesthetic",
+        }
+    }
+}
+
+impl std::str::FromStr for Behaviour {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Behaviour::ALL.into_iter().find(|b| b.name() == s).ok_or_else(|| {
+            format!("unknown behaviour `{s}`; allowed: {}", Behaviour::ALL.map(Behaviour::name).join(", "))
+        })
+    }
+}
+
+/// A new per-cell baseline [force1, force2, force3, proximity] (normalised, as in the cell table).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellBaseline {
+    pub id: u16,
+    pub baseline: [f64; 4],
+}
+
+/// Largest number of baselines in one `set_baselines` request (keeps the line under the limit).
+pub const MAX_BASELINES_PER_REQUEST: usize = 256;
+
+/// A request: `{"cmd": "...", ...}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Request {
+    /// The daemon's state: [`StatusReport`].
+    Status,
+    /// The current thresholds and gains.
+    GetParams,
+    /// Changes some of them: `{"cmd":"set_params","values":{"f_c_th":0.02,"alpha_c":35}}`. The
+    /// merged set is validated as a whole and applied at one tick boundary, or refused whole.
+    SetParams {
+        values: BTreeMap<String, f64>,
+    },
+    /// Switches the transport mode of all boxes (COMMAND frames) and of the controller.
+    SetMode {
+        mode: SkinMode,
+    },
+    SetBehaviour {
+        behaviour: Behaviour,
+    },
+    /// Leaves Faulted once the cause has cleared (manual recovery).
+    Recover,
+    /// Starts (or restarts, forgetting what was collected) the per-cell noise collection.
+    NoiseStart,
+    /// Stops collecting; the statistics stay fetchable.
+    NoiseStop,
+    /// The statistics so far; histograms only when asked (large).
+    NoiseFetch {
+        #[serde(default)]
+        histograms: bool,
+    },
+    /// New per-cell baselines (e.g. from `skinctl tune --apply`), applied at a tick boundary.
+    SetBaselines {
+        cells: Vec<CellBaseline>,
+    },
+}
+
+/// A reply: `{"ok":true, ...}` or `{"ok":false,"error":"..."}`. Which fields are present depends on
+/// the request.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Reply {
+    pub ok: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub status: Option<StatusReport>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub params: Option<Params>,
+    /// Version of the published parameter set (`get_params`, `set_params`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub version: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode: Option<SkinMode>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub behaviour: Option<Behaviour>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseReport>,
+}
+
+impl Reply {
+    pub fn ok() -> Self {
+        Self { ok: true, ..Self::default() }
+    }
+
+    pub fn error(msg: impl Into<String>) -> Self {
+        Self { ok: false, error: Some(msg.into()), ..Self::default() }
+    }
+}
+
+/// Tick-lateness or compute-time percentiles [us].
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+/// Counters of one interface box (issue 7's ingress counters).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct BoxCounters {
+    pub id: u16,
+    pub frames: u64,
+    pub records: u64,
+    pub bytes: u64,
+    pub malformed: u64,
+    pub foreign_sources: u64,
+    pub unknown_cells: u64,
+    pub sequence_gaps: u64,
+    pub queue_drops: u64,
+}
+
+/// CPU use of one thread (user + sys per second of wall time, percent of one core).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ThreadCpu {
+    pub name: String,
+    pub cpu_percent: f64,
+}
+
+/// The RTDE link.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct RtdeStatus {
+    pub connected: bool,
+    pub program_running: bool,
+    /// The controller's safety mode as reported (`"normal"`, `"protective_stop"`, ...).
+    pub safety_mode: String,
+    /// Age of the newest robot state at the last tick [ms].
+    pub state_age_ms: f64,
+    pub frequency_hz: f64,
+}
+
+/// What `status` returns.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusReport {
+    /// Supervisor state: `starting`, `connecting`, `ready`, `active`, `faulted`, `recovering`.
+    pub state: String,
+    /// Why it is in that state (the fault reason when faulted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    pub mode: SkinMode,
+    pub behaviour: Behaviour,
+    pub uptime_s: f64,
+    pub cells_total: u32,
+    pub cells_active: u32,
+    pub ticks: u64,
+    pub overruns: u64,
+    pub lateness_us: Percentiles,
+    pub compute_us: Percentiles,
+    pub boxes: Vec<BoxCounters>,
+    pub threads: Vec<ThreadCpu>,
+    pub rtde: RtdeStatus,
+    /// Version of the parameter set the control thread runs with.
+    pub params_version: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_have_the_documented_shape() {
+        let r: Request = serde_json::from_str(r#"{"cmd":"set_params","values":{"f_c_th":0.02}}"#).unwrap();
+        assert_eq!(r, Request::SetParams { values: [("f_c_th".to_string(), 0.02)].into() });
+        let r: Request = serde_json::from_str(r#"{"cmd":"set_behaviour","behaviour":"joint-compliant"}"#).unwrap();
+        assert_eq!(r, Request::SetBehaviour { behaviour: Behaviour::JointCompliant });
+        let r: Request = serde_json::from_str(r#"{"cmd":"set_mode","mode":"event"}"#).unwrap();
+        assert_eq!(r, Request::SetMode { mode: SkinMode::Event });
+        let r: Request = serde_json::from_str(r#"{"cmd":"noise_fetch"}"#).unwrap();
+        assert_eq!(r, Request::NoiseFetch { histograms: false });
+        assert_eq!(serde_json::to_string(&Request::Status).unwrap(), r#"{"cmd":"status"}"#);
+        // Requests with arguments refuse unknown fields (a typo must not pass silently).
+        assert!(serde_json::from_str::<Request>(r#"{"cmd":"set_mode","mode":"data","x":1}"#).is_err());
+        assert!(serde_json::from_str::<Request>(r#"{"cmd":"noise_fetch","histogram":true}"#).is_err());
+        assert!(serde_json::from_str::<Request>(r#"{"cmd":"set_behaviour","behaviour":"dance"}"#).is_err());
+        assert!(serde_json::from_str::<Request>(r#"{"cmd":"reboot"}"#).is_err());
+    }
+
+    #[test]
+    fn replies_carry_only_what_they_have() {
+        assert_eq!(serde_json::to_string(&Reply::ok()).unwrap(), r#"{"ok":true}"#);
+        assert_eq!(serde_json::to_string(&Reply::error("no")).unwrap(), r#"{"ok":false,"error":"no"}"#);
+        assert_eq!("kinesthetic".parse::<Behaviour>(), Ok(Behaviour::Kinesthetic));
+        assert!("x".parse::<Behaviour>().unwrap_err().contains("reactive, joint-compliant"));
+    }
+}

@@ -1,0 +1,305 @@
+//! The control-socket task: accepts connections on a Unix socket and answers one JSON reply per
+//! request line, calling into the daemon through [`ControlHandler`].
+//!
+//! The handler's methods are called from tokio worker threads; they must not block (publish to a
+//! slot, send on a bounded channel). Nothing here touches the control thread directly: parameter
+//! sets reach it through [`super::ParamsSlot`].
+
+use std::io;
+use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{UnixListener, UnixStream};
+use tokio::sync::Semaphore;
+
+use super::params::Params;
+use super::proto::{
+    Behaviour, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Reply, Request, StatusReport,
+};
+use crate::calibration::NoiseReport;
+use crate::config::{RuntimeSection, SkinMode};
+
+/// Connections served at once; more are answered with an error and closed.
+pub const MAX_CONNECTIONS: usize = 16;
+
+/// What the daemon provides to the control socket. Every method returns quickly and never blocks
+/// the control thread. `Err(message)` becomes `{"ok":false,"error":message}`.
+pub trait ControlHandler: Send + Sync + 'static {
+    fn status(&self) -> StatusReport;
+    /// The set the control thread runs with (or is about to pick up).
+    fn params(&self) -> Params;
+    /// Publishes a validated, complete set (e.g. `ParamsSlot::publish`); returns its version. The
+    /// control thread applies it at its next tick boundary.
+    fn set_params(&self, params: Params) -> Result<u64, String>;
+    /// Switches data/event mode: the controller and COMMAND frames to every box.
+    fn set_mode(&self, mode: SkinMode) -> Result<(), String>;
+    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String>;
+    /// Manual recovery from Faulted; `Ok` carries a message (e.g. "recovering").
+    fn recover(&self) -> Result<String, String>;
+    /// Starts (or restarts from zero) the noise collection on the ingress.
+    fn noise_start(&self) -> Result<(), String>;
+    fn noise_stop(&self) -> Result<(), String>;
+    /// The collector's report (`NoiseCollector::report`).
+    fn noise_report(&self, histograms: bool) -> Result<NoiseReport, String>;
+    /// New per-cell baselines (ids and values checked already).
+    fn set_baselines(&self, cells: &[CellBaseline]) -> Result<(), String>;
+}
+
+/// The socket path: `runtime.control_socket` if set, else `$RUNTIME_DIRECTORY/skind.sock`
+/// (systemd's `RuntimeDirectory=`; the first entry if it lists several).
+pub fn socket_path(runtime: &RuntimeSection, runtime_directory: Option<&str>) -> Result<PathBuf, String> {
+    if let Some(p) = &runtime.control_socket {
+        return Ok(PathBuf::from(p));
+    }
+    match runtime_directory.and_then(|d| d.split(':').next()).filter(|d| !d.is_empty()) {
+        Some(d) => Ok(Path::new(d).join("skind.sock")),
+        None => {
+            Err("no control socket path: set runtime.control_socket or run under systemd (RUNTIME_DIRECTORY)".into())
+        }
+    }
+}
+
+/// Binds the socket at `path` with mode 0660. A stale socket file (nobody listening) is replaced;
+/// a live one is an `AddrInUse` error; any other file at the path is left alone (an error).
+pub fn bind(path: &Path) -> io::Result<UnixListener> {
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        if !meta.file_type().is_socket() {
+            return Err(io::Error::new(
+                io::ErrorKind::AlreadyExists,
+                format!("{} exists and is not a socket", path.display()),
+            ));
+        }
+        if std::os::unix::net::UnixStream::connect(path).is_ok() {
+            return Err(io::Error::new(
+                io::ErrorKind::AddrInUse,
+                format!("{} is in use by a running skind", path.display()),
+            ));
+        }
+        std::fs::remove_file(path)?;
+    }
+    let listener = UnixListener::bind(path)?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))?;
+    Ok(listener)
+}
+
+/// Turns request lines into replies. Parameter changes are serialised among themselves.
+pub struct Dispatcher<H> {
+    handler: Arc<H>,
+    params_lock: Mutex<()>,
+}
+
+impl<H: ControlHandler> Dispatcher<H> {
+    pub fn new(handler: Arc<H>) -> Self {
+        Self { handler, params_lock: Mutex::new(()) }
+    }
+
+    /// One request line (without its newline) to one reply. Never panics on any input.
+    pub fn handle_line(&self, line: &[u8]) -> Reply {
+        let line = line.strip_suffix(b"\r").unwrap_or(line);
+        if line.len() > MAX_REQUEST_BYTES {
+            return Reply::error(format!("request longer than {MAX_REQUEST_BYTES} bytes"));
+        }
+        match serde_json::from_slice::<Request>(line) {
+            Ok(req) => self.handle(req),
+            Err(e) => Reply::error(format!("bad request: {e}")),
+        }
+    }
+
+    pub fn handle(&self, req: Request) -> Reply {
+        let h = &*self.handler;
+        let done = |r: Result<(), String>| r.map_or_else(Reply::error, |()| Reply::ok());
+        match req {
+            Request::Status => Reply { status: Some(h.status()), ..Reply::ok() },
+            Request::GetParams => Reply { params: Some(h.params()), ..Reply::ok() },
+            Request::SetParams { values } => {
+                let _g = self.params_lock.lock().unwrap_or_else(|e| e.into_inner());
+                let mut p = h.params();
+                let errors: Vec<String> = values.iter().filter_map(|(k, &v)| p.set(k, v).err()).collect();
+                if values.is_empty() {
+                    return Reply::error("set_params needs at least one value");
+                }
+                if !errors.is_empty() {
+                    return Reply::error(format!("refused, nothing changed: {}", errors.join("; ")));
+                }
+                if let Err(e) = p.validate() {
+                    return Reply::error(format!("refused, nothing changed: {e}"));
+                }
+                match h.set_params(p) {
+                    Ok(v) => Reply { params: Some(p), version: Some(v), ..Reply::ok() },
+                    Err(e) => Reply::error(e),
+                }
+            }
+            Request::SetMode { mode } => match h.set_mode(mode) {
+                Ok(()) => Reply { mode: Some(mode), ..Reply::ok() },
+                Err(e) => Reply::error(e),
+            },
+            Request::SetBehaviour { behaviour } => match h.set_behaviour(behaviour) {
+                Ok(()) => Reply { behaviour: Some(behaviour), ..Reply::ok() },
+                Err(e) => Reply::error(e),
+            },
+            Request::Recover => match h.recover() {
+                Ok(m) => Reply { message: Some(m), ..Reply::ok() },
+                Err(e) => Reply::error(e),
+            },
+            Request::NoiseStart => done(h.noise_start()),
+            Request::NoiseStop => done(h.noise_stop()),
+            Request::NoiseFetch { histograms } => match h.noise_report(histograms) {
+                Ok(n) => Reply { noise: Some(n), ..Reply::ok() },
+                Err(e) => Reply::error(e),
+            },
+            Request::SetBaselines { cells } => {
+                if cells.len() > MAX_BASELINES_PER_REQUEST {
+                    return Reply::error(format!("at most {MAX_BASELINES_PER_REQUEST} baselines per request"));
+                }
+                if let Some(c) =
+                    cells.iter().find(|c| c.baseline.iter().any(|b| !(b.is_finite() && (0.0..=1.0).contains(b))))
+                {
+                    return Reply::error(format!("cell {}: baselines are normalised, finite, in [0, 1]", c.id));
+                }
+                done(h.set_baselines(&cells))
+            }
+        }
+    }
+}
+
+/// Serves the socket forever (until the task is dropped or accept fails fatally).
+pub async fn serve<H: ControlHandler>(listener: UnixListener, handler: Arc<H>) -> io::Result<()> {
+    let dispatcher = Arc::new(Dispatcher::new(handler));
+    let slots = Arc::new(Semaphore::new(MAX_CONNECTIONS));
+    loop {
+        let (stream, _) = match listener.accept().await {
+            Ok(s) => s,
+            // Out of file descriptors and similar: keep serving the connections we have.
+            Err(e) if is_transient(&e) => {
+                tracing::warn!(error = %e, "control socket: accept failed");
+                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        match slots.clone().try_acquire_owned() {
+            Ok(permit) => {
+                let d = dispatcher.clone();
+                tokio::spawn(async move {
+                    if let Err(e) = connection(stream, &d).await {
+                        tracing::debug!(error = %e, "control socket: connection ended");
+                    }
+                    drop(permit);
+                });
+            }
+            Err(_) => {
+                tokio::spawn(async move {
+                    let mut s = stream;
+                    let _ = s.write_all(&line_of(&Reply::error("too many control connections"))).await;
+                });
+            }
+        }
+    }
+}
+
+fn is_transient(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::EMFILE | libc::ENFILE | libc::ENOBUFS | libc::ENOMEM | libc::ECONNABORTED))
+}
+
+fn line_of(reply: &Reply) -> Vec<u8> {
+    let mut v =
+        serde_json::to_vec(reply).unwrap_or_else(|_| br#"{"ok":false,"error":"reply not serialisable"}"#.to_vec());
+    v.push(b'\n');
+    v
+}
+
+async fn connection<H: ControlHandler>(stream: UnixStream, d: &Dispatcher<H>) -> io::Result<()> {
+    let (r, mut w) = stream.into_split();
+    let mut r = BufReader::new(r);
+    let mut buf = Vec::with_capacity(1024);
+    loop {
+        let reply = match read_line_bounded(&mut r, &mut buf, MAX_REQUEST_BYTES).await? {
+            Line::Eof => return Ok(()),
+            Line::TooLong => Reply::error(format!("request longer than {MAX_REQUEST_BYTES} bytes, ignored")),
+            Line::Complete => {
+                if buf.iter().all(u8::is_ascii_whitespace) {
+                    continue;
+                }
+                d.handle_line(&buf)
+            }
+        };
+        w.write_all(&line_of(&reply)).await?;
+    }
+}
+
+/// Outcome of reading one line.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Line {
+    /// `buf` holds the line, without its newline (a last line without one counts too).
+    Complete,
+    /// The line exceeded the limit; it was read and discarded up to its newline.
+    TooLong,
+    Eof,
+}
+
+/// Reads one `\n`-terminated line into `buf` (cleared first) without ever holding more than `max`
+/// bytes of it.
+pub async fn read_line_bounded<R: AsyncBufRead + Unpin>(r: &mut R, buf: &mut Vec<u8>, max: usize) -> io::Result<Line> {
+    buf.clear();
+    let mut too_long = false;
+    let mut any = false;
+    loop {
+        let avail = r.fill_buf().await?;
+        if avail.is_empty() {
+            return Ok(match (any, too_long) {
+                (false, _) => Line::Eof,
+                (true, true) => Line::TooLong,
+                (true, false) => Line::Complete,
+            });
+        }
+        any = true;
+        let (chunk, found) = match avail.iter().position(|&b| b == b'\n') {
+            Some(i) => (&avail[..i], Some(i + 1)),
+            None => (avail, None),
+        };
+        if !too_long {
+            if buf.len() + chunk.len() > max {
+                too_long = true;
+                buf.clear();
+            } else {
+                buf.extend_from_slice(chunk);
+            }
+        }
+        let n = found.unwrap_or(avail.len());
+        r.consume(n);
+        if found.is_some() {
+            return Ok(if too_long { Line::TooLong } else { Line::Complete });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn bounded_lines() {
+        let data: &[u8] = b"short\n0123456789abc\nlast";
+        let mut r = BufReader::with_capacity(4, data);
+        let mut buf = Vec::new();
+        assert_eq!(read_line_bounded(&mut r, &mut buf, 10).await.unwrap(), Line::Complete);
+        assert_eq!(buf, b"short");
+        assert_eq!(read_line_bounded(&mut r, &mut buf, 10).await.unwrap(), Line::TooLong);
+        assert!(buf.is_empty());
+        assert_eq!(read_line_bounded(&mut r, &mut buf, 10).await.unwrap(), Line::Complete);
+        assert_eq!(buf, b"last");
+        assert_eq!(read_line_bounded(&mut r, &mut buf, 10).await.unwrap(), Line::Eof);
+    }
+
+    #[test]
+    fn socket_path_from_config_or_runtime_directory() {
+        let mut rt = RuntimeSection::default();
+        assert_eq!(socket_path(&rt, Some("/run/skind-right")).unwrap(), PathBuf::from("/run/skind-right/skind.sock"));
+        assert_eq!(socket_path(&rt, Some("/run/a:/run/b")).unwrap(), PathBuf::from("/run/a/skind.sock"));
+        assert!(socket_path(&rt, None).unwrap_err().contains("runtime.control_socket"));
+        rt.control_socket = Some("/tmp/x.sock".into());
+        assert_eq!(socket_path(&rt, Some("/run/y")).unwrap(), PathBuf::from("/tmp/x.sock"));
+    }
+}

@@ -1,0 +1,125 @@
+//! Writes thresholds, gains and cell baselines back into the config files, keeping every comment
+//! and the layout (toml_edit). Used by skinctl, which runs with the operator's permissions (the
+//! service itself sees /etc/skind read-only). Files are replaced atomically (write + rename).
+
+use std::path::{Path, PathBuf};
+
+use toml_edit::{DocumentMut, Item, Value, value};
+
+use super::params::{PARAM_KEYS, Params};
+use super::proto::CellBaseline;
+
+/// Sets every threshold and gain of `params` in the config file at `path`.
+pub fn write_params(path: &Path, params: &Params) -> Result<(), String> {
+    let mut doc = read(path)?;
+    for key in PARAM_KEYS {
+        let section = Params::section(key).unwrap_or("thresholds");
+        let v = params.get(key).unwrap_or_default();
+        let table = doc
+            .get_mut(section)
+            .and_then(Item::as_table_like_mut)
+            .ok_or_else(|| format!("{}: no [{section}] table", path.display()))?;
+        set_keeping_decor(table.entry(key).or_insert(value(v)), Value::from(v));
+    }
+    write(path, &doc)
+}
+
+/// Sets `baseline` of the given cells in the cell table: the `cells_file` the config names, or its
+/// inline `[[skin.cell]]` rows. Returns the file written and the ids it did not find.
+pub fn write_baselines(config: &Path, cells: &[CellBaseline]) -> Result<(PathBuf, Vec<u16>), String> {
+    let doc = read(config)?;
+    let cells_file = doc.get("skin").and_then(|s| s.get("cells_file")).and_then(Item::as_str).map(PathBuf::from);
+    let (path, mut target, inline) = match cells_file {
+        Some(f) => {
+            let p = config.parent().unwrap_or(Path::new(".")).join(f);
+            let d = read(&p)?;
+            (p, d, false)
+        }
+        None => (config.to_path_buf(), doc, true),
+    };
+    let rows = if inline { target.get_mut("skin").and_then(|s| s.get_mut("cell")) } else { target.get_mut("cell") };
+    let rows =
+        rows.and_then(Item::as_array_of_tables_mut).ok_or_else(|| format!("{}: no cell rows", path.display()))?;
+    let mut missing = Vec::new();
+    for c in cells {
+        let row = rows.iter_mut().find(|t| t.get("id").and_then(Item::as_integer) == Some(i64::from(c.id)));
+        match row {
+            Some(t) => {
+                let arr: toml_edit::Array = c.baseline.iter().map(|&b| round(b)).collect();
+                set_keeping_decor(t.entry("baseline").or_insert(value(arr.clone())), Value::Array(arr));
+            }
+            None => missing.push(c.id),
+        }
+    }
+    write(&path, &target)?;
+    Ok((path, missing))
+}
+
+/// Six significant decimals are far below a count (1/65536 = 1.5e-5) and keep the file readable.
+fn round(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
+}
+
+fn set_keeping_decor(item: &mut Item, mut new: Value) {
+    if let Some(old) = item.as_value() {
+        *new.decor_mut() = old.decor().clone();
+    }
+    *item = Item::Value(new);
+}
+
+fn read(path: &Path) -> Result<DocumentMut, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    text.parse::<DocumentMut>().map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn write(path: &Path, doc: &DocumentMut) -> Result<(), String> {
+    let tmp = path.with_extension("toml.skinctl-tmp");
+    std::fs::write(&tmp, doc.to_string()).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TEXT: &str = "# top comment\n[thresholds]\nf_c_th = 0.015    # F_c,th: noise\nf_p_th = 0.05\nf_z_th = 0.2\nf_z_e_th = 0.05\nq_e_th = 0.0005\n\n[gains]  # gains\nalpha_c = 40.0 # alpha_c\nalpha_p = 5.0\n\n[skin]\nmode = \"data\"\n[[skin.cell]]\nid = 3 # three\nbaseline = [0.004, 0.004, 0.004, 0.01] # old\n";
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("skind-writeback-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d.join("arm.toml")
+    }
+
+    #[test]
+    fn params_are_written_and_comments_kept() {
+        let path = tmp("params");
+        std::fs::write(&path, TEXT).unwrap();
+        let mut p = Params::from_words([0.015, 0.05, 0.2, 0.05, 0.0005, 40.0, 5.0]);
+        p.set("f_c_th", 0.0123).unwrap();
+        p.set("alpha_c", 35.5).unwrap();
+        write_params(&path, &p).unwrap();
+        let out = std::fs::read_to_string(&path).unwrap();
+        assert!(out.contains("f_c_th = 0.0123    # F_c,th: noise\n"), "{out}");
+        assert!(out.contains("alpha_c = 35.5 # alpha_c\n"), "{out}");
+        assert!(out.starts_with("# top comment\n[thresholds]\n"));
+        assert!(out.contains("[gains]  # gains\n"));
+        assert_eq!(out.replace("0.0123", "0.015").replace("35.5", "40.0"), TEXT);
+        std::fs::remove_dir_all(path.parent().unwrap()).ok();
+    }
+
+    #[test]
+    fn inline_baselines_are_written_and_unknown_ids_reported() {
+        let path = tmp("baselines");
+        std::fs::write(&path, TEXT).unwrap();
+        let cells = [
+            CellBaseline { id: 3, baseline: [0.0041234567, 0.005, 0.003, 0.0095] },
+            CellBaseline { id: 99, baseline: [0.0; 4] },
+        ];
+        let (file, missing) = write_baselines(&path, &cells).unwrap();
+        assert_eq!((file, missing), (path.clone(), vec![99]));
+        let out = std::fs::read_to_string(&path).unwrap();
+        assert!(out.contains("baseline = [0.004123, 0.005, 0.003, 0.0095] # old\n"), "{out}");
+        assert!(out.contains("id = 3 # three\n"));
+        std::fs::remove_dir_all(path.parent().unwrap()).ok();
+    }
+}

@@ -1,0 +1,246 @@
+//! The control socket over a real Unix socket: requests, refusals, hostile input, and parameter
+//! sets reaching a simulated control thread whole, at a tick boundary.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::fs::PermissionsExt;
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use skind::config::{Gains, SkinMode, Thresholds};
+use skind::runtime::control_socket::mock::MockHandler;
+use skind::runtime::control_socket::{
+    Behaviour, Client, ClientError, MAX_REQUEST_BYTES, Params, ParamsReader, Reply, Request, bind, serve,
+};
+
+fn params() -> Params {
+    Params {
+        thresholds: Thresholds { f_c_th: 0.015, f_p_th: 0.05, f_z_th: 0.2, f_z_e_th: 0.05, q_e_th: 0.0005 },
+        gains: Gains { alpha_c: 40.0, alpha_p: 5.0 },
+    }
+}
+
+struct Server {
+    path: PathBuf,
+    handler: Arc<MockHandler>,
+    _rt: tokio::runtime::Runtime,
+}
+
+fn start(name: &str) -> Server {
+    let dir = std::env::temp_dir().join(format!("skind-cs-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("skind.sock");
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let handler = Arc::new(MockHandler::new(params(), &[1, 2, 3], None));
+    let listener = rt.block_on(async { bind(&path) }).unwrap();
+    rt.spawn(serve(listener, handler.clone()));
+    Server { path, handler, _rt: rt }
+}
+
+fn client(s: &Server) -> Client {
+    Client::connect(&s.path, Duration::from_secs(10)).unwrap()
+}
+
+/// Sends raw bytes, returns the reply lines read until `n` replies arrived.
+fn raw(s: &Server, bytes: &[u8], n: usize) -> Vec<Reply> {
+    let mut st = UnixStream::connect(&s.path).unwrap();
+    st.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    st.write_all(bytes).unwrap();
+    let mut r = BufReader::new(st);
+    (0..n)
+        .map(|_| {
+            let mut line = String::new();
+            r.read_line(&mut line).unwrap();
+            serde_json::from_str(&line).unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn socket_is_0660_and_stale_sockets_are_replaced_but_live_ones_refused() {
+    let s = start("mode");
+    let mode = std::fs::metadata(&s.path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o660);
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let e = rt.block_on(async { bind(&s.path) }).unwrap_err();
+    assert_eq!(e.kind(), std::io::ErrorKind::AddrInUse);
+    // A socket file nobody listens on is replaced.
+    let stale = s.path.with_file_name("stale.sock");
+    drop(std::os::unix::net::UnixListener::bind(&stale).unwrap());
+    assert!(rt.block_on(async { bind(&stale) }).is_ok());
+    // A regular file is never removed.
+    let file = s.path.with_file_name("regular");
+    std::fs::write(&file, "x").unwrap();
+    assert!(rt.block_on(async { bind(&file) }).is_err());
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
+}
+
+#[test]
+fn status_params_mode_behaviour_recover() {
+    let s = start("basic");
+    let mut c = client(&s);
+    let st = c.call(&Request::Status).unwrap().status.unwrap();
+    assert_eq!((st.state.as_str(), st.mode, st.behaviour), ("active", SkinMode::Data, Behaviour::Reactive));
+    assert_eq!(st.cells_total, 3);
+
+    let r = c.call(&Request::GetParams).unwrap();
+    assert_eq!(r.params, Some(params()));
+
+    let r = c
+        .call(&Request::SetParams { values: [("f_c_th".into(), 0.02), ("gains.alpha_c".into(), 35.0)].into() })
+        .unwrap();
+    assert_eq!(r.version, Some(1));
+    let p = r.params.unwrap();
+    assert_eq!((p.thresholds.f_c_th, p.gains.alpha_c, p.thresholds.f_p_th), (0.02, 35.0, 0.05));
+    assert_eq!(s.handler.slot.load(), (1, p));
+
+    assert_eq!(c.call(&Request::SetMode { mode: SkinMode::Event }).unwrap().mode, Some(SkinMode::Event));
+    let r = c.call(&Request::SetBehaviour { behaviour: Behaviour::Kinesthetic }).unwrap();
+    assert_eq!(r.behaviour, Some(Behaviour::Kinesthetic));
+    let st = c.call(&Request::Status).unwrap().status.unwrap();
+    assert_eq!((st.mode, st.behaviour, st.params_version), (SkinMode::Event, Behaviour::Kinesthetic, 1));
+
+    match c.call(&Request::Recover) {
+        Err(ClientError::Refused(e)) => assert_eq!(e, "not faulted"),
+        other => panic!("{other:?}"),
+    }
+    *s.handler.faulted.lock().unwrap() = Some("skin silent for 100 ms".into());
+    let st = c.call(&Request::Status).unwrap().status.unwrap();
+    assert_eq!((st.state.as_str(), st.reason.as_deref()), ("faulted", Some("skin silent for 100 ms")));
+    let m = c.call(&Request::Recover).unwrap().message.unwrap();
+    assert_eq!(m, "recovering from: skin silent for 100 ms");
+    assert_eq!(s.handler.calls(), ["set_params", "set_mode Event", "set_behaviour kinesthetic", "recover", "recover"]);
+}
+
+#[test]
+fn invalid_values_are_refused_whole_with_a_message() {
+    let s = start("invalid");
+    let mut c = client(&s);
+    let cases: [(&[(&str, f64)], &str); 4] = [
+        (&[("f_c_th", 0.03), ("f_z_th", -0.1)], "f_z_th: a threshold must be a finite number >= 0, got -0.1"),
+        (&[("alpha_p", -2.0)], "alpha_p: a gain must be a finite number >= 0"),
+        (&[("f_c_th", 0.03), ("speed", 1.0)], "unknown parameter `speed`"),
+        (&[], "at least one value"),
+    ];
+    for (values, msg) in cases {
+        let req = Request::SetParams { values: values.iter().map(|(k, v)| (k.to_string(), *v)).collect() };
+        let r = c.call_raw(&req).unwrap();
+        assert!(!r.ok);
+        let e = r.error.unwrap();
+        assert!(e.contains(msg), "{e}");
+    }
+    // Nothing was published: f_c_th = 0.03 of the refused sets never reached the slot.
+    assert_eq!(s.handler.slot.load(), (0, params()));
+    assert!(s.handler.calls().is_empty());
+    // JSON cannot carry NaN; a huge number is refused by the parser.
+    let r = raw(&s, b"{\"cmd\":\"set_params\",\"values\":{\"f_c_th\":1e999}}\n", 1);
+    assert!(!r[0].ok);
+    let r = raw(&s, b"{\"cmd\":\"set_baselines\",\"cells\":[{\"id\":1,\"baseline\":[0.1,2.0,0,0]}]}\n", 1);
+    assert!(r[0].error.as_deref().unwrap().contains("cell 1: baselines are normalised"));
+}
+
+#[test]
+fn malformed_and_oversized_lines_get_errors_and_the_connection_goes_on() {
+    let s = start("hostile");
+    let mut input = Vec::new();
+    input.extend_from_slice(b"not json\n");
+    input.extend_from_slice(b"{\"cmd\":\"status\"\n");
+    input.extend_from_slice(b"{\"cmd\":\"warp\"}\n");
+    input.extend(std::iter::repeat_n(b'x', MAX_REQUEST_BYTES + 10));
+    input.push(b'\n');
+    input.extend_from_slice(&[0xff, 0xfe, 0x00, b'\n']);
+    input.extend_from_slice(b"\n   \n"); // blank lines get no reply
+    input.extend_from_slice(b"{\"cmd\":\"get_params\"}\r\n");
+    let replies = raw(&s, &input, 6);
+    let errors: Vec<&str> = replies[..5].iter().map(|r| r.error.as_deref().unwrap_or("")).collect();
+    assert!(errors[0].starts_with("bad request"), "{errors:?}");
+    assert!(errors[1].starts_with("bad request"));
+    assert!(errors[2].contains("unknown variant `warp`"), "{}", errors[2]);
+    assert!(errors[3].contains("longer than 65536 bytes"), "{}", errors[3]);
+    assert!(errors[4].starts_with("bad request"));
+    assert!(replies[5].ok);
+    assert_eq!(replies[5].params, Some(params()));
+    // A client that sends a huge line without a newline and hangs up does not hurt the server.
+    let mut st = UnixStream::connect(&s.path).unwrap();
+    let _ = st.write_all(&vec![b'{'; 4 * MAX_REQUEST_BYTES]);
+    drop(st);
+    assert!(client(&s).call(&Request::Status).is_ok());
+}
+
+#[test]
+fn connections_beyond_the_limit_are_told_so() {
+    let s = start("limit");
+    let held: Vec<Client> = (0..skind::runtime::control_socket::MAX_CONNECTIONS)
+        .map(|_| {
+            let mut c = client(&s);
+            c.call(&Request::GetParams).unwrap();
+            c
+        })
+        .collect();
+    let mut st = UnixStream::connect(&s.path).unwrap();
+    st.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut text = String::new();
+    st.read_to_string(&mut text).unwrap();
+    assert_eq!(text, "{\"ok\":false,\"error\":\"too many control connections\"}\n");
+    drop(held);
+}
+
+/// A simulated control thread polls its ParamsReader at the start of every tick while clients set
+/// f_c_th = f_z_th = alpha_c = k together; every tick must run with a whole set (all three equal),
+/// versions never go back, and after a set returns, the very next tick runs with it.
+#[test]
+fn sets_through_the_socket_reach_the_tick_whole_and_on_the_next_tick() {
+    let s = start("ticks");
+    let stop = Arc::new(AtomicBool::new(false));
+    let tick = {
+        let (slot, stop) = (s.handler.slot.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let mut reader = ParamsReader::new(slot);
+            let mut current = params();
+            let (mut ticks, mut changes, mut last_version) = (0u64, 0u64, 0u64);
+            while !stop.load(Ordering::Relaxed) {
+                if let Some(p) = reader.poll() {
+                    current = p;
+                    changes += 1;
+                    assert!(reader.version() > last_version);
+                    last_version = reader.version();
+                }
+                let t = current.thresholds;
+                if changes > 0 {
+                    assert!(t.f_c_th == t.f_z_th && t.f_z_th == current.gains.alpha_c, "torn set {current:?}");
+                }
+                ticks += 1;
+            }
+            (ticks, changes)
+        })
+    };
+    let writers: Vec<_> = (0..3)
+        .map(|w| {
+            let mut c = client(&s);
+            std::thread::spawn(move || {
+                for i in 0..300 {
+                    let k = f64::from(w * 1000 + i);
+                    let values = [("f_c_th".into(), k), ("f_z_th".into(), k), ("alpha_c".into(), k)].into();
+                    c.call(&Request::SetParams { values }).unwrap();
+                }
+            })
+        })
+        .collect();
+    for w in writers {
+        w.join().unwrap();
+    }
+    stop.store(true, Ordering::Relaxed);
+    let (ticks, changes) = tick.join().unwrap();
+    assert!(ticks > 0 && changes > 0 && changes <= 900);
+    assert_eq!(s.handler.slot.version(), 900);
+
+    // Next-tick semantics, stepped by hand: after the reply, the first poll returns the new set.
+    let mut reader = ParamsReader::new(s.handler.slot.clone());
+    assert_eq!(reader.poll(), None);
+    let r = client(&s).call(&Request::SetParams { values: [("q_e_th".into(), 0.001)].into() }).unwrap();
+    let polled = reader.poll().expect("the next tick sees the new set");
+    assert_eq!(Some(polled), r.params);
+    assert_eq!(polled.thresholds.q_e_th, 0.001);
+}
