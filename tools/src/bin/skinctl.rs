@@ -22,6 +22,18 @@ enum Command {
     Dynamics(skinctl::dynamics::Args),
     /// Generate a skin cell table with the deterministic layout routine.
     Layout(skinctl::layout::Args),
+    /// The running daemon's state (`--watch` refreshes it).
+    Status(skinctl::status::Args),
+    /// Get or set thresholds and gains (`thresholds set f_c_th=0.02 alpha_c=35`).
+    Thresholds(skinctl::thresholds::Args),
+    /// Switch the skin between data and event mode.
+    Mode(skinctl::ctl::ModeArgs),
+    /// Switch the behaviour (reactive, joint-compliant, joint-spline, kinesthetic).
+    Behaviour(skinctl::ctl::BehaviourArgs),
+    /// Recover from a fault (manual recovery).
+    Recover(skinctl::ctl::RecoverArgs),
+    /// Collect noise from the idle skin; propose baselines and thresholds; flag broken cells.
+    Tune(skinctl::tune::Args),
 }
 
 fn main() -> ExitCode {
@@ -30,5 +42,11 @@ fn main() -> ExitCode {
         Command::Torque(a) => skinctl::torque::run(a),
         Command::Dynamics(a) => skinctl::dynamics::run(a),
         Command::Layout(a) => skinctl::layout::run(a),
+        Command::Status(a) => skinctl::status::run(a),
+        Command::Thresholds(a) => skinctl::thresholds::run(a),
+        Command::Mode(a) => skinctl::ctl::run_mode(a),
+        Command::Behaviour(a) => skinctl::ctl::run_behaviour(a),
+        Command::Recover(a) => skinctl::ctl::run_recover(a),
+        Command::Tune(a) => skinctl::tune::run(a),
     }
 }

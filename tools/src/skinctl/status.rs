@@ -1,0 +1,114 @@
+//! `skinctl status [--watch]`: the daemon's state as a readable summary.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use skind::runtime::control_socket::{Request, StatusReport};
+
+use super::ctl::{SocketArgs, finish, mode_name};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Refresh the summary until interrupted.
+    #[arg(long)]
+    pub watch: bool,
+    /// Seconds between refreshes with --watch.
+    #[arg(long, default_value_t = 1.0)]
+    pub interval: f64,
+    /// With --watch: stop after this many refreshes (0 = never).
+    #[arg(long, default_value_t = 0)]
+    pub count: u64,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+pub fn run(a: Args) -> ExitCode {
+    if !a.watch {
+        let r = a.socket.call(&Request::Status);
+        return finish(&a.socket, r, |r| r.status.as_ref().map(summary).unwrap_or_default());
+    }
+    let mut client = match a.socket.connect() {
+        Ok(c) => c,
+        Err(e) => return finish(&a.socket, Err(e), |_| String::new()),
+    };
+    let interval = Duration::from_secs_f64(a.interval.clamp(0.05, 3600.0));
+    let mut n = 0u64;
+    loop {
+        let r = client.call(&Request::Status).map_err(|e| e.to_string());
+        match r {
+            Ok(reply) => {
+                let mut out = std::io::stdout().lock();
+                if a.socket.json {
+                    let _ = writeln!(out, "{}", serde_json::to_string(&reply).unwrap_or_default());
+                } else {
+                    // Clear the screen and home the cursor, then the summary.
+                    let _ = write!(out, "\x1b[2J\x1b[H{}", reply.status.as_ref().map(summary).unwrap_or_default());
+                }
+                let _ = out.flush();
+            }
+            Err(e) => return finish(&a.socket, Err(e), |_| String::new()),
+        }
+        n += 1;
+        if a.count != 0 && n >= a.count {
+            return ExitCode::SUCCESS;
+        }
+        std::thread::sleep(interval);
+    }
+}
+
+/// The summary `skinctl status` prints.
+pub fn summary(s: &StatusReport) -> String {
+    let mut o = String::new();
+    let state = match &s.reason {
+        Some(r) => format!("{} ({r})", s.state),
+        None => s.state.clone(),
+    };
+    let _ = writeln!(o, "state      {state}");
+    let _ = writeln!(
+        o,
+        "mode       {}   behaviour {}   uptime {:.1} s   params v{}",
+        mode_name(s.mode),
+        s.behaviour.name(),
+        s.uptime_s,
+        s.params_version
+    );
+    let _ = writeln!(o, "cells      {} active of {}", s.cells_active, s.cells_total);
+    let _ = writeln!(o, "ticks      {}   overruns {}", s.ticks, s.overruns);
+    let p = |p: &skind::runtime::control_socket::Percentiles| {
+        format!("p50 {:.0}  p99 {:.0}  p99.9 {:.0}  max {:.0} us", p.p50, p.p99, p.p999, p.max)
+    };
+    let _ = writeln!(o, "lateness   {}", p(&s.lateness_us));
+    let _ = writeln!(o, "compute    {}", p(&s.compute_us));
+    let r = &s.rtde;
+    let _ = writeln!(
+        o,
+        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz",
+        if r.connected { "connected" } else { "DISCONNECTED" },
+        if r.program_running { "running" } else { "STOPPED" },
+        r.safety_mode,
+        r.state_age_ms,
+        r.frequency_hz
+    );
+    for b in &s.boxes {
+        let _ = writeln!(
+            o,
+            "box {:<5}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {}",
+            b.id,
+            b.frames,
+            b.records,
+            b.bytes,
+            b.malformed,
+            b.foreign_sources,
+            b.unknown_cells,
+            b.sequence_gaps,
+            b.queue_drops
+        );
+    }
+    if !s.threads.is_empty() {
+        let t: Vec<String> = s.threads.iter().map(|t| format!("{} {:.1} %", t.name, t.cpu_percent)).collect();
+        let _ = writeln!(o, "cpu        {}", t.join("   "));
+    }
+    o
+}

@@ -1,0 +1,326 @@
+//! `skinctl tune`: collect N seconds of per-cell noise with nothing touching the skin, propose
+//! baselines and the Alg. 1 thresholds F_c,th / F_p,th (rule: `skind::calibration`), flag broken
+//! cells, print a per-cell table, draw the histograms as PNG, and apply only with `--apply`.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use skind::calibration::{FC_SUM, NoiseReport, PROXIMITY, Proposal, Rule, propose};
+use skind::runtime::control_socket::writeback::{write_baselines, write_params};
+use skind::runtime::control_socket::{CellBaseline, Client, MAX_BASELINES_PER_REQUEST, Request};
+
+use super::ctl::SocketArgs;
+use super::plot::{BLACK, BLUE, Canvas, GREY, RED, WHITE};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Seconds of samples to collect (the daemon's clock).
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Milliseconds between progress polls.
+    #[arg(long, default_value_t = 250)]
+    pub poll_ms: u64,
+    /// Apply the proposal: thresholds and the healthy cells' baselines, through the socket.
+    #[arg(long)]
+    pub apply: bool,
+    /// With --apply: also write them into the --config file and its cell table (comments kept).
+    #[arg(long, requires = "apply")]
+    pub write_config: bool,
+    /// Where the histogram plot goes.
+    #[arg(long, default_value = "skinctl-tune.png")]
+    pub plot: PathBuf,
+    /// Draw no plot.
+    #[arg(long)]
+    pub no_plot: bool,
+    /// Margin added to every cell's force-sum noise [counts].
+    #[arg(long, default_value_t = Rule::default().margin_force_counts)]
+    pub margin_force: f64,
+    /// Margin added to every cell's proximity noise [counts].
+    #[arg(long, default_value_t = Rule::default().margin_proximity_counts)]
+    pub margin_proximity: f64,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+pub fn run(a: Args) -> ExitCode {
+    match tune(&a) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if a.socket.json {
+                println!("{}", serde_json::json!({"ok": false, "error": e}));
+            }
+            eprintln!("skinctl tune: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn tune(a: &Args) -> Result<(), String> {
+    if a.write_config && a.socket.config.is_none() {
+        return Err("--write-config needs --config FILE".into());
+    }
+    if !(a.seconds.is_finite() && a.seconds > 0.0) {
+        return Err(format!("--seconds must be > 0, got {}", a.seconds));
+    }
+    let mut c = a.socket.connect()?;
+    let report = collect(&mut c, a)?;
+    let rule =
+        Rule { margin_force_counts: a.margin_force, margin_proximity_counts: a.margin_proximity, ..Rule::default() };
+    let scales = scales(a.socket.config.as_deref());
+    let proposal = propose(&report, &rule, |id| scales.get(&id).copied().unwrap_or([1.0; 4]));
+    let plot = if a.no_plot {
+        None
+    } else {
+        draw(&report, &proposal, &a.plot)?;
+        Some(a.plot.clone())
+    };
+    let applied = if a.apply { Some(apply(&mut c, a, &proposal)?) } else { None };
+    if a.socket.json {
+        let out = serde_json::json!({
+            "ok": true,
+            "elapsed_s": report.elapsed_s,
+            "proposal": proposal,
+            "applied": applied.is_some(),
+            "params_version": applied.as_ref().map(|x| x.0),
+            "plot": plot,
+        });
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    } else {
+        print!("{}", table(&report, &proposal));
+        if let Some(p) = &plot {
+            println!(
+                "plot       {} (top: force-sum noise above baseline, all healthy cells; middle: proximity; bottom: \
+                 each cell's force noise, broken cells red; red lines: proposed thresholds)",
+                p.display()
+            );
+        }
+        match &applied {
+            Some((v, notes)) => {
+                println!("applied    thresholds as parameter version {v}");
+                for n in notes {
+                    println!("           {n}");
+                }
+            }
+            None => println!("nothing changed (run with --apply to apply the proposal)"),
+        }
+    }
+    Ok(())
+}
+
+/// Starts a collection, shows progress until `seconds` of samples are in, stops it and fetches
+/// the statistics with histograms.
+fn collect(c: &mut Client, a: &Args) -> Result<NoiseReport, String> {
+    c.call(&Request::NoiseStart).map_err(|e| e.to_string())?;
+    let wall_limit = Duration::from_secs_f64(a.seconds * 3.0 + 10.0);
+    let start = Instant::now();
+    let poll = Duration::from_millis(a.poll_ms.max(1));
+    let result = (|| loop {
+        std::thread::sleep(poll);
+        let r = c.call(&Request::NoiseFetch { histograms: false }).map_err(|e| e.to_string())?;
+        let n = r.noise.ok_or("noise_fetch reply without statistics")?;
+        progress(&n, a.seconds);
+        if n.elapsed_s >= a.seconds {
+            return Ok(());
+        }
+        if start.elapsed() > wall_limit {
+            return Err(format!(
+                "only {:.1} s of samples after {:.0} s: is the skin in data mode?",
+                n.elapsed_s,
+                start.elapsed().as_secs_f64()
+            ));
+        }
+    })();
+    eprintln!();
+    let stopped = c.call(&Request::NoiseStop).map_err(|e| e.to_string());
+    result?;
+    stopped?;
+    let r = c.call(&Request::NoiseFetch { histograms: true }).map_err(|e| e.to_string())?;
+    r.noise.ok_or_else(|| "noise_fetch reply without statistics".to_string())
+}
+
+fn progress(n: &NoiseReport, seconds: f64) {
+    let frac = (n.elapsed_s / seconds).clamp(0.0, 1.0);
+    let bar: String = (0..30).map(|i| if (i as f64) < frac * 30.0 { '#' } else { '.' }).collect();
+    let samples = n.cells.iter().map(|c| c.channels.first().map_or(0, |ch| ch.n));
+    let (min, max) = samples.fold((u64::MAX, 0), |(lo, hi), s| (lo.min(s), hi.max(s)));
+    let min = if n.cells.is_empty() { 0 } else { min };
+    let mut e = std::io::stderr().lock();
+    let _ = write!(
+        e,
+        "\rcollecting {:5.1} / {:.1} s [{bar}] {} cells, {min}-{max} samples per cell ",
+        n.elapsed_s,
+        seconds,
+        n.cells.len()
+    );
+    let _ = e.flush();
+}
+
+/// Per-cell channel scales from the config's cell table (1 when there is no config or it does not
+/// load).
+fn scales(cfg: Option<&Path>) -> HashMap<u16, [f64; 4]> {
+    let Some(path) = cfg else { return HashMap::new() };
+    match skind::config::load(path) {
+        Ok(c) => c.skin.cells.iter().map(|c| (c.id, c.scale)).collect(),
+        Err(e) => {
+            eprintln!("skinctl tune: {}: not loaded, scales taken as 1:\n{e}", path.display());
+            HashMap::new()
+        }
+    }
+}
+
+/// Thresholds and baselines through the socket (and into the files with --write-config).
+fn apply(c: &mut Client, a: &Args, p: &Proposal) -> Result<(u64, Vec<String>), String> {
+    let (Some(f_c_th), Some(f_p_th)) = (p.f_c_th, p.f_p_th) else {
+        return Err("no healthy cell: nothing to apply".into());
+    };
+    let values = [("f_c_th".to_string(), f_c_th), ("f_p_th".to_string(), f_p_th)].into();
+    let reply = c.call(&Request::SetParams { values }).map_err(|e| e.to_string())?;
+    let version = reply.version.unwrap_or(0);
+    let healthy: Vec<CellBaseline> =
+        p.cells.iter().filter(|c| !c.is_broken()).map(|c| CellBaseline { id: c.id, baseline: c.baseline }).collect();
+    for chunk in healthy.chunks(MAX_BASELINES_PER_REQUEST) {
+        c.call(&Request::SetBaselines { cells: chunk.to_vec() }).map_err(|e| format!("baselines: {e}"))?;
+    }
+    let mut notes = vec![format!("baselines of {} healthy cells (broken cells kept theirs)", healthy.len())];
+    if let (true, Some(cfg)) = (a.write_config, &a.socket.config) {
+        if let Some(params) = &reply.params {
+            write_params(cfg, params)?;
+            notes.push(format!("thresholds written to {}", cfg.display()));
+        }
+        let (file, missing) = write_baselines(cfg, &healthy)?;
+        notes.push(format!("baselines written to {}", file.display()));
+        if !missing.is_empty() {
+            notes.push(format!("cells not in the table: {missing:?}"));
+        }
+    }
+    Ok((version, notes))
+}
+
+/// The per-cell table and the proposal, as printed.
+pub fn table(r: &NoiseReport, p: &Proposal) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "{:.1} s of samples from {} cells", r.elapsed_s, r.cells.len());
+    let _ = writeln!(
+        s,
+        "{:>5} {:>7} {:>23} {:>7} {:>8} {:>9} {:>7} {:>8}  flags",
+        "cell", "samples", "force mean 1/2/3", "sd max", "Fc noise", "prox mean", "prox sd", "Fp noise"
+    );
+    for (c, cp) in r.cells.iter().zip(&p.cells) {
+        let ch = &c.channels;
+        let (means, sd) = if ch.len() > FC_SUM {
+            let sd = ch[..3].iter().map(|x| x.variance.sqrt()).fold(0.0, f64::max);
+            (format!("{:.1}/{:.1}/{:.1}", ch[0].mean, ch[1].mean, ch[2].mean), sd)
+        } else {
+            ("-".into(), 0.0)
+        };
+        let (pm, psd) = ch.get(PROXIMITY).map_or((0.0, 0.0), |x| (x.mean, x.variance.sqrt()));
+        let flags: Vec<String> = cp.flags.iter().map(ToString::to_string).collect();
+        let _ = writeln!(
+            s,
+            "{:>5} {:>7} {:>23} {:>7.2} {:>8.2} {:>9.1} {:>7.1} {:>8.1}  {}",
+            cp.id,
+            cp.samples,
+            means,
+            sd,
+            cp.force_noise,
+            pm,
+            psd,
+            cp.proximity_noise,
+            if flags.is_empty() { "ok".to_string() } else { flags.join(", ") }
+        );
+    }
+    let broken: Vec<String> = p.broken().map(|c| c.id.to_string()).collect();
+    let _ = writeln!(s, "(counts; noise = P95 - mean of the force sum / proximity, times the cell's scale)");
+    let _ = writeln!(
+        s,
+        "broken     {}",
+        if broken.is_empty() { "none".to_string() } else { format!("{} cell(s): {}", broken.len(), broken.join(", ")) }
+    );
+    let fmt = |v: Option<f64>, fs: f64| {
+        v.map_or("- (no healthy cell)".to_string(), |v| format!("{v:.6} ({:.1} counts)", v * fs))
+    };
+    let _ =
+        writeln!(s, "proposed   f_c_th = {}   (margin {} counts)", fmt(p.f_c_th, 1024.0), p.rule.margin_force_counts);
+    let _ = writeln!(
+        s,
+        "proposed   f_p_th = {}   (margin {} counts)",
+        fmt(p.f_p_th, 65536.0),
+        p.rule.margin_proximity_counts
+    );
+    s
+}
+
+/// Aggregated noise histograms of the healthy cells (deviation from each cell's mean), the
+/// thresholds, and a per-cell strip.
+pub fn draw(r: &NoiseReport, p: &Proposal, path: &Path) -> Result<(), String> {
+    const W: u32 = 900;
+    const H: u32 = 640;
+    const X0: i64 = 80;
+    const PW: i64 = 768;
+    let mut c = Canvas::new(W, H, WHITE);
+    c.text(X0, 8, "SKINCTL TUNE: NOISE ABOVE BASELINE, HEALTHY CELLS", 2, BLACK);
+    // (channel, first deviation shown, counts per column, columns, threshold counts, label)
+    let panels = [
+        (FC_SUM, -16i64, 1i64, 64i64, p.f_c_th.map(|t| t * 1024.0), "FORCE SUM (COUNTS, SQRT HEIGHT)", 40i64),
+        (PROXIMITY, -512, 16, 128, p.f_p_th.map(|t| t * 65536.0), "PROXIMITY (COUNTS, SQRT HEIGHT)", 300),
+    ];
+    for (ch, lo, step, cols, th, label, top) in panels {
+        let height = 200i64;
+        let mut bins = vec![0u64; cols as usize];
+        for (cell, cp) in r.cells.iter().zip(&p.cells) {
+            let (Some(stats), false) = (cell.channels.get(ch), cp.is_broken()) else { continue };
+            let Some(h) = &stats.histogram else { continue };
+            for (b, &n) in h.bins.iter().enumerate() {
+                let centre = (h.origin + b as i64 * i64::from(h.width)) as f64 + (f64::from(h.width) - 1.0) / 2.0;
+                let col = ((centre - stats.mean - lo as f64) / step as f64).floor() as i64;
+                if n > 0 && (0..cols).contains(&col) {
+                    bins[col as usize] += u64::from(n);
+                }
+            }
+        }
+        let max = bins.iter().copied().max().unwrap_or(0).max(1) as f64;
+        let cw = PW / cols;
+        let y1 = top + height;
+        c.text(X0, top - 14, label, 2, BLACK);
+        // Grid: every 8 columns, with its deviation value.
+        for g in (0..=cols).step_by(8) {
+            let x = X0 + g * cw;
+            c.rect(x, top, x + 1, y1, GREY);
+            c.text(x - 6, y1 + 6, &(lo + g * step).to_string(), 1, BLACK);
+        }
+        // Bars, sqrt-scaled so the tail stays visible.
+        for (i, &n) in bins.iter().enumerate() {
+            let hgt = ((n as f64 / max).sqrt() * height as f64).round() as i64;
+            let x = X0 + i as i64 * cw;
+            c.rect(x + 1, y1 - hgt, x + cw, y1, BLUE);
+        }
+        c.rect(X0, y1, X0 + PW, y1 + 1, BLACK);
+        let zero = X0 + (-lo / step) * cw;
+        c.rect(zero, top, zero + 1, y1, BLACK);
+        if let Some(t) = th {
+            let x = X0 + ((t - lo as f64) / step as f64 * cw as f64).round() as i64;
+            c.rect(x - 1, top, x + 2, y1, RED);
+            c.text(x + 4, top + 4, &format!("TH {t:.1}"), 2, RED);
+        }
+    }
+    // Per-cell strip: force noise per cell; broken cells full height in red.
+    let (top, height) = (560i64, 60i64);
+    c.text(X0, top - 14, "PER CELL FORCE NOISE, BROKEN = RED", 2, BLACK);
+    let n = p.cells.len().max(1) as i64;
+    let maxn = p.cells.iter().filter(|c| !c.is_broken()).map(|c| c.force_noise).fold(1.0, f64::max);
+    for (i, cp) in p.cells.iter().enumerate() {
+        let x0 = X0 + i as i64 * PW / n;
+        let x1 = (X0 + (i as i64 + 1) * PW / n).max(x0 + 1);
+        if cp.is_broken() {
+            c.rect(x0, top, x1, top + height, RED);
+        } else {
+            let hgt = ((cp.force_noise / maxn) * height as f64).round() as i64;
+            c.rect(x0, top + height - hgt, x1, top + height, BLUE);
+        }
+    }
+    c.write_png(path)
+}

@@ -1,0 +1,284 @@
+//! skinctl's socket subcommands against an in-process control-socket server with a mock handler
+//! (skind's `control_socket::mock`), run as a user runs them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Arc;
+
+use skind::calibration::NoiseCollector;
+use skind::config::{Gains, SkinMode, Thresholds};
+use skind::runtime::control_socket::mock::{Feeder, MockHandler};
+use skind::runtime::control_socket::{Behaviour, Params, bind, serve};
+
+fn params() -> Params {
+    Params {
+        thresholds: Thresholds { f_c_th: 0.015, f_p_th: 0.05, f_z_th: 0.2, f_z_e_th: 0.05, q_e_th: 0.0005 },
+        gains: Gains { alpha_c: 40.0, alpha_p: 5.0 },
+    }
+}
+
+struct Server {
+    dir: PathBuf,
+    path: PathBuf,
+    handler: Arc<MockHandler>,
+    _rt: tokio::runtime::Runtime,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.dir).ok();
+    }
+}
+
+fn start(name: &str, ids: &[u16], feeder: Option<Feeder>) -> Server {
+    let dir = std::env::temp_dir().join(format!("skinctl-sock-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("skind.sock");
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let handler = Arc::new(MockHandler::new(params(), ids, feeder));
+    let listener = rt.block_on(async { bind(&path) }).unwrap();
+    rt.spawn(serve(listener, handler.clone()));
+    Server { dir, path, handler, _rt: rt }
+}
+
+fn skinctl(s: &Server, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_skinctl")).args(args).arg("--socket").arg(&s.path).output().unwrap()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn status_summary_and_json() {
+    let s = start("status", &[1, 2, 3], None);
+    let o = skinctl(&s, &["status"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = stdout(&o);
+    assert!(t.contains("state      active"), "{t}");
+    assert!(t.contains("mode       data   behaviour reactive"), "{t}");
+    assert!(t.contains("cells      3 active of 3"), "{t}");
+    assert!(t.contains("lateness   p50 31  p99 48  p99.9 210  max 950 us"), "{t}");
+    assert!(t.contains("rtde       connected   program running   safety normal"), "{t}");
+    assert!(t.contains("box 1      frames 1000  records 25300"), "{t}");
+    assert!(t.contains("skind-control 2.5 %"), "{t}");
+
+    let o = skinctl(&s, &["status", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["status"]["ticks"], 6250);
+
+    let o = skinctl(&s, &["status", "--watch", "--interval", "0.05", "--count", "3", "--json"]);
+    assert!(o.status.success());
+    assert_eq!(stdout(&o).lines().count(), 3);
+}
+
+#[test]
+fn thresholds_get_set_and_refusals() {
+    let s = start("thresholds", &[1], None);
+    let t = stdout(&skinctl(&s, &["thresholds", "get"]));
+    assert!(t.contains("thresholds f_c_th     = 0.015"), "{t}");
+    assert!(t.contains("gains    alpha_p    = 5"), "{t}");
+
+    let o = skinctl(&s, &["thresholds", "set", "f_c_th=0.02", "gains.alpha_c=35", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((v["version"].as_u64(), v["params"]["gains"]["alpha_c"].as_f64()), (Some(1), Some(35.0)));
+    let (version, p) = s.handler.slot.load();
+    assert_eq!((version, p.thresholds.f_c_th, p.gains.alpha_c), (1, 0.02, 35.0));
+
+    let o = skinctl(&s, &["thresholds", "set", "f_c_th=0.03", "f_z_th=-1"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("refused, nothing changed: f_z_th: a threshold must be a finite number >= 0, got -1"), "{e}");
+    assert_eq!(s.handler.slot.load().0, 1, "a refused set changes nothing");
+
+    let o = skinctl(&s, &["thresholds", "set", "f_c_th"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("expected KEY=VALUE"));
+    let o = skinctl(&s, &["thresholds", "set", "f_c_th=0.1", "--write-config"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--write-config needs --config FILE"));
+    assert_eq!(s.handler.slot.load().0, 1);
+}
+
+#[test]
+fn thresholds_set_writes_the_config_keeping_comments() {
+    let s = start("writeback", &[1], None);
+    let cfg = s.dir.join("right.toml");
+    let original = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/minimal.toml")).unwrap();
+    std::fs::write(&cfg, &original).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_skinctl"))
+        .args(["thresholds", "set", "q_e_th=0.001", "--write-config", "--config"])
+        .arg(&cfg)
+        .arg("--socket")
+        .arg(&s.path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = std::fs::read_to_string(&cfg).unwrap();
+    let changed: Vec<(&str, &str)> = original.lines().zip(out.lines()).filter(|(a, b)| a != b).collect();
+    // Only the values that differ from the daemon's set change; comments stay.
+    for (before, after) in &changed {
+        let key = before.split('=').next().unwrap().trim();
+        assert!(after.starts_with(&format!("{key} = ")), "{before} -> {after}");
+        assert_eq!(before.split_once('#').map(|x| x.1), after.split_once('#').map(|x| x.1));
+    }
+    assert!(out.lines().any(|l| l.starts_with("q_e_th = 0.001")), "{out}");
+    assert!(skind::config::load(&cfg).is_ok());
+}
+
+#[test]
+fn mode_behaviour_recover() {
+    let s = start("mode", &[1], None);
+    let o = skinctl(&s, &["mode", "event"]);
+    assert_eq!(stdout(&o).trim(), "skin mode: event");
+    assert_eq!(*s.handler.mode.lock().unwrap(), SkinMode::Event);
+    let o = skinctl(&s, &["behaviour", "joint-spline", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["behaviour"], "joint-spline");
+    assert_eq!(*s.handler.behaviour.lock().unwrap(), Behaviour::JointSpline);
+    let o = skinctl(&s, &["behaviour", "dance"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown behaviour `dance`"));
+    let o = skinctl(&s, &["recover"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("skind refused: not faulted"));
+    *s.handler.faulted.lock().unwrap() = Some("rtde lost".into());
+    let o = skinctl(&s, &["recover"]);
+    assert_eq!(stdout(&o).trim(), "recovering from: rtde lost");
+    let o = Command::new(env!("CARGO_BIN_EXE_skinctl"))
+        .args(["status", "--socket"])
+        .arg(s.dir.join("nobody.sock"))
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot reach skind"));
+}
+
+/// xorshift64* and a sum of four uniforms: deterministic, roughly Gaussian noise.
+struct Noise(u64);
+impl Noise {
+    fn gauss(&mut self, sigma: f64) -> f64 {
+        let mut s = -2.0;
+        for _ in 0..4 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            s += (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64;
+        }
+        s * sigma * 3f64.sqrt()
+    }
+}
+
+const STUCK_ID: u16 = 7;
+
+/// An idle skin of 12 cells at 250 Hz: each fetch adds one second of samples. Cell 7 is stuck.
+fn idle_skin() -> Feeder {
+    let mut noise = Noise(0x1234_5678_9ABC_DEF1);
+    Box::new(move |c: &mut NoiseCollector, _fetch| {
+        for _ in 0..250 {
+            for i in 0..12usize {
+                let id = i as u16 + 1;
+                let s = if id == STUCK_ID {
+                    [5, 5, 5, 700]
+                } else {
+                    let sig = 0.7 + 0.15 * (i % 4) as f64;
+                    let f = |n: &mut Noise| (4.0 + n.gauss(sig)).round().clamp(0.0, 1023.0) as u16;
+                    [f(&mut noise), f(&mut noise), f(&mut noise), (650.0 + noise.gauss(25.0)).round() as u16]
+                };
+                c.push(i, s);
+            }
+        }
+        1.0
+    })
+}
+
+fn tune(s: &Server, extra: &[&str], plot: &Path) -> (Output, serde_json::Value) {
+    let mut args = vec!["tune", "--seconds", "5", "--poll-ms", "1", "--json", "--plot"];
+    let plot = plot.to_str().unwrap();
+    args.push(plot);
+    args.extend_from_slice(extra);
+    let o = skinctl(s, &args);
+    let v = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
+    (o, v)
+}
+
+#[test]
+fn tune_flags_the_stuck_cell_proposes_thresholds_above_every_cells_noise_and_changes_nothing() {
+    let ids: Vec<u16> = (1..=12).collect();
+    let s = start("tune", &ids, Some(idle_skin()));
+    let plot = s.dir.join("tune.png");
+    let (o, v) = tune(&s, &[], &plot);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(v["elapsed_s"], 5.0);
+    assert_eq!(v["applied"], false);
+    let cells = v["proposal"]["cells"].as_array().unwrap();
+    let broken: Vec<u64> = cells
+        .iter()
+        .filter(|c| !c["flags"].as_array().unwrap().is_empty())
+        .map(|c| c["id"].as_u64().unwrap())
+        .collect();
+    assert_eq!(broken, vec![u64::from(STUCK_ID)]);
+    assert_eq!(cells[6]["flags"][0], serde_json::json!({"flag": "stuck", "channel": 0}));
+    let f_c_th = v["proposal"]["f_c_th"].as_f64().unwrap();
+    let f_p_th = v["proposal"]["f_p_th"].as_f64().unwrap();
+    for c in cells.iter().filter(|c| c["id"] != STUCK_ID) {
+        assert_eq!(c["samples"], 1250);
+        let force = c["force_noise"].as_f64().unwrap();
+        let prox = c["proximity_noise"].as_f64().unwrap();
+        assert!(force >= 1.0 && f_c_th * 1024.0 > force, "cell {}: {force} counts vs F_c,th {f_c_th}", c["id"]);
+        assert!(prox >= 1.0 && f_p_th * 65536.0 > prox, "cell {}", c["id"]);
+        let b = c["baseline"][0].as_f64().unwrap() * 1024.0;
+        assert!((b - 4.0).abs() < 0.2, "baseline {b} counts");
+    }
+    // Progress went to stderr while collecting.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("collecting") && err.contains("5.0 / 5.0 s"), "{err}");
+    // Without --apply nothing changed.
+    assert_eq!(s.handler.slot.load(), (0, params()));
+    assert!(s.handler.baselines.lock().unwrap().is_empty());
+    assert_eq!(s.handler.calls(), ["noise_start", "noise_stop"]);
+    // The PNG is a real image of the documented size.
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&plot).unwrap()));
+    let r = dec.read_info().unwrap();
+    assert_eq!((r.info().width, r.info().height), (900, 640));
+    if let Some(keep) = std::env::var_os("SKINCTL_KEEP_PLOT") {
+        std::fs::copy(&plot, keep).unwrap();
+    }
+}
+
+#[test]
+fn tune_apply_sets_thresholds_and_healthy_baselines() {
+    let ids: Vec<u16> = (1..=12).collect();
+    let s = start("tune-apply", &ids, Some(idle_skin()));
+    let (o, v) = tune(&s, &["--apply", "--no-plot"], &s.dir.join("unused.png"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(v["applied"], true);
+    assert_eq!(v["plot"], serde_json::Value::Null);
+    let (version, p) = s.handler.slot.load();
+    assert_eq!(version, 1);
+    assert_eq!(Some(p.thresholds.f_c_th), v["proposal"]["f_c_th"].as_f64());
+    assert_eq!(Some(p.thresholds.f_p_th), v["proposal"]["f_p_th"].as_f64());
+    assert_eq!((p.thresholds.f_z_th, p.gains), (params().thresholds.f_z_th, params().gains));
+    let b = s.handler.baselines.lock().unwrap().clone();
+    assert_eq!(b.len(), 11);
+    assert!(b.iter().all(|c| c.id != STUCK_ID));
+    assert!(!s.dir.join("unused.png").exists());
+
+    // Event mode: the daemon refuses to collect and tune says so.
+    *s.handler.mode.lock().unwrap() = SkinMode::Event;
+    let (o, v) = tune(&s, &[], &s.dir.join("x.png"));
+    assert_eq!(o.status.code(), Some(1));
+    assert!(v["error"].as_str().unwrap().contains("need data mode"), "{v}");
+}
+
+#[test]
+fn tune_table_is_readable() {
+    let ids: Vec<u16> = (1..=12).collect();
+    let s = start("tune-table", &ids, Some(idle_skin()));
+    let o = skinctl(&s, &["tune", "--seconds", "2", "--poll-ms", "1", "--no-plot"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = stdout(&o);
+    assert!(t.contains("2.0 s of samples from 12 cells"), "{t}");
+    assert!(t.lines().any(|l| l.trim_start().starts_with("7 ") && l.contains("stuck force1, stuck force2")), "{t}");
+    assert!(t.contains("broken     1 cell(s): 7"), "{t}");
+    assert!(t.contains("proposed   f_c_th = 0.0"), "{t}");
+    assert!(t.contains("nothing changed (run with --apply to apply the proposal)"), "{t}");
+}
