@@ -44,7 +44,7 @@ sed "s|^ExecStart=/usr/local/bin/skind |ExecStart=$bin |" "$unit" >"$tmp/units/s
 grep -q "^ExecStart=$bin " "$tmp/units/skind@.service" || { echo "verify-systemd: ExecStart not substituted" >&2; exit 1; }
 cp -r "$dropin_dir" "$tmp/units/"
 
-# ConditionPathExists=/etc/skind/%i.toml is a condition, not a dependency: verify does not need it.
+# AssertPathExists=/etc/skind/%i.toml is checked at start, not by verify.
 out="$(cd "$tmp/units" && SYSTEMD_UNIT_PATH="$tmp/units:" systemd-analyze verify --man=no "$tmp/units/skind@right.service" 2>&1)" || {
     echo "$out" >&2
     echo "verify-systemd: FAILED" >&2

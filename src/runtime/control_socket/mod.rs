@@ -4,7 +4,8 @@
 //! - [`proto`]: the messages, shared by the daemon and skinctl;
 //! - [`server`]: the tokio task, generic over the daemon's [`ControlHandler`];
 //! - [`params`]: [`Params`] and [`ParamsSlot`], which hands a whole set of thresholds and gains to
-//!   the control thread at a tick boundary without tearing;
+//!   the control thread at a tick boundary without tearing; [`baselines`]: the same for per-cell
+//!   baselines ([`BaselineSlot`]);
 //! - [`client`]: a small blocking client (skinctl, tests);
 //! - [`writeback`]: writes values into the config file, preserving its comments.
 //!
@@ -13,10 +14,12 @@
 //! let slot = Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds, gains: cfg.gains }));
 //! let mut reader = ParamsReader::new(slot.clone());        // moved into the control thread
 //! // each tick, first thing: if let Some(p) = reader.poll() { core.set_params(p) }
+//! //                         if baseline_reader.poll() { core.set_baselines(baseline_reader.table()) }
 //! let path = socket_path(&cfg.runtime, std::env::var("RUNTIME_DIRECTORY").ok().as_deref())?;
 //! tokio::spawn(serve(bind(&path)?, Arc::new(MyHandler { slot, .. })));
 //! ```
 
+pub mod baselines;
 pub mod client;
 pub mod mock;
 pub mod params;
@@ -24,6 +27,7 @@ pub mod proto;
 pub mod server;
 pub mod writeback;
 
+pub use baselines::{BaselineReader, BaselineSlot};
 pub use client::{Client, ClientError};
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
 pub use proto::{

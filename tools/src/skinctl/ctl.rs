@@ -158,3 +158,24 @@ pub fn run_recover(a: RecoverArgs) -> ExitCode {
     let r = a.socket.call(&Request::Recover);
     finish(&a.socket, r, |r| r.message.clone().unwrap_or_else(|| "recovering".into()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn socket_path_follows_the_config() {
+        let example = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml"));
+        assert_eq!(socket_from_config(example).unwrap(), PathBuf::from("/run/skind-tomm-right-arm/skind.sock"));
+        let dir = std::env::temp_dir().join(format!("skinctl-ctl-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = dir.join("left.toml");
+        std::fs::write(&cfg, "[runtime]\ncontrol_socket = \"/tmp/left.sock\"\n").unwrap();
+        assert_eq!(socket_from_config(&cfg).unwrap(), PathBuf::from("/tmp/left.sock"));
+        std::fs::write(&cfg, "[robot]\nmodel = \"ur5\"\n").unwrap();
+        assert_eq!(socket_from_config(&cfg).unwrap(), PathBuf::from("/run/skind-left/skind.sock"));
+        let args = SocketArgs { socket: Some("/x.sock".into()), config: Some(cfg), json: false, timeout: 1.0 };
+        assert_eq!(args.socket_path().unwrap(), PathBuf::from("/x.sock"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
