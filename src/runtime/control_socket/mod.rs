@@ -6,6 +6,7 @@
 //! - [`params`]: [`Params`] and [`ParamsSlot`], which hands a whole set of thresholds and gains to
 //!   the control thread at a tick boundary without tearing; [`baselines`]: the same for per-cell
 //!   baselines ([`BaselineSlot`]);
+//! - [`noise`]: [`SharedNoise`], the noise collection between the ingress tasks and the socket;
 //! - [`client`]: a small blocking client (skinctl, tests);
 //! - [`writeback`]: writes values into the config file, preserving its comments.
 //!
@@ -22,6 +23,7 @@
 pub mod baselines;
 pub mod client;
 pub mod mock;
+pub mod noise;
 pub mod params;
 pub mod proto;
 pub mod server;
@@ -29,6 +31,7 @@ pub mod writeback;
 
 pub use baselines::{BaselineReader, BaselineSlot};
 pub use client::{Client, ClientError};
+pub use noise::SharedNoise;
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
 pub use proto::{
     Behaviour, BoxCounters, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, Reply, Request,
