@@ -171,12 +171,16 @@ const STUCK_ID: u16 = 7;
 
 /// An idle skin of 12 cells at 250 Hz: each fetch adds one second of samples. Cell 7 is stuck.
 fn idle_skin() -> Feeder {
+    idle_skin_of(12, STUCK_ID)
+}
+
+fn idle_skin_of(cells: usize, stuck: u16) -> Feeder {
     let mut noise = Noise(0x1234_5678_9ABC_DEF1);
     Box::new(move |c: &mut NoiseCollector, _fetch| {
         for _ in 0..250 {
-            for i in 0..12usize {
+            for i in 0..cells {
                 let id = i as u16 + 1;
-                let s = if id == STUCK_ID {
+                let s = if id == stuck {
                     [5, 5, 5, 700]
                 } else {
                     let sig = 0.7 + 0.15 * (i % 4) as f64;
@@ -281,4 +285,45 @@ fn tune_table_is_readable() {
     assert!(t.contains("broken     1 cell(s): 7"), "{t}");
     assert!(t.contains("proposed   f_c_th = 0.0"), "{t}");
     assert!(t.contains("nothing changed (run with --apply to apply the proposal)"), "{t}");
+}
+
+/// The TOMM example (253 cells in a separate cells file): `--apply --write-config` writes the
+/// thresholds into the config and the healthy cells' baselines into the cells file, keeping the
+/// comments; the stuck cell keeps its old baseline; the result still loads.
+#[test]
+fn tune_apply_write_config_updates_the_files_of_the_tomm_example() {
+    let ids: Vec<u16> = (1..=253).collect();
+    let s = start("tune-files", &ids, Some(idle_skin_of(253, 100)));
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/");
+    let cfg = s.dir.join("tomm-right-arm.toml");
+    let cells = s.dir.join("tomm-right-arm.cells.toml");
+    std::fs::copy(format!("{root}tomm-right-arm.toml"), &cfg).unwrap();
+    std::fs::copy(format!("{root}tomm-right-arm.cells.toml"), &cells).unwrap();
+    let before = std::fs::read_to_string(&cells).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_skinctl"))
+        .args(["tune", "--seconds", "2", "--poll-ms", "1", "--no-plot", "--apply", "--write-config", "--json"])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--socket")
+        .arg(&s.path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let f_c_th = v["proposal"]["f_c_th"].as_f64().unwrap();
+    let loaded = skind::config::load(&cfg).unwrap();
+    assert!((loaded.thresholds.f_c_th - f_c_th).abs() < 1e-12);
+    assert_eq!(loaded.thresholds.f_z_th, 0.2, "untouched");
+    let after = std::fs::read_to_string(&cells).unwrap();
+    assert_eq!(before.lines().take(5).collect::<Vec<_>>(), after.lines().take(5).collect::<Vec<_>>(), "header kept");
+    let stuck = loaded.skin.cells.iter().find(|c| c.id == 100).unwrap();
+    assert_eq!(stuck.baseline, [0.004, 0.004, 0.004, 0.01], "the stuck cell keeps its baseline");
+    let healthy = loaded.skin.cells.iter().find(|c| c.id == 1).unwrap();
+    for k in 0..4 {
+        let expected = v["proposal"]["cells"][0]["baseline"][k].as_f64().unwrap();
+        assert!((healthy.baseline[k] - expected).abs() < 1e-6, "channel {k}: {} vs {expected}", healthy.baseline[k]);
+    }
+    assert_ne!(before, after);
+    assert_eq!(s.handler.baselines.lock().unwrap().len(), 252);
+    assert_eq!(s.handler.calls().iter().filter(|c| c.starts_with("set_baselines")).count(), 1);
 }
