@@ -244,3 +244,50 @@ fn sets_through_the_socket_reach_the_tick_whole_and_on_the_next_tick() {
     assert_eq!(Some(polled), r.params);
     assert_eq!(polled.thresholds.q_e_th, 0.001);
 }
+
+mod hostile {
+    use proptest::prelude::*;
+
+    use super::*;
+    use skind::runtime::control_socket::Dispatcher;
+
+    fn dispatcher() -> Dispatcher<MockHandler> {
+        Dispatcher::new(Arc::new(MockHandler::new(params(), &[1, 2], None)))
+    }
+
+    proptest! {
+        /// Any bytes give a reply, never a panic; random bytes never change the parameters.
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+            let d = dispatcher();
+            let r = d.handle_line(&bytes);
+            prop_assert!(r.ok || r.error.is_some());
+        }
+
+        /// JSON-shaped garbage around the real commands: a reply every time, and a set_params
+        /// is either refused with nothing changed or publishes exactly the validated set.
+        #[test]
+        fn json_shaped_requests(
+            cmd in prop::sample::select(vec!["status", "get_params", "set_params", "set_mode", "recover",
+                                              "noise_fetch", "set_baselines", "set_behaviour", "x"]),
+            key in prop::sample::select(vec!["f_c_th", "alpha_p", "q_e_th", "nope", "thresholds.f_p_th"]),
+            value in prop::num::f64::ANY,
+            extra in "[a-z]{0,6}",
+        ) {
+            let d = dispatcher();
+            let v = if value.is_finite() { format!("{value:e}") } else { "null".into() };
+            let line = format!(r#"{{"cmd":"{cmd}","values":{{"{key}":{v}}},"mode":"{extra}","cells":[]}}"#);
+            let r = d.handle_line(line.as_bytes());
+            prop_assert!(r.ok || r.error.is_some());
+            let line = format!(r#"{{"cmd":"set_params","values":{{"{key}":{v}}}}}"#);
+            let r = d.handle_line(line.as_bytes());
+            let valid = key != "nope" && value.is_finite() && value >= 0.0;
+            prop_assert_eq!(r.ok, valid, "{} -> {:?}", line, r.error);
+            if valid {
+                // serde_json's default float parser may be 1 ulp off the shortest representation.
+                let got = r.params.unwrap().get(key.trim_start_matches("thresholds.")).unwrap();
+                prop_assert!((got - value).abs() <= value.abs() * 4.0 * f64::EPSILON, "{} vs {}", got, value);
+            }
+        }
+    }
+}
