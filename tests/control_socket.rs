@@ -291,3 +291,18 @@ mod hostile {
         }
     }
 }
+
+/// The socket's behaviour names are exactly the config's `control.behaviour` names.
+#[test]
+fn behaviour_names_match_the_config() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    for b in Behaviour::ALL {
+        let t = text.replace("behaviour = \"reactive\"", &format!("behaviour = \"{}\"", b.name()));
+        assert!(skind::config::parse(&t, path).is_ok(), "{} refused by the config", b.name());
+        let json = serde_json::to_string(&b).unwrap();
+        assert_eq!(json, format!("\"{}\"", b.name()));
+    }
+    let t = text.replace("behaviour = \"reactive\"", "behaviour = \"dance\"");
+    assert!(skind::config::parse(&t, path).is_err());
+}
