@@ -11,8 +11,10 @@
 //! - [`stats`]: per-box ingress counters and the sequence-gap tracker.
 //! - [`net`]: UDP (recvmmsg) and raw Ethernet (AF_PACKET) sockets with a source filter.
 //! - [`notify`]: systemd `sd_notify` over `$NOTIFY_SOCKET`.
+//! - [`control_socket`]: the operator's Unix socket (line-delimited JSON) and its parameter slots.
 
 pub mod alloc_guard;
+pub mod control_socket;
 pub mod histogram;
 pub mod net;
 pub mod notify;
