@@ -244,6 +244,8 @@ impl Record {
 ///
 /// On a frame that passed [`crate::Frame::check_len`] it yields exactly `record_count` records.
 /// On an unchecked buffer it stops at the first record that does not fit (it never panics).
+/// On a hot path prefer [`Records::fill`], which builds each value in the caller's slot: about 4x
+/// faster than copying the value the iterator returns (docs/bench/protocol.md).
 #[derive(Debug, Clone)]
 pub struct Records<'a> {
     rest: &'a [u8],
