@@ -7,6 +7,7 @@ pub mod calibration;
 pub mod config;
 pub mod control;
 pub mod model;
+pub mod pipeline;
 pub mod rtde;
 pub mod runtime;
 pub mod skin;

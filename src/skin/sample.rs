@@ -38,6 +38,14 @@ fn channel(raw: u16, full_scale: f64, baseline: f64, scale: f64) -> f64 {
 }
 
 impl Calibration {
+    /// Replaces the per-cell baselines (same order as the table); extra or missing rows are
+    /// ignored. Allocation-free.
+    pub fn set_baselines(&mut self, baselines: &[[f64; 4]]) {
+        for (b, new) in self.baseline.iter_mut().zip(baselines) {
+            *b = *new;
+        }
+    }
+
     /// From the cell table, index i = table row i.
     pub fn new(cells: &[Cell]) -> Self {
         Self { baseline: cells.iter().map(|c| c.baseline).collect(), scale: cells.iter().map(|c| c.scale).collect() }

@@ -1,0 +1,255 @@
+//! The sans-IO control pipeline: everything between "a decoded record arrived" and "this is the
+//! command", run by the control thread once per tick and by the replay harness on a virtual
+//! clock. It reads no clock (time is passed in), opens no socket and allocates nothing after
+//! [`Pipeline::new`].
+//!
+//! One tick (`tick`), in the order of docs/runtime.md:
+//! 1. the caller has drained the ingress queue through [`Pipeline::on_skin`] (Alg. 3 / Alg. 5);
+//! 2. the supervisor checks the inputs (skin silence or missed heartbeats, sequence-gap storm,
+//!    RTDE loss or stale state, safety mode, program state, non-finite values, overrun burst);
+//! 3. tau_skin = Alg. 4 / Alg. 6 at the robot's q (the joint-event check is inside Alg. 6);
+//! 4. Active: the behaviour (eq. 16 fusion, torque resolver, conditioning) gives qd_cmd;
+//!    otherwise the fault ramp takes the last command to zero and holds it;
+//! 5. a requested stop ramps to zero too, then asks the robot program to end.
+
+mod input;
+mod skin_state;
+
+pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
+pub use skin_state::{SkinCounters, SkinState};
+
+use crate::config::{Config, Gains, SkinMode, Thresholds};
+use crate::control::behaviour::{Behaviour, Flags, Preset};
+use crate::control::torque::TorqueStats;
+use crate::model::DOF;
+use crate::runtime::supervisor::{FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
+
+/// Behaviour flags that mean the command cannot be trusted: the supervisor faults on them.
+const UNTRUSTED: Flags = Flags(Flags::NON_FINITE.0 | Flags::BAD_STATE.0);
+
+/// A snapshot of the pipeline for status reports (Copy, published by the control thread).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PipelineStatus {
+    pub state: SupervisorState,
+    /// The check failing now, if any (also while Faulted).
+    pub problem: Option<FaultReason>,
+    pub mode: SkinMode,
+    pub preset: Preset,
+    pub torque: TorqueStats,
+    pub skin: SkinCounters,
+    pub frames: u64,
+    pub sequence_gaps: u64,
+    pub ticks: u64,
+    pub qd_cmd: [f64; DOF],
+    pub tau_skin: [f64; DOF],
+    pub stopping: bool,
+    pub stopped: bool,
+}
+
+pub struct Pipeline {
+    skin: SkinState,
+    behaviour: Behaviour,
+    supervisor: Supervisor,
+    ramp: Ramp,
+    period_s: f64,
+    dry_run: bool,
+    /// Time of the first tick and of the previous tick [ns].
+    start_ns: Option<u64>,
+    last_tick_ns: u64,
+    last_frame_ns: Option<u64>,
+    last_heartbeat_ns: Option<u64>,
+    /// Arrival of the frame whose records are being applied.
+    frame_arrival_ns: u64,
+    frames: u64,
+    sequence_gaps: u64,
+    ticks: u64,
+    last_cmd: [f64; DOF],
+    last_tau_skin: [f64; DOF],
+    untrusted_command: bool,
+    stopping: bool,
+    stopped: bool,
+}
+
+impl Pipeline {
+    /// Builds everything (the only allocation). `mode` is the skin mode to run in (the config's,
+    /// or the command line's override); `dry_run` computes everything but commands zero.
+    pub fn new(config: &Config, mode: SkinMode, dry_run: bool) -> Self {
+        Self {
+            skin: SkinState::new(config, mode),
+            behaviour: Behaviour::new(config),
+            supervisor: Supervisor::new(SupervisorConfig::from_sections(&config.runtime, &config.rtde)),
+            ramp: Ramp::from_runtime(&config.runtime),
+            period_s: config.runtime.period_us as f64 * 1e-6,
+            dry_run,
+            start_ns: None,
+            last_tick_ns: 0,
+            last_frame_ns: None,
+            last_heartbeat_ns: None,
+            frame_arrival_ns: 0,
+            frames: 0,
+            sequence_gaps: 0,
+            ticks: 0,
+            last_cmd: [0.0; DOF],
+            last_tau_skin: [0.0; DOF],
+            untrusted_command: false,
+            stopping: false,
+            stopped: false,
+        }
+    }
+
+    /// One item from the ingress queue.
+    pub fn on_skin(&mut self, item: &SkinInput) {
+        match item {
+            SkinInput::Frame { arrival_ns, gaps, .. } => {
+                self.frames += 1;
+                self.sequence_gaps += u64::from(*gaps);
+                self.frame_arrival_ns = *arrival_ns;
+                self.last_frame_ns = Some(self.last_frame_ns.map_or(*arrival_ns, |t| t.max(*arrival_ns)));
+            }
+            SkinInput::Record(r) => {
+                if self.skin.on_record(r) {
+                    let t = self.frame_arrival_ns;
+                    self.last_heartbeat_ns = Some(self.last_heartbeat_ns.map_or(t, |h| h.max(t)));
+                }
+            }
+        }
+    }
+
+    /// One control period. See the module documentation for the order of the steps.
+    pub fn tick(&mut self, input: &TickInput) -> TickOutput {
+        let now = input.now_ns;
+        let start = *self.start_ns.get_or_insert(now);
+        if self.ticks == 0 {
+            // Silence is measured from here until the first frame / state arrives.
+            let _ = self.supervisor.begin_connecting(now, self.sequence_gaps, input.overruns);
+        }
+        let dt = if self.ticks == 0 { self.period_s } else { now.saturating_sub(self.last_tick_ns) as f64 * 1e-9 };
+        self.last_tick_ns = now;
+        self.ticks += 1;
+
+        let robot = input.robot.filter(RobotInput::is_finite);
+        let non_finite = input.robot.is_some_and(|r| !r.is_finite()) || self.untrusted_command;
+        self.untrusted_command = false;
+        let inputs = Inputs {
+            now_ns: now,
+            mode: self.skin.mode(),
+            last_skin_frame_ns: self.last_frame_ns,
+            last_heartbeat_ns: self.last_heartbeat_ns,
+            sequence_gaps: self.sequence_gaps,
+            rtde_connected: input.rtde_connected,
+            robot_state_ns: input.robot.map(|r| r.stamp_ns),
+            safety_normal: input.robot.is_some_and(|r| r.safety_normal),
+            program_playing: input.robot.is_some_and(|r| r.program_playing),
+            non_finite,
+            overruns: input.overruns,
+        };
+        let mut entered_active = false;
+        if let Some(t) = self.supervisor.step(&inputs) {
+            if t.entered_fault().is_some() {
+                self.ramp.start(self.last_cmd);
+            }
+            entered_active = t.to == SupervisorState::Active;
+        }
+        if self.supervisor.state() == SupervisorState::Ready && !self.stopping {
+            entered_active |= self.supervisor.activate(now).is_ok();
+        }
+
+        // tau_skin at the real robot's pose (Alg. 4 / Alg. 6).
+        let tau_skin = match robot {
+            Some(r) => self.skin.update(&r.q),
+            None => self.last_tau_skin,
+        };
+        self.last_tau_skin = tau_skin;
+
+        let mut tau_sum = [0.0; DOF];
+        let qd_cmd = match robot {
+            Some(r) if self.supervisor.may_command() && !self.stopping => {
+                if entered_active {
+                    // The virtual robot starts from the real one (on start and after every fault).
+                    self.behaviour.reset(&r.q, &r.qd);
+                }
+                let t = now.saturating_sub(start) as f64 * 1e-9;
+                let cmd = self.behaviour.tick(t, dt, &r.q, &r.qd, &tau_skin);
+                tau_sum = cmd.tau_sum;
+                if cmd.flags.0 & UNTRUSTED.0 != 0 {
+                    self.untrusted_command = true;
+                }
+                cmd.qd_cmd
+            }
+            _ => {
+                if self.last_cmd.iter().any(|v| *v != 0.0) && self.ramp.is_holding() {
+                    // Leaving Active without a fault transition (a stop request): ramp from here.
+                    self.ramp.start(self.last_cmd);
+                }
+                self.ramp.step(dt)
+            }
+        };
+        let qd_cmd = if qd_cmd.iter().all(|v| v.is_finite()) { qd_cmd } else { [0.0; DOF] };
+        self.last_cmd = qd_cmd;
+        if self.stopping && self.ramp.is_holding() {
+            self.stopped = true;
+        }
+        TickOutput {
+            qd_cmd: if self.dry_run { [0.0; DOF] } else { qd_cmd },
+            stop_program: self.stopped,
+            tau_skin,
+            tau_sum,
+        }
+    }
+
+    /// Controlled stop: ramp the command to zero, then report `stop_program`.
+    pub fn request_stop(&mut self) {
+        if !self.stopping {
+            self.stopping = true;
+            self.ramp.start(self.last_cmd);
+        }
+    }
+
+    /// Manual recovery from a fault (`skinctl recover`).
+    pub fn request_recovery(&mut self, now_ns: u64) -> Result<(), String> {
+        self.supervisor.request_recovery(now_ns).map(|_| ()).map_err(|e| e.to_string())
+    }
+
+    pub fn set_mode(&mut self, mode: SkinMode) {
+        // The other mode's freshness signal starts now, not at some old heartbeat.
+        self.skin.set_mode(mode);
+    }
+
+    pub fn set_params(&mut self, thresholds: &Thresholds, gains: &Gains) {
+        self.skin.set_params(thresholds, gains);
+    }
+
+    pub fn set_baselines(&mut self, baselines: &[[f64; 4]]) {
+        self.skin.set_baselines(baselines);
+    }
+
+    pub fn set_preset(&mut self, preset: Preset) {
+        self.behaviour.set_preset(preset);
+    }
+
+    pub fn skin(&self) -> &SkinState {
+        &self.skin
+    }
+
+    pub fn is_stopped(&self) -> bool {
+        self.stopped
+    }
+
+    pub fn status(&self) -> PipelineStatus {
+        PipelineStatus {
+            state: self.supervisor.state(),
+            problem: self.supervisor.last_problem(),
+            mode: self.skin.mode(),
+            preset: self.behaviour.preset(),
+            torque: self.skin.torque_stats(),
+            skin: self.skin.counters(),
+            frames: self.frames,
+            sequence_gaps: self.sequence_gaps,
+            ticks: self.ticks,
+            qd_cmd: self.last_cmd,
+            tau_skin: self.last_tau_skin,
+            stopping: self.stopping,
+            stopped: self.stopped,
+        }
+    }
+}

@@ -1,0 +1,199 @@
+//! The skin side of the pipeline: records -> per-cell raw values -> the data-mode (Alg. 3) or
+//! event-mode (Alg. 5) torque controller.
+//!
+//! The wire sends force events per channel, while Alg. 5 takes a new F_c (the sum of the three
+//! normalised channels): the last raw value of every channel is kept per cell, and a channel
+//! event recomputes F_c from it. The same raw table seeds the other controller when the mode
+//! switches, so a switch loses nothing.
+
+use skin_protocol::{CellSample, Event, Modality, Record};
+
+use crate::config::{Config, Gains, SkinMode, Thresholds};
+use crate::control::torque::{Algorithm, CellEvent, DataController, EventController, Tau, TorqueStats};
+use crate::model::DOF;
+use crate::skin::{Calibration, CellIndex};
+
+/// Counters of what the skin state did with records.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SkinCounters {
+    pub samples: u64,
+    pub events: u64,
+    pub keyframes: u64,
+    pub heartbeats: u64,
+    /// Records naming a cell that is not in the table.
+    pub unknown_cells: u64,
+    /// Events of modalities the torque controller does not use (acceleration, temperature).
+    pub other_events: u64,
+    /// Force events with a channel above 2.
+    pub bad_channels: u64,
+}
+
+pub struct SkinState {
+    mode: SkinMode,
+    index: CellIndex,
+    calibration: Calibration,
+    /// Last raw force counts and proximity per cell index.
+    raw_force: Vec<[u16; 3]>,
+    raw_proximity: Vec<u16>,
+    data: DataController,
+    event: EventController,
+    counters: SkinCounters,
+}
+
+impl SkinState {
+    pub fn new(config: &Config, mode: SkinMode) -> Self {
+        let cells = &config.skin.cells;
+        // Config validation guarantees unique ids in range, so the index cannot fail.
+        let index = CellIndex::new(cells).unwrap_or_else(|_| CellIndex::from_ids([]).expect("empty index"));
+        Self {
+            mode,
+            index,
+            calibration: Calibration::new(cells),
+            raw_force: vec![[0; 3]; cells.len()],
+            raw_proximity: vec![0; cells.len()],
+            data: DataController::new(config, Algorithm::ComponentWise),
+            event: EventController::new(config, Algorithm::ComponentWise),
+            counters: SkinCounters::default(),
+        }
+    }
+
+    pub fn mode(&self) -> SkinMode {
+        self.mode
+    }
+
+    /// Applies one record (Alg. 3 / Alg. 5). Returns true for a heartbeat (STATUS).
+    pub fn on_record(&mut self, record: &Record) -> bool {
+        match record {
+            Record::Data(s) => {
+                self.counters.samples += 1;
+                self.on_sample(s);
+            }
+            Record::Keyframe(k) => {
+                self.counters.keyframes += 1;
+                self.on_sample(&k.sample);
+            }
+            Record::Event(e) => {
+                self.counters.events += 1;
+                self.on_event(e);
+            }
+            Record::Status(_) => {
+                self.counters.heartbeats += 1;
+                return true;
+            }
+            Record::Ack(_) | Record::Command(_) | Record::Unknown { .. } => {}
+        }
+        false
+    }
+
+    fn cell(&mut self, id: u16) -> Option<usize> {
+        let i = self.index.get(id);
+        if i.is_none() {
+            self.counters.unknown_cells += 1;
+        }
+        i
+    }
+
+    fn on_sample(&mut self, s: &CellSample) {
+        let Some(i) = self.cell(s.cell) else { return };
+        self.raw_force[i] = s.force;
+        self.raw_proximity[i] = s.proximity;
+        self.feed(i, true, true);
+    }
+
+    fn on_event(&mut self, e: &Event) {
+        match e.modality {
+            Modality::Force => {
+                let Some(i) = self.cell(e.cell) else { return };
+                let Some(ch) = self.raw_force[i].get_mut(usize::from(e.channel)) else {
+                    self.counters.bad_channels += 1;
+                    return;
+                };
+                *ch = e.value;
+                self.feed(i, true, false);
+            }
+            Modality::Proximity => {
+                let Some(i) = self.cell(e.cell) else { return };
+                self.raw_proximity[i] = e.value;
+                self.feed(i, false, true);
+            }
+            _ => self.counters.other_events += 1,
+        }
+    }
+
+    /// Normalises cell `i`'s raw values and hands the changed ones to the active controller.
+    fn feed(&mut self, i: usize, force: bool, proximity: bool) {
+        let fc = self.calibration.force(i, self.raw_force[i]).unwrap_or(0.0);
+        let fp = self.calibration.proximity(i, self.raw_proximity[i]).unwrap_or(0.0);
+        match self.mode {
+            SkinMode::Data => {
+                self.data.on_sample(i, fc, fp); // Alg. 3
+            }
+            SkinMode::Event => {
+                // Alg. 5, once per modality that changed.
+                if force {
+                    self.event.on_event(i, CellEvent::Force(fc));
+                }
+                if proximity {
+                    self.event.on_event(i, CellEvent::Proximity(fp));
+                }
+            }
+        }
+    }
+
+    /// tau_skin at joint positions q (Alg. 4 / Alg. 6).
+    pub fn update(&mut self, q: &[f64; DOF]) -> Tau {
+        match self.mode {
+            SkinMode::Data => self.data.update(q),
+            SkinMode::Event => self.event.update(q),
+        }
+    }
+
+    /// Switches the controller; the new one is seeded from the last raw value of every cell.
+    pub fn set_mode(&mut self, mode: SkinMode) {
+        if mode == self.mode {
+            return;
+        }
+        self.mode = mode;
+        for i in 0..self.raw_force.len() {
+            self.feed(i, true, true);
+        }
+    }
+
+    /// New Alg. 1 / Alg. 5 / Alg. 6 parameters, at a tick boundary.
+    pub fn set_params(&mut self, thresholds: &Thresholds, gains: &Gains) {
+        self.data.set_params(thresholds, gains);
+        self.event.set_params(thresholds, gains);
+    }
+
+    /// New per-cell baselines (from `skinctl tune --apply`), at a tick boundary.
+    pub fn set_baselines(&mut self, baselines: &[[f64; 4]]) {
+        self.calibration.set_baselines(baselines);
+        for i in 0..self.raw_force.len() {
+            self.feed(i, true, true);
+        }
+    }
+
+    pub fn torque_stats(&self) -> TorqueStats {
+        match self.mode {
+            SkinMode::Data => self.data.stats(),
+            SkinMode::Event => self.event.stats(),
+        }
+    }
+
+    pub fn counters(&self) -> SkinCounters {
+        self.counters
+    }
+
+    /// F_z,i of every cell (diagnostics, Fig. 7).
+    pub fn fz_all(&self) -> &[f64] {
+        match self.mode {
+            SkinMode::Data => self.data.fz_all(),
+            SkinMode::Event => self.event.fz_all(),
+        }
+    }
+
+    /// The cell table index of a cell id.
+    pub fn index_of(&self, id: u16) -> Option<usize> {
+        self.index.get(id)
+    }
+}
