@@ -1,1 +1,26 @@
 //! RTDE: codec, async client, the robot program.
+//!
+//! - [`types`]: wire types, values and the controller's variable name -> type table.
+//! - [`wire`]: framing ([`FrameBuffer`]) and every package body, both directions, v1 and v2.
+//! - [`recipe`]: generic pack/unpack of a recipe.
+//! - [`state`]: the daemon's typed view ([`RobotState`], [`VelocityCommand`]) and the register
+//!   layout shared with the robot program.
+//! - [`client`]: the tokio session, stall detection, reconnect with backoff.
+//! - [`program`]: `skind.urscript`, rendering and upload over the secondary interface.
+//!
+//! Everything that parses bytes returns typed errors ([`CodecError`], [`RtdeError`]); nothing
+//! panics on untrusted input.
+
+pub mod client;
+pub mod error;
+pub mod program;
+pub mod recipe;
+pub mod state;
+pub mod types;
+pub mod wire;
+
+pub use client::{Backoff, CommandWriter, RtdeSession, SessionConfig, SessionInfo, StateReader, connect_with_backoff};
+pub use error::{CodecError, RtdeError};
+pub use program::{ProgramParams, render_program, upload_program};
+pub use state::{CommandMode, RegisterLayout, RobotState, VelocityCommand};
+pub use wire::{ClientMsg, ControllerVersion, FrameBuffer, ProtocolVersion, ServerMsg};

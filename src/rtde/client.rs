@@ -1,0 +1,462 @@
+//! The async RTDE client (tokio): handshake, streaming, stall detection, reconnect with backoff.
+//!
+//! Handshake ([`RtdeSession::connect`]): TCP connect within `connect_timeout` with TCP_NODELAY;
+//! `V` 2, falling back to `V` 1; `v` (controller version); frequency = 125 Hz for major version
+//! <= 3 (CB3), 500 Hz otherwise, or the configured value if lower; `O` with the state outputs and
+//! the program's registers; `I` with the command registers; `S`. Every reply is awaited with the
+//! connect timeout; TEXT_MESSAGEs that arrive meanwhile go to tracing.
+
+use std::time::Duration;
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
+
+use super::error::RtdeError;
+use super::state::{COMMAND_LEN, RegisterLayout, RobotState, VelocityCommand, decode_state, encode_command};
+use super::types::VarType;
+use super::wire::{ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype};
+use crate::config::RtdeSection;
+
+/// Everything the client needs; [`SessionConfig::from_section`] maps the daemon's `[rtde]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SessionConfig {
+    pub host: String,
+    pub port: u16,
+    /// Requested output frequency [Hz]; capped by the controller (125 CB3 / 500 e-Series).
+    pub frequency: f64,
+    pub layout: RegisterLayout,
+    /// TCP connect and each handshake reply.
+    pub connect_timeout: Duration,
+    /// No data package for this long = stalled.
+    pub stale_after: Duration,
+}
+
+impl SessionConfig {
+    pub fn from_section(s: &RtdeSection) -> Result<Self, String> {
+        Ok(Self {
+            host: s.host.clone(),
+            port: s.port,
+            frequency: s.frequency,
+            layout: RegisterLayout::new(s.input_register_base, s.output_register_base)?,
+            connect_timeout: Duration::from_millis(s.connect_timeout_ms),
+            stale_after: Duration::from_millis(s.stale_after_ms),
+        })
+    }
+}
+
+/// What the handshake settled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SessionInfo {
+    pub protocol: ProtocolVersion,
+    pub controller: ControllerVersion,
+    /// The output frequency asked for [Hz].
+    pub frequency: f64,
+    pub output_recipe_id: Option<u8>,
+    pub input_recipe_id: u8,
+}
+
+/// The controller's maximum output rate for a controller version.
+pub fn max_frequency(controller: &ControllerVersion) -> f64 {
+    if controller.major <= 3 { 125.0 } else { 500.0 }
+}
+
+/// Logs a controller text message at its level.
+fn log_text(t: &TextMessage<'_>) {
+    match t.level {
+        MessageLevel::Exception | MessageLevel::Error => tracing::error!(source = t.source, "RTDE: {}", t.message),
+        MessageLevel::Warning => tracing::warn!(source = t.source, "RTDE: {}", t.message),
+        _ => tracing::info!(source = t.source, "RTDE: {}", t.message),
+    }
+}
+
+/// The read side: data packages in order, stall and close detection.
+#[derive(Debug)]
+pub struct StateReader {
+    rd: OwnedReadHalf,
+    fb: FrameBuffer,
+    version: ProtocolVersion,
+    recipe_id: Option<u8>,
+    stale_after: Duration,
+    received: u64,
+    ignored: u64,
+}
+
+/// The write side: commands.
+#[derive(Debug)]
+pub struct CommandWriter {
+    wr: OwnedWriteHalf,
+    buf: Vec<u8>,
+    recipe_id: u8,
+    sent: u64,
+}
+
+/// A connected, started RTDE session.
+#[derive(Debug)]
+pub struct RtdeSession {
+    pub reader: StateReader,
+    pub writer: CommandWriter,
+    pub info: SessionInfo,
+}
+
+struct Handshake {
+    stream: TcpStream,
+    fb: FrameBuffer,
+    out: Vec<u8>,
+    version: ProtocolVersion,
+    timeout: Duration,
+}
+
+impl Handshake {
+    async fn send(&mut self, m: ClientMsg<'_>) -> Result<(), RtdeError> {
+        self.out.clear();
+        m.encode(self.version, &mut self.out)?;
+        self.stream.write_all(&self.out).await?;
+        Ok(())
+    }
+
+    /// Waits for the reply of type `want`; text messages are logged, stray packets skipped.
+    async fn reply<T>(
+        &mut self,
+        want: u8,
+        what: &'static str,
+        mut f: impl FnMut(ServerMsg<'_>) -> Result<T, RtdeError>,
+    ) -> Result<T, RtdeError> {
+        let deadline = tokio::time::Instant::now() + self.timeout;
+        loop {
+            while let Some(fr) = self.fb.next_frame()? {
+                if fr.ptype == ptype::TEXT_MESSAGE {
+                    if let Ok(ServerMsg::Text(t)) = ServerMsg::decode(self.version, fr) {
+                        log_text(&t);
+                    }
+                    continue;
+                }
+                if fr.ptype != want {
+                    tracing::debug!(ptype = fr.ptype, "RTDE: skipping a package during {what}");
+                    continue;
+                }
+                return f(ServerMsg::decode(self.version, fr)?);
+            }
+            let buf = self.fb.spare(4096);
+            let n = match tokio::time::timeout_at(deadline, self.stream.read(buf)).await {
+                Err(_) => return Err(RtdeError::Timeout { what, after: self.timeout }),
+                Ok(r) => r?,
+            };
+            if n == 0 {
+                return Err(RtdeError::Closed);
+            }
+            self.fb.commit(n);
+        }
+    }
+}
+
+fn check_types(names: &[(String, VarType)], types: &[&str], input: bool) -> Result<(), RtdeError> {
+    let not_found: Vec<String> =
+        names.iter().zip(types).filter(|(_, t)| **t == "NOT_FOUND").map(|(n, _)| n.0.clone()).collect();
+    if !not_found.is_empty() {
+        return Err(RtdeError::NotFound { names: not_found });
+    }
+    let in_use: Vec<String> =
+        names.iter().zip(types).filter(|(_, t)| **t == "IN_USE").map(|(n, _)| n.0.clone()).collect();
+    if !in_use.is_empty() {
+        return Err(RtdeError::InUse { names: in_use });
+    }
+    if types.len() != names.len() {
+        return Err(RtdeError::BadReply(format!(
+            "{} setup: {} types for {} names",
+            if input { "input" } else { "output" },
+            types.len(),
+            names.len()
+        )));
+    }
+    for ((name, t), got) in names.iter().zip(types) {
+        if t.name() != *got {
+            return Err(RtdeError::TypeMismatch { name: name.clone(), expected: t.name(), got: got.to_string() });
+        }
+    }
+    Ok(())
+}
+
+impl RtdeSession {
+    /// Connects and runs the whole handshake (see the module docs).
+    pub async fn connect(cfg: &SessionConfig) -> Result<Self, RtdeError> {
+        let addr = format!("{}:{}", cfg.host, cfg.port);
+        let stream = match tokio::time::timeout(cfg.connect_timeout, TcpStream::connect(&addr)).await {
+            Err(_) => return Err(RtdeError::Timeout { what: "connect", after: cfg.connect_timeout }),
+            Ok(Err(source)) => return Err(RtdeError::Connect { addr, source }),
+            Ok(Ok(s)) => s,
+        };
+        stream.set_nodelay(true)?;
+        let mut h = Handshake {
+            stream,
+            fb: FrameBuffer::with_capacity(8192),
+            out: Vec::with_capacity(2048),
+            version: ProtocolVersion::V1,
+            timeout: cfg.connect_timeout,
+        };
+
+        // Protocol version: 2, else 1.
+        let mut protocol = None;
+        for (n, v) in [(2u16, ProtocolVersion::V2), (1, ProtocolVersion::V1)] {
+            h.send(ClientMsg::RequestProtocolVersion(n)).await?;
+            let ok = h
+                .reply(ptype::REQUEST_PROTOCOL_VERSION, "protocol version", |m| match m {
+                    ServerMsg::ProtocolVersion { accepted } => Ok(accepted),
+                    o => Err(RtdeError::BadReply(format!("{o:?}"))),
+                })
+                .await?;
+            if ok {
+                protocol = Some(v);
+                break;
+            }
+        }
+        h.version = protocol.ok_or(RtdeError::UnsupportedVersion)?;
+
+        h.send(ClientMsg::GetUrcontrolVersion).await?;
+        let controller = h
+            .reply(ptype::GET_URCONTROL_VERSION, "controller version", |m| match m {
+                ServerMsg::UrcontrolVersion(c) => Ok(c),
+                o => Err(RtdeError::BadReply(format!("{o:?}"))),
+            })
+            .await?;
+        let frequency = cfg.frequency.min(max_frequency(&controller));
+        tracing::info!(%controller, protocol = h.version.number(), frequency, "RTDE: controller");
+
+        let outs = cfg.layout.output_names();
+        let out_names: Vec<&str> = outs.iter().map(|x| x.0.as_str()).collect();
+        let freq = (h.version == ProtocolVersion::V2).then_some(frequency);
+        h.send(ClientMsg::SetupOutputs { frequency: freq, names: out_names }).await?;
+        let output_recipe_id = h
+            .reply(ptype::CONTROL_PACKAGE_SETUP_OUTPUTS, "output setup", |m| match m {
+                ServerMsg::SetupOutputs { recipe_id, types } => {
+                    check_types(&outs, &types, false)?;
+                    Ok(recipe_id)
+                }
+                o => Err(RtdeError::BadReply(format!("{o:?}"))),
+            })
+            .await?;
+
+        let ins = cfg.layout.input_names();
+        let in_names: Vec<&str> = ins.iter().map(|x| x.0.as_str()).collect();
+        h.send(ClientMsg::SetupInputs { names: in_names }).await?;
+        let input_recipe_id = h
+            .reply(ptype::CONTROL_PACKAGE_SETUP_INPUTS, "input setup", |m| match m {
+                ServerMsg::SetupInputs { recipe_id, types } => {
+                    check_types(&ins, &types, true)?;
+                    if recipe_id == 0 {
+                        return Err(RtdeError::BadReply("input recipe id 0 (invalid recipe)".into()));
+                    }
+                    Ok(recipe_id)
+                }
+                o => Err(RtdeError::BadReply(format!("{o:?}"))),
+            })
+            .await?;
+
+        h.send(ClientMsg::Start).await?;
+        let started = h
+            .reply(ptype::CONTROL_PACKAGE_START, "start", |m| match m {
+                ServerMsg::Start { accepted } => Ok(accepted),
+                o => Err(RtdeError::BadReply(format!("{o:?}"))),
+            })
+            .await?;
+        if !started {
+            return Err(RtdeError::StartRefused);
+        }
+
+        let info = SessionInfo { protocol: h.version, controller, frequency, output_recipe_id, input_recipe_id };
+        let (rd, wr) = h.stream.into_split();
+        Ok(RtdeSession {
+            reader: StateReader {
+                rd,
+                fb: h.fb,
+                version: h.version,
+                recipe_id: output_recipe_id,
+                stale_after: cfg.stale_after,
+                received: 0,
+                ignored: 0,
+            },
+            writer: CommandWriter { wr, buf: Vec::with_capacity(COMMAND_LEN + 8), recipe_id: input_recipe_id, sent: 0 },
+            info,
+        })
+    }
+
+    pub async fn next_state(&mut self) -> Result<RobotState, RtdeError> {
+        self.reader.next_state().await
+    }
+
+    pub async fn send(&mut self, c: &VelocityCommand) -> Result<(), RtdeError> {
+        self.writer.send(c).await
+    }
+
+    /// Splits for a reader task and a writer task.
+    pub fn into_split(self) -> (StateReader, CommandWriter, SessionInfo) {
+        (self.reader, self.writer, self.info)
+    }
+
+    /// Reads until `runtime_state == PLAYING` (the robot program runs), or fails after `timeout`
+    /// naming the state seen last.
+    pub async fn wait_playing(&mut self, timeout: Duration) -> Result<RobotState, RtdeError> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        let mut last = None;
+        loop {
+            match tokio::time::timeout_at(deadline, self.reader.next_state()).await {
+                Ok(Ok(s)) if s.is_playing() => return Ok(s),
+                Ok(Ok(s)) => last = Some(s),
+                Ok(Err(e)) => return Err(e),
+                Err(_) => {
+                    return Err(RtdeError::Program(match last {
+                        Some(s) => format!(
+                            "not PLAYING after {} ms: runtime_state {}, robot_mode {}, safety_mode {}",
+                            timeout.as_millis(),
+                            s.runtime_state,
+                            s.robot_mode,
+                            s.safety_mode
+                        ),
+                        None => format!("no data package within {} ms", timeout.as_millis()),
+                    }));
+                }
+            }
+        }
+    }
+}
+
+impl StateReader {
+    /// The next data package in order. `Stalled` after `stale_after` without one, `Closed` when
+    /// the controller closes the socket.
+    pub async fn next_state(&mut self) -> Result<RobotState, RtdeError> {
+        loop {
+            while let Some(fr) = self.fb.next_frame()? {
+                match fr.ptype {
+                    ptype::DATA_PACKAGE => match ServerMsg::decode(self.version, fr)? {
+                        ServerMsg::Data { recipe_id, fields } if recipe_id == self.recipe_id => {
+                            self.received += 1;
+                            return Ok(decode_state(fields)?);
+                        }
+                        _ => self.ignored += 1,
+                    },
+                    ptype::TEXT_MESSAGE => {
+                        if let Ok(ServerMsg::Text(t)) = ServerMsg::decode(self.version, fr) {
+                            log_text(&t);
+                        }
+                    }
+                    _ => self.ignored += 1,
+                }
+            }
+            let buf = self.fb.spare(4096);
+            let n = match tokio::time::timeout(self.stale_after, self.rd.read(buf)).await {
+                Err(_) => return Err(RtdeError::Stalled { after: self.stale_after }),
+                Ok(r) => r?,
+            };
+            if n == 0 {
+                return Err(RtdeError::Closed);
+            }
+            self.fb.commit(n);
+        }
+    }
+
+    /// Data packages decoded so far.
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Packages skipped (other recipe, unexpected type).
+    pub fn ignored(&self) -> u64 {
+        self.ignored
+    }
+}
+
+impl CommandWriter {
+    /// Writes one command as a single DATA_PACKAGE (all registers change in the same cycle).
+    pub async fn send(&mut self, c: &VelocityCommand) -> Result<(), RtdeError> {
+        self.buf.clear();
+        self.buf.extend_from_slice(&[0, (3 + 1 + COMMAND_LEN) as u8, ptype::DATA_PACKAGE, self.recipe_id]);
+        encode_command(c, &mut self.buf);
+        self.wr.write_all(&self.buf).await?;
+        self.sent += 1;
+        Ok(())
+    }
+
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+/// Exponential backoff for reconnects.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Backoff {
+    pub initial: Duration,
+    pub max: Duration,
+    next: Duration,
+}
+
+impl Backoff {
+    pub fn new(initial: Duration, max: Duration) -> Self {
+        Self { initial, max, next: initial }
+    }
+    /// The delay before the next attempt; doubles up to `max`.
+    pub fn next_delay(&mut self) -> Duration {
+        let d = self.next;
+        self.next = (self.next * 2).min(self.max);
+        d
+    }
+    pub fn reset(&mut self) {
+        self.next = self.initial;
+    }
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self::new(Duration::from_millis(100), Duration::from_secs(5))
+    }
+}
+
+/// Connects with the whole handshake, retrying retryable errors with backoff. `max_attempts =
+/// None` retries forever; `on_retry` sees each failure and the delay before the next try (for
+/// logging or a supervisor's status). Non-retryable errors (NOT_FOUND, type mismatch, no protocol
+/// version) return at once.
+pub async fn connect_with_backoff(
+    cfg: &SessionConfig,
+    backoff: &mut Backoff,
+    max_attempts: Option<u32>,
+    mut on_retry: impl FnMut(&RtdeError, Duration),
+) -> Result<RtdeSession, RtdeError> {
+    let mut attempt = 0u32;
+    loop {
+        attempt += 1;
+        match RtdeSession::connect(cfg).await {
+            Ok(s) => {
+                backoff.reset();
+                return Ok(s);
+            }
+            Err(e) if !e.is_retryable() => return Err(e),
+            Err(e) if max_attempts.is_some_and(|m| attempt >= m) => return Err(e),
+            Err(e) => {
+                let d = backoff.next_delay();
+                on_retry(&e, d);
+                tokio::time::sleep(d).await;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_and_caps() {
+        let mut b = Backoff::new(Duration::from_millis(100), Duration::from_millis(350));
+        let d: Vec<u128> = (0..4).map(|_| b.next_delay().as_millis()).collect();
+        assert_eq!(d, vec![100, 200, 350, 350]);
+        b.reset();
+        assert_eq!(b.next_delay().as_millis(), 100);
+    }
+
+    #[test]
+    fn frequency_choice() {
+        let cb3 = ControllerVersion { major: 3, minor: 15, bugfix: 7, build: 0 };
+        let e = ControllerVersion { major: 5, minor: 11, bugfix: 0, build: 0 };
+        assert_eq!(max_frequency(&cb3), 125.0);
+        assert_eq!(max_frequency(&e), 500.0);
+    }
+}

@@ -1,0 +1,99 @@
+//! The robot program: a URScript file (`skind.urscript`) rendered from the configuration and
+//! uploaded over the secondary interface (TCP 30002). See docs/robot-program.md.
+
+use std::time::Duration;
+
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpStream;
+
+use super::error::RtdeError;
+use super::state::RegisterLayout;
+
+/// The template, with `{{NAME}}` placeholders.
+pub const PROGRAM_TEMPLATE: &str = include_str!("skind.urscript");
+
+/// What the program is rendered with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProgramParams {
+    pub layout: RegisterLayout,
+    /// `rtde_set_watchdog` min_frequency [Hz]: the program stops after 1/watchdog_hz s without a
+    /// command.
+    pub watchdog_hz: f64,
+    /// stopj deceleration [rad/s^2] on mode stop (and for an out-of-range acceleration).
+    pub stop_deceleration: f64,
+}
+
+impl ProgramParams {
+    /// From `[rtde]`: watchdog period = `stale_after_ms`, stop deceleration = `acceleration`.
+    pub fn from_section(s: &crate::config::RtdeSection) -> Result<Self, String> {
+        Ok(Self {
+            layout: RegisterLayout::new(s.input_register_base, s.output_register_base)?,
+            watchdog_hz: 1000.0 / s.stale_after_ms.max(1) as f64,
+            stop_deceleration: s.acceleration,
+        })
+    }
+}
+
+/// Fills the template.
+pub fn render_program(p: &ProgramParams) -> Result<String, String> {
+    if !(p.watchdog_hz.is_finite() && p.watchdog_hz > 0.0) {
+        return Err(format!("watchdog frequency must be > 0 Hz, got {}", p.watchdog_hz));
+    }
+    if !(p.stop_deceleration.is_finite() && p.stop_deceleration > 0.0 && p.stop_deceleration <= 40.0) {
+        return Err(format!("stop deceleration must be in (0, 40] rad/s^2, got {}", p.stop_deceleration));
+    }
+    let s = PROGRAM_TEMPLATE
+        .replace("{{INPUT_REGISTER_BASE}}", &p.layout.input_base.to_string())
+        .replace("{{OUTPUT_REGISTER_BASE}}", &p.layout.output_base.to_string())
+        .replace("{{WATCHDOG_HZ}}", &format!("{:.3}", p.watchdog_hz))
+        .replace("{{STOP_DECELERATION}}", &format!("{:.3}", p.stop_deceleration))
+        .replace("{{COUNTER_REGISTER}}", &p.layout.counter_register());
+    if let Some(i) = s.find("{{") {
+        return Err(format!("unfilled placeholder in the robot program at byte {i}"));
+    }
+    Ok(s)
+}
+
+/// Sends `script` to the secondary interface and closes the connection. The controller starts
+/// it at once (replacing a running program); check with [`super::RtdeSession::wait_playing`].
+pub async fn upload_program(host: &str, port: u16, script: &str, timeout: Duration) -> Result<(), RtdeError> {
+    let addr = format!("{host}:{port}");
+    let mut s = match tokio::time::timeout(timeout, TcpStream::connect(&addr)).await {
+        Err(_) => return Err(RtdeError::Timeout { what: "secondary interface connect", after: timeout }),
+        Ok(Err(source)) => return Err(RtdeError::Connect { addr, source }),
+        Ok(Ok(s)) => s,
+    };
+    s.set_nodelay(true)?;
+    let mut text = script.to_string();
+    if !text.ends_with('\n') {
+        text.push('\n');
+    }
+    match tokio::time::timeout(timeout, async {
+        s.write_all(text.as_bytes()).await?;
+        s.flush().await?;
+        s.shutdown().await
+    })
+    .await
+    {
+        Err(_) => Err(RtdeError::Timeout { what: "script upload", after: timeout }),
+        Ok(r) => r.map_err(RtdeError::Io),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_from_the_default_config() {
+        let p = ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let s = render_program(&p).unwrap();
+        assert!(s.contains("rtde_set_watchdog(\"input_int_register_24\", 20.000, \"stop\")"), "{s}");
+        assert!(s.contains("in_base = 24"));
+        assert!(s.contains("stopj(stop_deceleration)"));
+        assert!(s.starts_with("# skind-program 1"));
+        assert!(!s.contains("{{"));
+        let bad = ProgramParams { watchdog_hz: 0.0, ..p };
+        assert!(render_program(&bad).is_err());
+    }
+}
