@@ -88,7 +88,8 @@ mod tests {
     fn renders_from_the_default_config() {
         let p = ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
         let s = render_program(&p).unwrap();
-        assert!(s.contains("rtde_set_watchdog(\"input_int_register_24\", 20.000, \"stop\")"), "{s}");
+        assert!(s.contains("rtde_set_watchdog(\"input_int_register_24\", watchdog_hz, \"stop\")"), "{s}");
+        assert!(s.contains("watchdog_hz = 20.000"));
         assert!(s.contains("in_base = 24"));
         assert!(s.contains("stopj(stop_deceleration)"));
         assert!(s.starts_with("# skind-program 1"));

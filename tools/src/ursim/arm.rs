@@ -1,0 +1,147 @@
+//! The simulated arm and the emulation of skind's robot program: speedj kinematics, stopj, the
+//! RTDE watchdog's stop. Sans-IO: stepped once per controller cycle.
+
+use std::f64::consts::PI;
+
+/// Joint speed limit [rad/s] (UR5/UR5e: 180 deg/s on every joint).
+pub const MAX_JOINT_SPEED: f64 = PI;
+/// speedj/stopj acceleration limit [rad/s^2].
+pub const MAX_ACCELERATION: f64 = 40.0;
+/// Joint position limit [rad].
+pub const JOINT_LIMIT: f64 = 2.0 * PI;
+
+/// Joint state.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Arm {
+    pub q: [f64; 6],
+    pub qd: [f64; 6],
+}
+
+impl Arm {
+    /// One cycle of speedj(qd_target, a): every joint accelerates at most at `a` towards its
+    /// target (scaled by the speed scaling, clamped at pi rad/s), then q integrates qd.
+    /// Returns true when a joint left its position range (the controller protective-stops).
+    pub fn speedj_step(&mut self, qd_target: &[f64; 6], a: f64, speed_scaling: f64, dt: f64) -> bool {
+        let a = if a.is_finite() { a.clamp(0.0, MAX_ACCELERATION) } else { 0.0 };
+        let s = if speed_scaling.is_finite() { speed_scaling.clamp(0.0, 1.0) } else { 0.0 };
+        let dv_max = a * dt;
+        let mut out_of_range = false;
+        for i in 0..6 {
+            let t = if qd_target[i].is_finite() { qd_target[i] } else { 0.0 };
+            let v = (t * s).clamp(-MAX_JOINT_SPEED, MAX_JOINT_SPEED);
+            let dv = (v - self.qd[i]).clamp(-dv_max, dv_max);
+            self.qd[i] += dv;
+            self.q[i] += self.qd[i] * dt;
+            if self.q[i].abs() > JOINT_LIMIT {
+                self.q[i] = self.q[i].clamp(-JOINT_LIMIT, JOINT_LIMIT);
+                self.qd[i] = 0.0;
+                out_of_range = true;
+            }
+        }
+        out_of_range
+    }
+
+    /// One cycle of stopj(a) (decelerate every joint at `a` to rest). Returns true when at rest.
+    pub fn stop_step(&mut self, a: f64, dt: f64) -> bool {
+        let a = if a.is_finite() && a > 0.0 { a.min(MAX_ACCELERATION) } else { MAX_ACCELERATION };
+        self.speedj_step(&[0.0; 6], a, 1.0, dt);
+        self.is_at_rest()
+    }
+
+    pub fn is_at_rest(&self) -> bool {
+        self.qd.iter().all(|v| *v == 0.0)
+    }
+
+    /// Immediate halt (protective stop, e-stop in the simulator).
+    pub fn halt(&mut self) {
+        self.qd = [0.0; 6];
+    }
+}
+
+/// Parameters of skind's robot program, parsed from the uploaded script.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SkindProgram {
+    pub in_base: u8,
+    pub out_base: u8,
+    pub watchdog_hz: f64,
+    pub stop_deceleration: f64,
+    /// The variable `rtde_set_watchdog` watches.
+    pub watchdog_variable: String,
+}
+
+impl SkindProgram {
+    /// Recognises skind's program (`def skind_program():`) and reads its parameters; `None` for
+    /// any other script.
+    pub fn parse(script: &str) -> Option<Self> {
+        if !script.lines().any(|l| l.trim() == "def skind_program():") {
+            return None;
+        }
+        let get = |key: &str| -> Option<&str> {
+            script.lines().map(str::trim).find_map(|l| {
+                let (k, v) = l.split_once('=')?;
+                (k.trim() == key).then(|| v.trim())
+            })
+        };
+        let in_base: u8 = get("in_base")?.parse().ok()?;
+        let out_base: u8 = get("out_base")?.parse().ok()?;
+        let watchdog_hz: f64 = get("watchdog_hz")?.parse().ok()?;
+        let stop_deceleration: f64 = get("stop_deceleration")?.parse().ok()?;
+        let watchdog_variable = script.lines().map(str::trim).find_map(|l| {
+            let rest = l.strip_prefix("rtde_set_watchdog(\"")?;
+            Some(rest.split('"').next()?.to_string())
+        })?;
+        if in_base > 41 || out_base > 46 || !(watchdog_hz > 0.0) || !(stop_deceleration > 0.0) {
+            return None;
+        }
+        Some(Self { in_base, out_base, watchdog_hz, stop_deceleration, watchdog_variable })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speedj_accelerates_at_a_and_clamps() {
+        let mut arm = Arm::default();
+        let dt = 0.002;
+        // a = 1 rad/s^2 towards 0.1 rad/s: 50 cycles to reach it.
+        for _ in 0..49 {
+            arm.speedj_step(&[0.1; 6], 1.0, 1.0, dt);
+        }
+        assert!((arm.qd[0] - 0.098).abs() < 1e-12, "{}", arm.qd[0]);
+        arm.speedj_step(&[0.1; 6], 1.0, 1.0, dt);
+        assert!((arm.qd[0] - 0.1).abs() < 1e-12);
+        // Over pi is clamped.
+        let mut arm = Arm::default();
+        for _ in 0..1000 {
+            arm.speedj_step(&[10.0, -10.0, 0.0, 0.0, 0.0, 0.0], 40.0, 1.0, dt);
+        }
+        assert_eq!(arm.qd[0], PI);
+        assert_eq!(arm.qd[1], -PI);
+        // Speed scaling halves the speed.
+        let mut arm = Arm::default();
+        for _ in 0..100 {
+            arm.speedj_step(&[1.0; 6], 40.0, 0.5, dt);
+        }
+        assert!((arm.qd[0] - 0.5).abs() < 1e-12);
+        // stopj: 0.5 rad/s at 10 rad/s^2 = 0.05 s = 25 cycles.
+        let mut n = 0;
+        while !arm.stop_step(10.0, dt) {
+            n += 1;
+        }
+        assert_eq!(n, 24);
+    }
+
+    #[test]
+    fn parses_the_rendered_program() {
+        let p = skind::rtde::ProgramParams::from_section(&skind::config::RtdeSection::default()).unwrap();
+        let s = skind::rtde::render_program(&p).unwrap();
+        let sp = SkindProgram::parse(&s).unwrap();
+        assert_eq!(sp.in_base, 24);
+        assert_eq!(sp.out_base, 24);
+        assert_eq!(sp.watchdog_hz, 20.0);
+        assert_eq!(sp.watchdog_variable, "input_int_register_24");
+        assert!(SkindProgram::parse("def foo():\n  popup(\"x\")\nend\n").is_none());
+    }
+}

@@ -1,0 +1,566 @@
+//! The simulated controller: arm, registers, safety, program state, and the output streams of
+//! every RTDE connection. One `Controller` sits behind a mutex; the tick task steps it once per
+//! controller cycle and the connection tasks read/write registers.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use skind::rtde::state::{robot_mode, runtime_state, safety_bits, safety_mode};
+use skind::rtde::types::{Register, RegisterKind, Value, VarType};
+use skind::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
+
+use super::arm::{Arm, SkindProgram};
+
+/// CB3 (125 Hz, controller 3.x) or e-Series (500 Hz, controller 5.x).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flavour {
+    Cb3,
+    ESeries,
+}
+
+impl Flavour {
+    pub fn base_frequency(self) -> f64 {
+        match self {
+            Flavour::Cb3 => 125.0,
+            Flavour::ESeries => 500.0,
+        }
+    }
+    pub fn default_version(self) -> ControllerVersion {
+        match self {
+            Flavour::Cb3 => ControllerVersion { major: 3, minor: 15, bugfix: 7, build: 0 },
+            Flavour::ESeries => ControllerVersion { major: 5, minor: 11, bugfix: 0, build: 0 },
+        }
+    }
+}
+
+/// Timestamp of cycle 0 [s] (a real controller reports seconds since boot; clients see >= 40 s).
+pub const START_TIMESTAMP: f64 = 40.0;
+
+/// Something that happened, stamped with the controller timestamp.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SimEvent {
+    ProgramStarted { timestamp: f64, skind: bool },
+    /// The RTDE watchdog fired: `last_update` is when the watched input was last written.
+    WatchdogStop { timestamp: f64, last_update: f64 },
+    /// The program ran `stopj` because the mode register said stop.
+    ProgramStopj { timestamp: f64 },
+    /// The arm came to rest after a stop.
+    ArmAtRest { timestamp: f64 },
+    ProgramStopped { timestamp: f64 },
+    ScriptRejected { timestamp: f64, reason: String },
+    ProtectiveStop { timestamp: f64, reason: String },
+    EmergencyStop { timestamp: f64 },
+    SafetyCleared { timestamp: f64 },
+    ClientsDisconnected { timestamp: f64 },
+    Overflow { timestamp: f64, connection: u64 },
+}
+
+/// Where one output field comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum OutSource {
+    Timestamp,
+    ActualQ,
+    ActualQd,
+    TargetQ,
+    TargetQd,
+    SpeedScaling,
+    TargetSpeedFraction,
+    RobotMode,
+    SafetyMode,
+    SafetyStatusBits,
+    RobotStatusBits,
+    RuntimeState,
+    ActualExecutionTime,
+    JointMode,
+    Reg(Register),
+    Bits { input: bool, high: bool },
+    InputMisc(String, VarType),
+    /// A field the simulator does not model: the zero of its type.
+    Zero(VarType),
+}
+
+impl OutSource {
+    pub fn resolve(name: &str) -> Option<OutSource> {
+        let t = skind::rtde::types::output_type(name)?;
+        Some(match name {
+            "timestamp" => OutSource::Timestamp,
+            "actual_q" => OutSource::ActualQ,
+            "actual_qd" => OutSource::ActualQd,
+            "target_q" => OutSource::TargetQ,
+            "target_qd" => OutSource::TargetQd,
+            "speed_scaling" => OutSource::SpeedScaling,
+            "target_speed_fraction" => OutSource::TargetSpeedFraction,
+            "robot_mode" => OutSource::RobotMode,
+            "safety_mode" | "safety_status" => OutSource::SafetyMode,
+            "safety_status_bits" => OutSource::SafetyStatusBits,
+            "robot_status_bits" => OutSource::RobotStatusBits,
+            "runtime_state" => OutSource::RuntimeState,
+            "actual_execution_time" => OutSource::ActualExecutionTime,
+            "joint_mode" => OutSource::JointMode,
+            "input_bit_registers0_to_31" => OutSource::Bits { input: true, high: false },
+            "input_bit_registers32_to_63" => OutSource::Bits { input: true, high: true },
+            "output_bit_registers0_to_31" => OutSource::Bits { input: false, high: false },
+            "output_bit_registers32_to_63" => OutSource::Bits { input: false, high: true },
+            n => match Register::parse(n) {
+                Some(r) => OutSource::Reg(r),
+                None if skind::rtde::types::input_type(n).is_some() => OutSource::InputMisc(n.to_string(), t),
+                None => OutSource::Zero(t),
+            },
+        })
+    }
+}
+
+/// Where one input field goes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum InSink {
+    Reg(Register),
+    Bits { high: bool },
+    Misc(String),
+}
+
+/// Register banks (inputs and outputs).
+#[derive(Clone, Debug)]
+pub struct Registers {
+    pub int: [i32; 48],
+    pub double: [f64; 48],
+    pub bits: u128,
+}
+
+impl Default for Registers {
+    fn default() -> Self {
+        Self { int: [0; 48], double: [0.0; 48], bits: 0 }
+    }
+}
+
+/// A set-up output recipe.
+#[derive(Clone, Debug)]
+pub struct OutputStream {
+    pub id: u8,
+    pub sources: Vec<OutSource>,
+    pub decimation: u64,
+}
+
+/// One connection's streaming state, as the tick sees it.
+#[derive(Debug)]
+pub struct ConnStream {
+    pub version: ProtocolVersion,
+    pub started: bool,
+    pub output: Option<OutputStream>,
+    /// The last output setup named an unknown variable: START is refused, nothing streams.
+    pub output_invalid: bool,
+    pub tx: tokio::sync::mpsc::Sender<Outbound>,
+    pub sent: u64,
+    pub overflows: u64,
+}
+
+/// A packet on its way out, with its creation time (for added latency).
+#[derive(Debug)]
+pub struct Outbound {
+    pub bytes: Vec<u8>,
+    pub created: Instant,
+}
+
+/// Program phases.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ProgramPhase {
+    None,
+    /// skind's program is waiting for the first command.
+    Waiting,
+    Running,
+    /// Decelerating at `a`, then the program ends.
+    Stopping { a: f64 },
+    /// Paused by a protective stop: resumes with dashboard `play`.
+    Paused,
+}
+
+pub struct Controller {
+    pub flavour: Flavour,
+    pub version: ControllerVersion,
+    pub max_protocol: u16,
+    pub fieldbus_registers: bool,
+    pub cycle: u64,
+    pub arm: Arm,
+    pub speed_scaling: f64,
+    pub robot_mode: i32,
+    pub safety_mode: i32,
+    pub runtime_state: u32,
+    pub program: Option<SkindProgram>,
+    pub phase: ProgramPhase,
+    pub program_name: String,
+    pub inputs: Registers,
+    pub input_misc: HashMap<String, Value>,
+    pub outputs: Registers,
+    /// Input name -> connection id that holds it.
+    pub owners: HashMap<String, u64>,
+    /// Input name -> cycle of its last write (for the watchdog).
+    pub last_write: HashMap<String, u64>,
+    pub conns: HashMap<u64, ConnStream>,
+    pub stalled: bool,
+    pub latency: Duration,
+    pub stop_deceleration: f64,
+    pub events: Vec<SimEvent>,
+    /// Counter value -> when the U package carrying it arrived (for latency figures).
+    pub pending_counter: Option<(i32, Instant)>,
+    pub apply_latency: Vec<Duration>,
+    scratch: Vec<u8>,
+}
+
+impl Controller {
+    pub fn new(flavour: Flavour, version: ControllerVersion, initial_q: [f64; 6]) -> Self {
+        Self {
+            flavour,
+            version,
+            max_protocol: 2,
+            fieldbus_registers: false,
+            cycle: 0,
+            arm: Arm { q: initial_q, qd: [0.0; 6] },
+            speed_scaling: 1.0,
+            robot_mode: robot_mode::RUNNING,
+            safety_mode: safety_mode::NORMAL,
+            runtime_state: runtime_state::STOPPED,
+            program: None,
+            phase: ProgramPhase::None,
+            program_name: "<unnamed>".into(),
+            inputs: Registers::default(),
+            input_misc: HashMap::new(),
+            outputs: Registers::default(),
+            owners: HashMap::new(),
+            last_write: HashMap::new(),
+            conns: HashMap::new(),
+            stalled: false,
+            latency: Duration::ZERO,
+            stop_deceleration: 10.0,
+            events: Vec::new(),
+            pending_counter: None,
+            apply_latency: Vec::new(),
+            scratch: Vec::with_capacity(1024),
+        }
+    }
+
+    pub fn dt(&self) -> f64 {
+        1.0 / self.flavour.base_frequency()
+    }
+
+    pub fn timestamp(&self) -> f64 {
+        START_TIMESTAMP + self.cycle as f64 * self.dt()
+    }
+
+    fn at(&self, cycle: u64) -> f64 {
+        START_TIMESTAMP + cycle as f64 * self.dt()
+    }
+
+    fn event(&mut self, f: impl FnOnce(f64) -> SimEvent) {
+        let t = self.timestamp();
+        self.events.push(f(t));
+    }
+
+    pub fn safety_status_bits(&self) -> u32 {
+        use safety_bits::*;
+        match self.safety_mode {
+            safety_mode::NORMAL => NORMAL_MODE,
+            safety_mode::REDUCED => REDUCED_MODE,
+            safety_mode::PROTECTIVE_STOP => PROTECTIVE_STOPPED | STOPPED_DUE_TO_SAFETY,
+            safety_mode::RECOVERY => RECOVERY_MODE,
+            safety_mode::SAFEGUARD_STOP => SAFEGUARD_STOPPED | STOPPED_DUE_TO_SAFETY,
+            safety_mode::SYSTEM_EMERGENCY_STOP => SYSTEM_EMERGENCY_STOPPED | EMERGENCY_STOPPED | STOPPED_DUE_TO_SAFETY,
+            safety_mode::ROBOT_EMERGENCY_STOP => ROBOT_EMERGENCY_STOPPED | EMERGENCY_STOPPED | STOPPED_DUE_TO_SAFETY,
+            safety_mode::VIOLATION => VIOLATION | STOPPED_DUE_TO_SAFETY,
+            safety_mode::FAULT => FAULT | STOPPED_DUE_TO_SAFETY,
+            _ => 0,
+        }
+    }
+
+    fn robot_status_bits(&self) -> u32 {
+        let power = matches!(self.robot_mode, robot_mode::IDLE | robot_mode::RUNNING | robot_mode::POWER_ON) as u32;
+        let running = (self.runtime_state == runtime_state::PLAYING) as u32;
+        power | (running << 1)
+    }
+
+    pub fn value(&self, s: &OutSource) -> Value {
+        match s {
+            OutSource::Timestamp => Value::Double(self.timestamp()),
+            OutSource::ActualQ | OutSource::TargetQ => Value::Vector6d(self.arm.q),
+            OutSource::ActualQd | OutSource::TargetQd => Value::Vector6d(self.arm.qd),
+            OutSource::SpeedScaling => Value::Double(self.speed_scaling),
+            OutSource::TargetSpeedFraction => Value::Double(1.0),
+            OutSource::RobotMode => Value::Int32(self.robot_mode),
+            OutSource::SafetyMode => Value::Int32(self.safety_mode),
+            OutSource::SafetyStatusBits => Value::Uint32(self.safety_status_bits()),
+            OutSource::RobotStatusBits => Value::Uint32(self.robot_status_bits()),
+            OutSource::RuntimeState => Value::Uint32(self.runtime_state),
+            OutSource::ActualExecutionTime => Value::Double(0.2),
+            OutSource::JointMode => Value::Vector6Int32([253; 6]),
+            OutSource::Reg(r) => {
+                let bank = if r.input { &self.inputs } else { &self.outputs };
+                match r.kind {
+                    RegisterKind::Int => Value::Int32(bank.int[r.index as usize]),
+                    RegisterKind::Double => Value::Double(bank.double[r.index as usize]),
+                    RegisterKind::Bit => Value::Bool(bank.bits >> r.index & 1 == 1),
+                }
+            }
+            OutSource::Bits { input, high } => {
+                let bank = if *input { &self.inputs } else { &self.outputs };
+                Value::Uint32((bank.bits >> if *high { 32 } else { 0 }) as u32)
+            }
+            OutSource::InputMisc(n, t) => self.input_misc.get(n).copied().unwrap_or(Value::zero(*t)),
+            OutSource::Zero(t) => Value::zero(*t),
+        }
+    }
+
+    /// Writes one input field (from a data package of connection `conn`).
+    pub fn write_input(&mut self, name: &str, sink: &InSink, v: Value) {
+        match (sink, v) {
+            (InSink::Reg(r), Value::Int32(x)) if r.kind == RegisterKind::Int => self.inputs.int[r.index as usize] = x,
+            (InSink::Reg(r), Value::Double(x)) if r.kind == RegisterKind::Double => {
+                self.inputs.double[r.index as usize] = x
+            }
+            (InSink::Reg(r), Value::Bool(b)) if r.kind == RegisterKind::Bit => {
+                let m = 1u128 << r.index;
+                self.inputs.bits = if b { self.inputs.bits | m } else { self.inputs.bits & !m };
+            }
+            (InSink::Bits { high }, Value::Uint32(x)) => {
+                let shift = if *high { 32 } else { 0 };
+                self.inputs.bits = (self.inputs.bits & !(0xffff_ffffu128 << shift)) | ((x as u128) << shift);
+            }
+            (InSink::Misc(n), v) => {
+                self.input_misc.insert(n.clone(), v);
+            }
+            _ => {}
+        }
+        self.last_write.insert(name.to_string(), self.cycle);
+        if let Some(p) = &self.program
+            && name == p.watchdog_variable
+            && let Value::Int32(c) = v
+        {
+            let prev = self.outputs.int[p.out_base as usize];
+            if self.pending_counter.is_none() && c != prev {
+                self.pending_counter = Some((c, Instant::now()));
+            }
+        }
+    }
+
+    /// Can a program start now?
+    fn can_run(&self) -> Result<(), String> {
+        if self.robot_mode != robot_mode::RUNNING {
+            return Err(format!("robot_mode is {} (not RUNNING): power on and release the brakes", self.robot_mode));
+        }
+        if !matches!(self.safety_mode, safety_mode::NORMAL | safety_mode::REDUCED) {
+            return Err(format!("safety_mode is {}", self.safety_mode));
+        }
+        Ok(())
+    }
+
+    /// A script arrived on the secondary interface.
+    pub fn load_script(&mut self, script: &str) {
+        if let Err(reason) = self.can_run() {
+            tracing::warn!("ur-sim: script rejected: {reason}");
+            self.event(|timestamp| SimEvent::ScriptRejected { timestamp, reason });
+            return;
+        }
+        match SkindProgram::parse(script) {
+            Some(p) => {
+                tracing::info!(?p, "ur-sim: skind program started");
+                // Arming the watchdog counts as a write: it fires 1/f after the last one.
+                self.last_write.insert(p.watchdog_variable.clone(), self.cycle);
+                self.outputs.int[p.out_base as usize + 1] = 1;
+                self.program = Some(p);
+                self.phase = ProgramPhase::Waiting;
+                self.program_name = "skind_program".into();
+                self.runtime_state = runtime_state::PLAYING;
+                self.event(|timestamp| SimEvent::ProgramStarted { timestamp, skind: true });
+            }
+            None => {
+                // Any other script: accepted, "runs" for no time and ends.
+                let name = script
+                    .lines()
+                    .find_map(|l| l.trim().strip_prefix("def ").map(|r| r.split('(').next().unwrap_or("").to_string()))
+                    .unwrap_or_else(|| "<script>".into());
+                tracing::info!("ur-sim: script {name} accepted (not skind's program: not emulated, ends at once)");
+                self.stop_program_now();
+                self.program_name = name;
+                self.event(|timestamp| SimEvent::ProgramStarted { timestamp, skind: false });
+                self.event(|timestamp| SimEvent::ProgramStopped { timestamp });
+            }
+        }
+    }
+
+    fn stop_program_now(&mut self) {
+        self.program = None;
+        self.phase = ProgramPhase::None;
+        self.runtime_state = runtime_state::STOPPED;
+    }
+
+    /// Dashboard `stop` / watchdog "stop": decelerate, then end the program.
+    pub fn stop_program(&mut self, a: f64) {
+        if self.program.is_some() && !matches!(self.phase, ProgramPhase::Stopping { .. } | ProgramPhase::None) {
+            self.phase = ProgramPhase::Stopping { a };
+            self.runtime_state = runtime_state::STOPPING;
+        }
+    }
+
+    pub fn protective_stop(&mut self, reason: &str) {
+        self.safety_mode = safety_mode::PROTECTIVE_STOP;
+        self.arm.halt();
+        if self.program.is_some() && self.phase != ProgramPhase::None {
+            self.phase = ProgramPhase::Paused;
+            self.runtime_state = runtime_state::PAUSED;
+        }
+        let reason = reason.to_string();
+        self.event(|timestamp| SimEvent::ProtectiveStop { timestamp, reason });
+    }
+
+    pub fn emergency_stop(&mut self) {
+        self.safety_mode = safety_mode::ROBOT_EMERGENCY_STOP;
+        self.robot_mode = robot_mode::POWER_OFF;
+        self.arm.halt();
+        self.stop_program_now();
+        self.event(|timestamp| SimEvent::EmergencyStop { timestamp });
+    }
+
+    /// Clears a protective stop (`unlock protective stop`) or releases an e-stop (the arm is
+    /// then powered off: `power on`, `brake release`).
+    pub fn clear_safety(&mut self) {
+        self.safety_mode = safety_mode::NORMAL;
+        self.event(|timestamp| SimEvent::SafetyCleared { timestamp });
+    }
+
+    /// Dashboard `play`: resume a paused program.
+    pub fn play(&mut self) -> bool {
+        if self.phase == ProgramPhase::Paused && self.can_run().is_ok() {
+            self.phase = ProgramPhase::Running;
+            self.runtime_state = runtime_state::PLAYING;
+            return true;
+        }
+        false
+    }
+
+    /// Dashboard `pause`.
+    pub fn pause(&mut self) -> bool {
+        if self.runtime_state == runtime_state::PLAYING {
+            self.arm.halt();
+            self.phase = ProgramPhase::Paused;
+            self.runtime_state = runtime_state::PAUSED;
+            return true;
+        }
+        false
+    }
+
+    /// One controller cycle: program, watchdog, kinematics, then the output streams.
+    pub fn tick(&mut self) {
+        self.cycle += 1;
+        let dt = self.dt();
+        self.step_program(dt);
+        if !self.stalled {
+            self.stream();
+        }
+    }
+
+    fn step_program(&mut self, dt: f64) {
+        let Some(p) = self.program.clone() else {
+            if !self.arm.is_at_rest() {
+                self.arm.stop_step(self.stop_deceleration, dt);
+            }
+            return;
+        };
+        // The RTDE watchdog: no write of the variable for more than 1/f -> stop the program.
+        if matches!(self.phase, ProgramPhase::Waiting | ProgramPhase::Running) {
+            let last = self.last_write.get(&p.watchdog_variable).copied().unwrap_or(0);
+            let quiet = (self.cycle - last.min(self.cycle)) as f64 * dt;
+            if quiet > 1.0 / p.watchdog_hz + 1e-9 {
+                let last_update = self.at(last);
+                tracing::warn!("ur-sim: RTDE watchdog on {} fired: program stopped", p.watchdog_variable);
+                self.events.push(SimEvent::WatchdogStop { timestamp: self.timestamp(), last_update });
+                self.stop_program(self.stop_deceleration);
+            }
+        }
+        let ib = p.in_base as usize;
+        let mode = self.inputs.int[ib + 1];
+        match self.phase.clone() {
+            ProgramPhase::Waiting => {
+                if mode != 0 {
+                    self.phase = ProgramPhase::Running;
+                    self.outputs.int[p.out_base as usize + 1] = 2;
+                    self.step_program(dt); // the first command runs in this cycle
+                }
+            }
+            ProgramPhase::Running => {
+                if mode != 1 {
+                    self.events.push(SimEvent::ProgramStopj { timestamp: self.timestamp() });
+                    self.phase = ProgramPhase::Stopping { a: p.stop_deceleration };
+                    self.runtime_state = runtime_state::PLAYING;
+                    self.step_program(dt);
+                    return;
+                }
+                let mut qd = [0.0; 6];
+                qd.copy_from_slice(&self.inputs.double[ib..ib + 6]);
+                let mut a = self.inputs.double[ib + 6];
+                if !(a > 0.0 && a <= 40.0) {
+                    a = p.stop_deceleration;
+                }
+                let counter = self.inputs.int[ib];
+                self.outputs.int[p.out_base as usize] = counter;
+                if let Some((c, at)) = self.pending_counter
+                    && c == counter
+                {
+                    self.apply_latency.push(at.elapsed());
+                    self.pending_counter = None;
+                }
+                if self.arm.speedj_step(&qd, a, self.speed_scaling, dt) {
+                    self.protective_stop("joint position limit");
+                }
+            }
+            ProgramPhase::Stopping { a } => {
+                if self.arm.stop_step(a, dt) {
+                    self.events.push(SimEvent::ArmAtRest { timestamp: self.timestamp() });
+                    self.outputs.int[p.out_base as usize + 1] = 3;
+                    self.stop_program_now();
+                    self.events.push(SimEvent::ProgramStopped { timestamp: self.timestamp() });
+                }
+            }
+            ProgramPhase::Paused | ProgramPhase::None => {}
+        }
+    }
+
+    fn stream(&mut self) {
+        let cycle = self.cycle;
+        let ids: Vec<u64> = self.conns.keys().copied().collect();
+        for id in ids {
+            let Some(c) = self.conns.get(&id) else { continue };
+            let Some(out) = c.output.as_ref().filter(|_| c.started) else { continue };
+            if cycle % out.decimation != 0 {
+                continue;
+            }
+            let mut fields = std::mem::take(&mut self.scratch);
+            fields.clear();
+            for s in &out.sources {
+                self.value(s).write(&mut fields);
+            }
+            let version = c.version;
+            let rid = out.id;
+            let mut bytes = Vec::with_capacity(fields.len() + 4);
+            let ok = ServerMsg::Data { recipe_id: Some(rid), fields: &fields }.encode(version, &mut bytes).is_ok();
+            self.scratch = fields;
+            if !ok {
+                continue;
+            }
+            let c = self.conns.get_mut(&id).expect("present");
+            match c.tx.try_send(Outbound { bytes, created: Instant::now() }) {
+                Ok(()) => c.sent += 1,
+                Err(_) => {
+                    c.overflows += 1;
+                    if c.overflows == 1 || c.overflows.is_power_of_two() {
+                        tracing::warn!(connection = id, "ur-sim: Pipeline producer overflowed");
+                        let t = self.timestamp();
+                        self.events.push(SimEvent::Overflow { timestamp: t, connection: id });
+                    }
+                }
+            }
+        }
+    }
+
+    /// Releases everything a connection held.
+    pub fn drop_connection(&mut self, id: u64) {
+        self.conns.remove(&id);
+        self.owners.retain(|_, o| *o != id);
+    }
+}

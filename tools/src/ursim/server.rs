@@ -1,0 +1,226 @@
+//! The IO around the controller: the tick task, the RTDE listener (30004), the secondary
+//! interface (30002) and the dashboard server (29999).
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::mpsc;
+use tokio::task::AbortHandle;
+
+use skind::rtde::wire::FrameBuffer;
+
+use super::controller::{ConnStream, Controller, Outbound};
+use super::dashboard;
+use super::session::ServerSession;
+
+/// State shared by every task.
+pub struct Shared {
+    pub ctl: Mutex<Controller>,
+    pub next_id: AtomicU64,
+    /// Connection tasks by id (RTDE, secondary, dashboard), for "disconnect all".
+    pub tasks: Mutex<HashMap<u64, AbortHandle>>,
+}
+
+impl Shared {
+    pub fn new(ctl: Controller) -> Self {
+        Self { ctl: Mutex::new(ctl), next_id: AtomicU64::new(1), tasks: Mutex::new(HashMap::new()) }
+    }
+
+    /// The controller, even if a task panicked while holding it.
+    pub fn lock(&self) -> MutexGuard<'_, Controller> {
+        self.ctl.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn tasks(&self) -> MutexGuard<'_, HashMap<u64, AbortHandle>> {
+        self.tasks.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn disconnect_all(&self) {
+        let handles: Vec<AbortHandle> = self.tasks().drain().map(|(_, h)| h).collect();
+        for h in handles {
+            h.abort();
+        }
+        let mut c = self.lock();
+        let ids: Vec<u64> = c.conns.keys().copied().collect();
+        for id in ids {
+            c.drop_connection(id);
+        }
+    }
+}
+
+/// Steps the controller once per cycle. Late ticks are caught up (burst), so the timestamp
+/// advances exactly one step per cycle and no cycle's package is skipped.
+pub async fn tick_task(shared: Arc<Shared>, period: Duration) {
+    let mut iv = tokio::time::interval(period);
+    iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+    loop {
+        iv.tick().await;
+        shared.lock().tick();
+    }
+}
+
+/// Removes a connection's state when its task ends or is aborted.
+struct ConnGuard {
+    shared: Arc<Shared>,
+    id: u64,
+}
+
+impl Drop for ConnGuard {
+    fn drop(&mut self) {
+        self.shared.lock().drop_connection(self.id);
+        self.shared.tasks().remove(&self.id);
+    }
+}
+
+fn spawn_conn<F>(shared: &Arc<Shared>, id: u64, fut: F)
+where
+    F: std::future::Future<Output = ()> + Send + 'static,
+{
+    let h = tokio::spawn(fut);
+    shared.tasks().insert(id, h.abort_handle());
+}
+
+pub async fn rtde_listener(shared: Arc<Shared>, l: TcpListener) {
+    loop {
+        let Ok((s, peer)) = l.accept().await else { continue };
+        let _ = s.set_nodelay(true);
+        let id = shared.next_id.fetch_add(1, Ordering::Relaxed);
+        tracing::info!(connection = id, %peer, "ur-sim: RTDE client connected");
+        let sh = shared.clone();
+        spawn_conn(&shared, id, async move {
+            let _guard = ConnGuard { shared: sh.clone(), id };
+            rtde_connection(sh, s, id).await;
+            tracing::info!(connection = id, "ur-sim: RTDE client gone");
+        });
+    }
+}
+
+async fn rtde_connection(shared: Arc<Shared>, s: TcpStream, id: u64) {
+    let (mut rd, mut wr) = s.into_split();
+    let (tx, mut rx) = mpsc::channel::<Outbound>(4096);
+    shared.lock().conns.insert(
+        id,
+        ConnStream {
+            version: Default::default(),
+            started: false,
+            output: None,
+            output_invalid: false,
+            tx: tx.clone(),
+            sent: 0,
+            overflows: 0,
+        },
+    );
+    let sh = shared.clone();
+    let writer = async move {
+        while let Some(o) = rx.recv().await {
+            let lat = sh.lock().latency;
+            if !lat.is_zero() {
+                tokio::time::sleep_until((o.created + lat).into()).await;
+            }
+            if wr.write_all(&o.bytes).await.is_err() {
+                break;
+            }
+        }
+    };
+    let reader = async move {
+        let mut sess = ServerSession::new(id);
+        let mut fb = FrameBuffer::with_capacity(8192);
+        let mut out = Vec::with_capacity(1024);
+        loop {
+            let n = match rd.read(fb.spare(4096)).await {
+                Ok(0) | Err(_) => break,
+                Ok(n) => n,
+            };
+            fb.commit(n);
+            out.clear();
+            {
+                let mut c = shared.lock();
+                loop {
+                    match fb.next_frame() {
+                        Ok(Some(f)) => sess.handle(&mut c, f, &mut out),
+                        Ok(None) => break,
+                        Err(e) => {
+                            tracing::warn!(connection = id, "ur-sim: framing error, closing: {e}");
+                            return;
+                        }
+                    }
+                }
+            }
+            if !out.is_empty() && tx.send(Outbound { bytes: out.clone(), created: std::time::Instant::now() }).await.is_err() {
+                break;
+            }
+        }
+    };
+    tokio::select! {
+        _ = writer => {},
+        _ = reader => {},
+    }
+}
+
+/// Secondary interface: reads a script (until the connection closes, or a complete top-level
+/// `def ... end` block) and hands it to the controller.
+pub async fn secondary_listener(shared: Arc<Shared>, l: TcpListener) {
+    loop {
+        let Ok((s, peer)) = l.accept().await else { continue };
+        let id = shared.next_id.fetch_add(1, Ordering::Relaxed);
+        tracing::info!(%peer, "ur-sim: secondary interface client connected");
+        let sh = shared.clone();
+        spawn_conn(&shared, id, async move {
+            let _guard = ConnGuard { shared: sh.clone(), id };
+            let mut lines = BufReader::new(s).lines();
+            let mut script = String::new();
+            let mut in_def = false;
+            loop {
+                let line = match tokio::time::timeout(Duration::from_secs(60), lines.next_line()).await {
+                    Ok(Ok(Some(l))) => l,
+                    _ => break,
+                };
+                if script.len() > 1 << 20 {
+                    tracing::warn!("ur-sim: script over 1 MiB, dropped");
+                    return;
+                }
+                script.push_str(&line);
+                script.push('\n');
+                if line.starts_with("def ") || line.starts_with("sec ") {
+                    in_def = true;
+                } else if in_def && line.trim_end() == "end" {
+                    sh.lock().load_script(&script);
+                    script.clear();
+                    in_def = false;
+                }
+            }
+            if !script.trim().is_empty() && !in_def {
+                sh.lock().load_script(&script);
+            }
+        });
+    }
+}
+
+pub async fn dashboard_listener(shared: Arc<Shared>, l: TcpListener) {
+    loop {
+        let Ok((s, _)) = l.accept().await else { continue };
+        let id = shared.next_id.fetch_add(1, Ordering::Relaxed);
+        let sh = shared.clone();
+        spawn_conn(&shared, id, async move {
+            let _guard = ConnGuard { shared: sh.clone(), id };
+            let (rd, mut wr) = s.into_split();
+            if wr.write_all(b"Connected: Universal Robots Dashboard Server\n").await.is_err() {
+                return;
+            }
+            let mut lines = BufReader::new(rd).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                let (answer, close) = {
+                    let mut c = sh.lock();
+                    dashboard::answer(&mut c, &line)
+                };
+                if wr.write_all(format!("{answer}\n").as_bytes()).await.is_err() || close {
+                    break;
+                }
+            }
+        });
+    }
+}
