@@ -15,7 +15,9 @@ use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use super::error::RtdeError;
 use super::state::{COMMAND_LEN, RegisterLayout, RobotState, VelocityCommand, decode_state, encode_command};
 use super::types::VarType;
-use super::wire::{ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype};
+use super::wire::{
+    ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype,
+};
 use crate::config::RtdeSection;
 
 /// Everything the client needs; [`SessionConfig::from_section`] maps the daemon's `[rtde]`.

@@ -85,10 +85,7 @@ impl RtdeError {
     /// Worth retrying (network, controller restart, a stale client releasing its inputs), as
     /// opposed to a configuration error that a retry cannot fix.
     pub fn is_retryable(&self) -> bool {
-        !matches!(
-            self,
-            RtdeError::NotFound { .. } | RtdeError::TypeMismatch { .. } | RtdeError::UnsupportedVersion
-        )
+        !matches!(self, RtdeError::NotFound { .. } | RtdeError::TypeMismatch { .. } | RtdeError::UnsupportedVersion)
     }
 }
 
@@ -96,7 +93,10 @@ impl fmt::Display for RtdeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             RtdeError::Connect { addr, source } => {
-                write!(f, "cannot connect to the RTDE interface at {addr}: {source} (is the controller on and RTDE enabled?)")
+                write!(
+                    f,
+                    "cannot connect to the RTDE interface at {addr}: {source} (is the controller on and RTDE enabled?)"
+                )
             }
             RtdeError::Timeout { what, after } => write!(f, "RTDE {what}: no answer within {} ms", after.as_millis()),
             RtdeError::Io(e) => write!(f, "RTDE connection error: {e}"),

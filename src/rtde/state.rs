@@ -239,7 +239,12 @@ mod tests {
         let ins = l.input_names();
         let ri = Recipe::new(1, ins.iter().map(|x| x.0.clone()).collect(), ins.iter().map(|x| x.1).collect());
         assert_eq!(ri.packed_len(), COMMAND_LEN);
-        let c = VelocityCommand { qd: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6], acceleration: 4.0, counter: 9, mode: CommandMode::Stop };
+        let c = VelocityCommand {
+            qd: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+            acceleration: 4.0,
+            counter: 9,
+            mode: CommandMode::Stop,
+        };
         let mut b = Vec::new();
         encode_command(&c, &mut b);
         let vals = ri.unpack(&b).unwrap();

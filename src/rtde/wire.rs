@@ -255,15 +255,23 @@ pub enum ClientMsg<'a> {
     RequestProtocolVersion(u16),
     GetUrcontrolVersion,
     /// `frequency` is present in v2 only.
-    SetupOutputs { frequency: Option<f64>, names: Vec<&'a str> },
-    SetupInputs { names: Vec<&'a str> },
+    SetupOutputs {
+        frequency: Option<f64>,
+        names: Vec<&'a str>,
+    },
+    SetupInputs {
+        names: Vec<&'a str>,
+    },
     Start,
     Pause,
     /// Clients send the v2 layout (length-prefixed message and source, level).
     Text(TextMessage<'a>),
     /// Input data: recipe id + fields packed in recipe order (the id is present in v1 too: a
     /// client may hold several input recipes).
-    Data { recipe_id: u8, fields: &'a [u8] },
+    Data {
+        recipe_id: u8,
+        fields: &'a [u8],
+    },
 }
 
 impl<'a> ClientMsg<'a> {
@@ -332,17 +340,32 @@ fn check_names(names: &[&str]) -> Result<(), CodecError> {
 /// Controller -> client.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ServerMsg<'a> {
-    ProtocolVersion { accepted: bool },
+    ProtocolVersion {
+        accepted: bool,
+    },
     UrcontrolVersion(ControllerVersion),
     Text(TextMessage<'a>),
     /// Types in request order (or `NOT_FOUND`); the recipe id is present in v2 only.
-    SetupOutputs { recipe_id: Option<u8>, types: Vec<&'a str> },
+    SetupOutputs {
+        recipe_id: Option<u8>,
+        types: Vec<&'a str>,
+    },
     /// Types (or `NOT_FOUND` / `IN_USE`); id 0 = invalid recipe.
-    SetupInputs { recipe_id: u8, types: Vec<&'a str> },
-    Start { accepted: bool },
-    Pause { accepted: bool },
+    SetupInputs {
+        recipe_id: u8,
+        types: Vec<&'a str>,
+    },
+    Start {
+        accepted: bool,
+    },
+    Pause {
+        accepted: bool,
+    },
     /// Output data; the recipe id is present in v2 only.
-    Data { recipe_id: Option<u8>, fields: &'a [u8] },
+    Data {
+        recipe_id: Option<u8>,
+        fields: &'a [u8],
+    },
 }
 
 impl<'a> ServerMsg<'a> {
@@ -402,18 +425,26 @@ impl<'a> ServerMsg<'a> {
                     o.extend_from_slice(t.message.as_bytes());
                 }
             }),
-            ServerMsg::SetupOutputs { recipe_id, types } => write_packet(out, ptype::CONTROL_PACKAGE_SETUP_OUTPUTS, |o| {
-                if v2 {
-                    o.push(recipe_id.unwrap_or(0));
-                }
-                join_names(o, types);
-            }),
-            ServerMsg::SetupInputs { recipe_id, types } => write_packet(out, ptype::CONTROL_PACKAGE_SETUP_INPUTS, |o| {
-                o.push(*recipe_id);
-                join_names(o, types);
-            }),
-            ServerMsg::Start { accepted } => write_packet(out, ptype::CONTROL_PACKAGE_START, |o| o.push(*accepted as u8)),
-            ServerMsg::Pause { accepted } => write_packet(out, ptype::CONTROL_PACKAGE_PAUSE, |o| o.push(*accepted as u8)),
+            ServerMsg::SetupOutputs { recipe_id, types } => {
+                write_packet(out, ptype::CONTROL_PACKAGE_SETUP_OUTPUTS, |o| {
+                    if v2 {
+                        o.push(recipe_id.unwrap_or(0));
+                    }
+                    join_names(o, types);
+                })
+            }
+            ServerMsg::SetupInputs { recipe_id, types } => {
+                write_packet(out, ptype::CONTROL_PACKAGE_SETUP_INPUTS, |o| {
+                    o.push(*recipe_id);
+                    join_names(o, types);
+                })
+            }
+            ServerMsg::Start { accepted } => {
+                write_packet(out, ptype::CONTROL_PACKAGE_START, |o| o.push(*accepted as u8))
+            }
+            ServerMsg::Pause { accepted } => {
+                write_packet(out, ptype::CONTROL_PACKAGE_PAUSE, |o| o.push(*accepted as u8))
+            }
             ServerMsg::Data { recipe_id, fields } => write_packet(out, ptype::DATA_PACKAGE, |o| {
                 if v2 {
                     o.push(recipe_id.unwrap_or(0));

@@ -98,7 +98,8 @@ async fn start_program(s: &UrSim) -> (RtdeSession, i32) {
     let mut counter = 1;
     let zero = VelocityCommand { qd: [0.0; 6], acceleration: 2.0, counter, mode: CommandMode::Run };
     c.send(&zero).await.unwrap();
-    let params = ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
+    let params =
+        ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
     let script = render_program(&params).unwrap();
     upload_program("127.0.0.1", s.secondary_addr().unwrap().port(), &script, Duration::from_secs(5)).await.unwrap();
     loop {
@@ -137,8 +138,8 @@ async fn speedj_motion_speed_scaling_and_watchdog_stop() {
         }
     }
     let last = states.last().unwrap();
-    for j in 0..6 {
-        assert!((last.actual_qd[j] - target[j]).abs() < 1e-12, "joint {j}: {}", last.actual_qd[j]);
+    for (j, (v, t)) in last.actual_qd.iter().zip(target).enumerate() {
+        assert!((v - t).abs() < 1e-12, "joint {j}: {v}");
     }
     // The program echoes the counters it applies: never ahead of what was sent.
     assert!(last.program_counter > 0 && last.program_counter <= counter);
@@ -239,10 +240,16 @@ async fn protective_stop_and_estop_are_reported() {
     assert_eq!(st.robot_mode, skind::rtde::state::robot_mode::POWER_OFF);
     assert_eq!(st.runtime_state, runtime_state::STOPPED);
     // A program cannot start while powered off: wait_playing names the reason.
-    let params = ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
-    upload_program("127.0.0.1", s.secondary_addr().unwrap().port(), &render_program(&params).unwrap(), Duration::from_secs(5))
-        .await
-        .unwrap();
+    let params =
+        ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
+    upload_program(
+        "127.0.0.1",
+        s.secondary_addr().unwrap().port(),
+        &render_program(&params).unwrap(),
+        Duration::from_secs(5),
+    )
+    .await
+    .unwrap();
     let e = c.wait_playing(Duration::from_millis(300)).await.unwrap_err();
     assert!(e.to_string().contains("safety_mode 7"), "{e}");
 }

@@ -5,7 +5,9 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use skind::rtde::{CommandMode, ProtocolVersion, RegisterLayout, RtdeError, RtdeSession, SessionConfig, VelocityCommand};
+use skind::rtde::{
+    CommandMode, ProtocolVersion, RegisterLayout, RtdeError, RtdeSession, SessionConfig, VelocityCommand,
+};
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream};
 
@@ -138,7 +140,8 @@ async fn client_speaks_the_guide_v2() {
         assert_eq!(st.program_counter, 5);
         assert_eq!(st.program_status, 2);
     }
-    let cmd = VelocityCommand { qd: [0.25, 0.0, 0.0, 0.0, 0.0, 0.0], acceleration: 4.0, counter: 17, mode: CommandMode::Run };
+    let cmd =
+        VelocityCommand { qd: [0.25, 0.0, 0.0, 0.0, 0.0, 0.0], acceleration: 4.0, counter: 17, mode: CommandMode::Run };
     c.send(&cmd).await.unwrap();
     let e = c.next_state().await.unwrap_err();
     assert!(matches!(e, RtdeError::Stalled { .. }), "{e}");

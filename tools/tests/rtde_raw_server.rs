@@ -102,8 +102,11 @@ async fn unsupported_version_refused_and_decimation() {
     assert_eq!(&r[3..], b"\x01DOUBLE");
     s.write_all(&hex("00 03 53")).await.unwrap();
     read_packet(&mut s).await;
-    let t: Vec<f64> =
-        futures_lite_collect(&mut s, 5).await.iter().map(|p| f64::from_be_bytes(p[4..12].try_into().unwrap())).collect();
+    let t: Vec<f64> = futures_lite_collect(&mut s, 5)
+        .await
+        .iter()
+        .map(|p| f64::from_be_bytes(p[4..12].try_into().unwrap()))
+        .collect();
     for w in t.windows(2) {
         assert!(((w[1] - w[0]) - 0.008f64).abs() < 1e-9);
     }
@@ -143,7 +146,9 @@ async fn not_found_does_not_stream_and_in_use_across_connections() {
     expect_silence(&mut s, Duration::from_millis(100)).await;
 
     // Input recipe ids 1, 2, 3 on this connection.
-    for (k, name) in ["input_int_register_30", "input_double_register_30", "input_bit_registers0_to_31"].iter().enumerate() {
+    for (k, name) in
+        ["input_int_register_30", "input_double_register_30", "input_bit_registers0_to_31"].iter().enumerate()
+    {
         s.write_all(&packet(b'I', name.as_bytes())).await.unwrap();
         let r = read_packet(&mut s).await;
         assert_eq!(r[3] as usize, k + 1, "{name}");

@@ -113,7 +113,8 @@ struct Args {
 }
 
 fn parse_version(s: &str) -> Result<ControllerVersion, String> {
-    let p: Vec<u32> = s.split('.').map(|x| x.parse::<u32>().map_err(|e| format!("{s}: {e}"))).collect::<Result<_, _>>()?;
+    let p: Vec<u32> =
+        s.split('.').map(|x| x.parse::<u32>().map_err(|e| format!("{s}: {e}"))).collect::<Result<_, _>>()?;
     if p.is_empty() || p.len() > 4 {
         return Err(format!("{s}: expected major.minor.bugfix.build"));
     }
@@ -163,7 +164,9 @@ fn command(sim: &UrSim, line: &str) -> bool {
         (Some("state"), _) => print_state(sim),
         (Some("quit"), _) => return false,
         (None, _) => {}
-        _ => eprintln!("unknown command {line:?}; try pstop, estop, clear, power on, stall on|off, disconnect, scaling X, latency MS, state, quit"),
+        _ => eprintln!(
+            "unknown command {line:?}; try pstop, estop, clear, power on, stall on|off, disconnect, scaling X, latency MS, state, quit"
+        ),
     }
     true
 }

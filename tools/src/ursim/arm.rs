@@ -26,15 +26,15 @@ impl Arm {
         let s = if speed_scaling.is_finite() { speed_scaling.clamp(0.0, 1.0) } else { 0.0 };
         let dv_max = a * dt;
         let mut out_of_range = false;
-        for i in 0..6 {
-            let t = if qd_target[i].is_finite() { qd_target[i] } else { 0.0 };
+        for ((q, qd), &t) in self.q.iter_mut().zip(self.qd.iter_mut()).zip(qd_target) {
+            let t = if t.is_finite() { t } else { 0.0 };
             let v = (t * s).clamp(-MAX_JOINT_SPEED, MAX_JOINT_SPEED);
-            let dv = (v - self.qd[i]).clamp(-dv_max, dv_max);
-            self.qd[i] += dv;
-            self.q[i] += self.qd[i] * dt;
-            if self.q[i].abs() > JOINT_LIMIT {
-                self.q[i] = self.q[i].clamp(-JOINT_LIMIT, JOINT_LIMIT);
-                self.qd[i] = 0.0;
+            let dv = (v - *qd).clamp(-dv_max, dv_max);
+            *qd += dv;
+            *q += *qd * dt;
+            if q.abs() > JOINT_LIMIT {
+                *q = q.clamp(-JOINT_LIMIT, JOINT_LIMIT);
+                *qd = 0.0;
                 out_of_range = true;
             }
         }
@@ -90,7 +90,13 @@ impl SkindProgram {
             let rest = l.strip_prefix("rtde_set_watchdog(\"")?;
             Some(rest.split('"').next()?.to_string())
         })?;
-        if in_base > 41 || out_base > 46 || !(watchdog_hz > 0.0) || !(stop_deceleration > 0.0) {
+        if in_base > 41
+            || out_base > 46
+            || watchdog_hz.is_nan()
+            || watchdog_hz <= 0.0
+            || stop_deceleration.is_nan()
+            || stop_deceleration <= 0.0
+        {
             return None;
         }
         Some(Self { in_base, out_base, watchdog_hz, stop_deceleration, watchdog_variable })

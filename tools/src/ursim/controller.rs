@@ -39,20 +39,47 @@ pub const START_TIMESTAMP: f64 = 40.0;
 /// Something that happened, stamped with the controller timestamp.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SimEvent {
-    ProgramStarted { timestamp: f64, skind: bool },
+    ProgramStarted {
+        timestamp: f64,
+        skind: bool,
+    },
     /// The RTDE watchdog fired: `last_update` is when the watched input was last written.
-    WatchdogStop { timestamp: f64, last_update: f64 },
+    WatchdogStop {
+        timestamp: f64,
+        last_update: f64,
+    },
     /// The program ran `stopj` because the mode register said stop.
-    ProgramStopj { timestamp: f64 },
+    ProgramStopj {
+        timestamp: f64,
+    },
     /// The arm came to rest after a stop.
-    ArmAtRest { timestamp: f64 },
-    ProgramStopped { timestamp: f64 },
-    ScriptRejected { timestamp: f64, reason: String },
-    ProtectiveStop { timestamp: f64, reason: String },
-    EmergencyStop { timestamp: f64 },
-    SafetyCleared { timestamp: f64 },
-    ClientsDisconnected { timestamp: f64 },
-    Overflow { timestamp: f64, connection: u64 },
+    ArmAtRest {
+        timestamp: f64,
+    },
+    ProgramStopped {
+        timestamp: f64,
+    },
+    ScriptRejected {
+        timestamp: f64,
+        reason: String,
+    },
+    ProtectiveStop {
+        timestamp: f64,
+        reason: String,
+    },
+    EmergencyStop {
+        timestamp: f64,
+    },
+    SafetyCleared {
+        timestamp: f64,
+    },
+    ClientsDisconnected {
+        timestamp: f64,
+    },
+    Overflow {
+        timestamp: f64,
+        connection: u64,
+    },
 }
 
 /// Where one output field comes from.
@@ -73,7 +100,10 @@ pub enum OutSource {
     ActualExecutionTime,
     JointMode,
     Reg(Register),
-    Bits { input: bool, high: bool },
+    Bits {
+        input: bool,
+        high: bool,
+    },
     InputMisc(String, VarType),
     /// A field the simulator does not model: the zero of its type.
     Zero(VarType),
@@ -168,7 +198,9 @@ pub enum ProgramPhase {
     Waiting,
     Running,
     /// Decelerating at `a`, then the program ends.
-    Stopping { a: f64 },
+    Stopping {
+        a: f64,
+    },
     /// Paused by a protective stop: resumes with dashboard `play`.
     Paused,
 }

@@ -150,7 +150,9 @@ async fn rtde_connection(shared: Arc<Shared>, s: TcpStream, id: u64) {
                     }
                 }
             }
-            if !out.is_empty() && tx.send(Outbound { bytes: out.clone(), created: std::time::Instant::now() }).await.is_err() {
+            if !out.is_empty()
+                && tx.send(Outbound { bytes: out.clone(), created: std::time::Instant::now() }).await.is_err()
+            {
                 break;
             }
         }

@@ -139,7 +139,9 @@ impl ServerSession {
                 }
                 reply(ServerMsg::Pause { accepted: true }, out, v);
             }
-            ClientMsg::Text(t) => tracing::info!(connection = self.id, source = t.source, "ur-sim: client says {}", t.message),
+            ClientMsg::Text(t) => {
+                tracing::info!(connection = self.id, source = t.source, "ur-sim: client says {}", t.message)
+            }
             ClientMsg::Data { recipe_id, fields } => {
                 // Accepted whether or not the client sent START.
                 let Some(r) = self.inputs.iter().find(|r| r.id == recipe_id) else {
