@@ -234,6 +234,8 @@ pub struct Controller {
     /// Counter value -> when the U package carrying it arrived (for latency figures).
     pub pending_counter: Option<(i32, Instant)>,
     pub apply_latency: Vec<Duration>,
+    /// (counter, when the program applied it), the last 100 000.
+    pub applied_log: Vec<(i32, Instant)>,
     scratch: Vec<u8>,
 }
 
@@ -265,6 +267,7 @@ impl Controller {
             events: Vec::new(),
             pending_counter: None,
             apply_latency: Vec::new(),
+            applied_log: Vec::new(),
             scratch: Vec::with_capacity(1024),
         }
     }
@@ -365,7 +368,8 @@ impl Controller {
             && let Value::Int32(c) = v
         {
             let prev = self.outputs.int[p.out_base as usize];
-            if self.pending_counter.is_none() && c != prev {
+            // The newest command supersedes one not yet applied.
+            if c != prev && self.pending_counter.map(|p| p.0) != Some(c) {
                 self.pending_counter = Some((c, Instant::now()));
             }
         }
@@ -534,7 +538,11 @@ impl Controller {
                 if let Some((c, at)) = self.pending_counter
                     && c == counter
                 {
-                    self.apply_latency.push(at.elapsed());
+                    let now = Instant::now();
+                    if self.apply_latency.len() < 100_000 {
+                        self.apply_latency.push(now - at);
+                        self.applied_log.push((c, now));
+                    }
                     self.pending_counter = None;
                 }
                 if self.arm.speedj_step(&qd, a, self.speed_scaling, dt) {
