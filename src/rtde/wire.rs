@@ -535,4 +535,40 @@ mod tests {
         assert_eq!(split_names(b",,a").unwrap(), vec!["a"]);
         assert!(split_names(&[b'a'; 2049]).is_err());
     }
+
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic(data in proptest::collection::vec(proptest::num::u8::ANY, 0..600), split in 1usize..64) {
+            for v in [ProtocolVersion::V1, ProtocolVersion::V2] {
+                let mut fb = FrameBuffer::with_capacity(8);
+                'outer: for c in data.chunks(split) {
+                    fb.extend(c);
+                    loop {
+                        match fb.next_frame() {
+                            Ok(Some(f)) => {
+                                let _ = ServerMsg::decode(v, f);
+                                let _ = ClientMsg::decode(v, f);
+                                let _ = crate::rtde::state::decode_state(f.payload);
+                            }
+                            Ok(None) => break,
+                            Err(_) => break 'outer,
+                        }
+                    }
+                }
+            }
+        }
+
+        #[test]
+        fn setup_round_trips(names in proptest::collection::vec("[a-z_0-9]{1,24}", 1..20), f in 1.0f64..500.0) {
+            let names: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
+            for v in [ProtocolVersion::V1, ProtocolVersion::V2] {
+                let m = ClientMsg::SetupOutputs { frequency: (v == ProtocolVersion::V2).then_some(f), names: names.clone() };
+                let mut out = Vec::new();
+                m.encode(v, &mut out).unwrap();
+                let (fr, used) = split_frame(&out).unwrap().unwrap();
+                proptest::prop_assert_eq!(used, out.len());
+                proptest::prop_assert_eq!(ClientMsg::decode(v, fr).unwrap(), m);
+            }
+        }
+    }
 }
