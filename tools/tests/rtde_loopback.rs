@@ -91,6 +91,10 @@ async fn in_use_across_clients_then_released() {
     c.next_state().await.unwrap();
 }
 
+/// The watchdog used by the tests: 5 Hz = 200 ms, so a scheduling hiccup of the loaded test VM
+/// (the simulator catches up late cycles in a burst) does not fire it while the client streams.
+const WATCHDOG_HZ: f64 = 5.0;
+
 /// Connects, sends a first command, uploads the program and waits for PLAYING while commanding
 /// zero velocity.
 async fn start_program(s: &UrSim) -> (RtdeSession, i32) {
@@ -98,8 +102,11 @@ async fn start_program(s: &UrSim) -> (RtdeSession, i32) {
     let mut counter = 1;
     let zero = VelocityCommand { qd: [0.0; 6], acceleration: 2.0, counter, mode: CommandMode::Run };
     c.send(&zero).await.unwrap();
-    let params =
-        ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
+    let params = ProgramParams {
+        layout: RegisterLayout::new(24, 24).unwrap(),
+        watchdog_hz: WATCHDOG_HZ,
+        stop_deceleration: 10.0,
+    };
     let script = render_program(&params).unwrap();
     upload_program("127.0.0.1", s.secondary_addr().unwrap().port(), &script, Duration::from_secs(5)).await.unwrap();
     loop {
@@ -155,7 +162,7 @@ async fn speedj_motion_speed_scaling_and_watchdog_stop() {
     assert_eq!(st.speed_scaling, 0.5);
     assert!((st.actual_qd[0] - 0.25).abs() < 1e-12 && (st.actual_qd[1] + 0.15).abs() < 1e-12);
 
-    // Go quiet: the watchdog (20 Hz = 50 ms) stops the program within 1/f plus one cycle.
+    // Go quiet: the watchdog (1/f = 200 ms) stops the program within 1/f plus one cycle.
     let mut after = Vec::new();
     loop {
         let st = c.next_state().await.unwrap();
@@ -174,7 +181,8 @@ async fn speedj_motion_speed_scaling_and_watchdog_stop() {
         })
         .expect("watchdog fired");
     let quiet = fired - last_update;
-    assert!(quiet > 0.05 - 1e-9 && quiet <= 0.05 + dt + 1e-9, "watchdog after {quiet} s");
+    let period = 1.0 / WATCHDOG_HZ;
+    assert!(quiet > period - 1e-9 && quiet <= period + dt + 1e-9, "watchdog after {quiet} s");
     let rest = ev.iter().find_map(|e| match e {
         SimEvent::ArmAtRest { timestamp } => Some(*timestamp),
         _ => None,
@@ -240,8 +248,11 @@ async fn protective_stop_and_estop_are_reported() {
     assert_eq!(st.robot_mode, skind::rtde::state::robot_mode::POWER_OFF);
     assert_eq!(st.runtime_state, runtime_state::STOPPED);
     // A program cannot start while powered off: wait_playing names the reason.
-    let params =
-        ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
+    let params = ProgramParams {
+        layout: RegisterLayout::new(24, 24).unwrap(),
+        watchdog_hz: WATCHDOG_HZ,
+        stop_deceleration: 10.0,
+    };
     upload_program(
         "127.0.0.1",
         s.secondary_addr().unwrap().port(),
