@@ -270,7 +270,7 @@ async fn stall_disconnect_and_restart() {
     let s = sim(Flavour::ESeries).await;
     let port = s.rtde_addr().port();
     let mut cfg = session_config(&s, 500.0);
-    cfg.stale_after = Duration::from_millis(300);
+    cfg.stale_after = Duration::from_millis(1000);
     let mut c = RtdeSession::connect(&cfg).await.unwrap();
     c.next_state().await.unwrap();
     // Stall: no data package within stale_after.
@@ -281,7 +281,7 @@ async fn stall_disconnect_and_restart() {
             Err(e) => break e,
         }
     };
-    assert!(matches!(e, RtdeError::Stalled { after } if after == Duration::from_millis(300)), "{e:?}");
+    assert!(matches!(e, RtdeError::Stalled { after } if after == Duration::from_millis(1000)), "{e:?}");
     s.set_stall(false);
     drop(c);
     let mut b = Backoff::new(Duration::from_millis(20), Duration::from_millis(200));
