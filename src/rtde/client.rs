@@ -221,7 +221,11 @@ impl RtdeSession {
                 o => Err(RtdeError::BadReply(format!("{o:?}"))),
             })
             .await?;
-        let frequency = cfg.frequency.min(max_frequency(&controller));
+        // v1 has no frequency field: the controller streams at 125 Hz.
+        let frequency = match h.version {
+            ProtocolVersion::V2 => cfg.frequency.min(max_frequency(&controller)),
+            ProtocolVersion::V1 => 125.0,
+        };
         tracing::info!(%controller, protocol = h.version.number(), frequency, "RTDE: controller");
 
         let outs = cfg.layout.output_names();

@@ -69,6 +69,7 @@ async fn handshakes_v1_v2_cb3_eseries() {
     let mut c = RtdeSession::connect(&session_config(&s, 500.0)).await.unwrap();
     assert_eq!(c.info.protocol, ProtocolVersion::V1);
     assert_eq!(c.info.output_recipe_id, None);
+    assert_eq!(c.info.frequency, 125.0);
     let st = collect(&mut c, 5).await;
     assert!(steps(&st).iter().all(|d| (d - 0.008).abs() < 1e-9));
 }
