@@ -316,7 +316,7 @@ impl Controller {
             OutSource::Timestamp => Value::Double(self.timestamp()),
             OutSource::ActualQ | OutSource::TargetQ => Value::Vector6d(self.arm.q),
             OutSource::ActualQd | OutSource::TargetQd => Value::Vector6d(self.arm.qd),
-            OutSource::SpeedScaling => Value::Double(self.speed_scaling),
+            OutSource::SpeedScaling => Value::Double(self.effective_speed_scaling()),
             OutSource::TargetSpeedFraction => Value::Double(1.0),
             OutSource::RobotMode => Value::Int32(self.robot_mode),
             OutSource::SafetyMode => Value::Int32(self.safety_mode),
@@ -481,6 +481,16 @@ impl Controller {
         false
     }
 
+    /// The speed slider an RTDE client set (`speed_slider_mask` bit 0 enables
+    /// `speed_slider_fraction`), times the injected speed scaling.
+    pub fn effective_speed_scaling(&self) -> f64 {
+        let slider = match (self.input_misc.get("speed_slider_mask"), self.input_misc.get("speed_slider_fraction")) {
+            (Some(Value::Uint32(m)), Some(Value::Double(f))) if m & 1 == 1 && f.is_finite() => f.clamp(0.0, 1.0),
+            _ => 1.0,
+        };
+        slider * self.speed_scaling
+    }
+
     /// One controller cycle: program, watchdog, kinematics, then the output streams.
     pub fn tick(&mut self) {
         self.cycle += 1;
@@ -545,7 +555,7 @@ impl Controller {
                     }
                     self.pending_counter = None;
                 }
-                if self.arm.speedj_step(&qd, a, self.speed_scaling, dt) {
+                if self.arm.speedj_step(&qd, a, self.effective_speed_scaling(), dt) {
                     self.protective_stop("joint position limit");
                 }
             }
@@ -602,5 +612,22 @@ impl Controller {
     pub fn drop_connection(&mut self, id: u64) {
         self.conns.remove(&id);
         self.owners.retain(|_, o| *o != id);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speed_slider_scales_speedj() {
+        let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
+        assert_eq!(c.effective_speed_scaling(), 1.0);
+        c.input_misc.insert("speed_slider_fraction".into(), Value::Double(0.3));
+        assert_eq!(c.effective_speed_scaling(), 1.0); // mask not set
+        c.input_misc.insert("speed_slider_mask".into(), Value::Uint32(1));
+        c.speed_scaling = 0.5;
+        assert!((c.effective_speed_scaling() - 0.15).abs() < 1e-12);
+        assert_eq!(c.value(&OutSource::SpeedScaling), Value::Double(c.effective_speed_scaling()));
     }
 }
