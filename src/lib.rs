@@ -10,4 +10,5 @@ pub mod model;
 pub mod pipeline;
 pub mod rtde;
 pub mod runtime;
+pub mod sim;
 pub mod skin;

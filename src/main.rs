@@ -1,4 +1,118 @@
-fn main() {
-    eprintln!("skind: the daemon arrives with the runtime issue");
-    std::process::exit(2);
+//! skind: the daemon. `skind --config FILE` runs it against the arm in the file; `skind demo`
+//! runs it against the built-in simulators.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use skind::config::SkinMode;
+use skind::runtime::daemon::{self, Options};
+
+#[derive(Parser)]
+#[command(name = "skind", version, about = "Real-time tactile skin controller for a UR arm")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// The arm's configuration file.
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
+    /// Skin mode; overrides the config. The daemon commands the boxes into it at start.
+    #[arg(long, global = true)]
+    mode: Option<Mode>,
+    /// Run everything but command zero velocity (first bring-up on a real arm).
+    #[arg(long)]
+    dry_run: bool,
+    /// Refuse to start without SCHED_FIFO, pinning and locked memory.
+    #[arg(long)]
+    require_rt: bool,
+    /// Log format.
+    #[arg(long, default_value = "text")]
+    log_format: LogFormat,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The paper-push experiment against in-process simulators, in data and event mode.
+    Demo(skind::sim::demo::Args),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Mode {
+    Data,
+    Event,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
+}
+
+fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    match format {
+        LogFormat::Text => builder.init(),
+        LogFormat::Json => builder.json().init(),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let mode = cli.mode.map(|m| match m {
+        Mode::Data => SkinMode::Data,
+        Mode::Event => SkinMode::Event,
+    });
+    if let Some(Command::Demo(args)) = cli.command {
+        return skind::sim::demo::run(args, cli.config);
+    }
+    init_logging(cli.log_format);
+    let Some(path) = cli.config else {
+        eprintln!("skind: --config FILE is required (try config/tomm-right-arm.toml, or `skind demo`)");
+        return ExitCode::from(2);
+    };
+    let config = match skind::config::load(&path) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    let opts = Options { mode, dry_run: cli.dry_run, require_rt: cli.require_rt, control_socket: true, trace: false };
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).thread_name("skind-io").enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("skind: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = rt.block_on(async {
+        let shutdown = async {
+            let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => return std::future::pending::<()>().await,
+            };
+            tokio::select! {
+                _ = term.recv() => tracing::info!("SIGTERM: controlled stop"),
+                _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: controlled stop"),
+            }
+        };
+        daemon::run(&config, &opts, shutdown).await
+    });
+    match result {
+        Ok(summary) => {
+            tracing::info!(
+                ticks = summary.loop_stats.ticks,
+                overruns = summary.loop_stats.overruns,
+                clean = summary.stopped_cleanly,
+                "stopped"
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("skind: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

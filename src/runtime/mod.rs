@@ -15,6 +15,7 @@
 
 pub mod alloc_guard;
 pub mod control_socket;
+pub mod daemon;
 pub mod histogram;
 pub mod net;
 pub mod notify;

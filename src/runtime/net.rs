@@ -181,6 +181,10 @@ struct RecvBatch {
 // SAFETY: the raw pointers in `iovecs`/`msgs` point only into this struct's own heap buffers
 // (`data`, `addrs`, `iovecs`), which move with it; nothing is shared.
 unsafe impl Send for RecvBatch {}
+// SAFETY: the pointers are only dereferenced (by recvmmsg) through `&mut self`; a shared
+// reference reads plain fields only, so sharing one across threads (a tokio task holding the
+// socket across an await) cannot race.
+unsafe impl Sync for RecvBatch {}
 
 impl RecvBatch {
     fn new(batch: usize, max_len: usize) -> Self {

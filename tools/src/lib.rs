@@ -1,7 +1,7 @@
-//! skind-tools: the operator CLI (`skinctl`) and the simulators that stand in for the hardware
-//! (`skin-sim`: skin interface boxes; `ur-sim`: a UR controller).
+//! skind-tools: the operator CLI (`skinctl`) and the simulators' binaries (`skin-sim`: skin
+//! interface boxes; `ur-sim`: a UR controller). The simulators' libraries live in
+//! `skind::sim` so that the daemon's demo can run them in-process; they are re-exported here.
 
-pub mod layout;
+pub use skind::sim::{layout, ursim};
 pub mod skinctl;
 pub mod skinsim;
-pub mod ursim;

@@ -11,7 +11,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 use tokio::task::AbortHandle;
 
-use skind::rtde::wire::FrameBuffer;
+use crate::rtde::wire::FrameBuffer;
 
 use super::controller::{ConnStream, Controller, Outbound};
 use super::dashboard;

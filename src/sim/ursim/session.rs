@@ -1,8 +1,8 @@
 //! One RTDE connection on the controller side, sans-IO: packets in, replies out, registers
 //! written through the shared [`Controller`].
 
-use skind::rtde::types::{Register, Value, VarType, input_type};
-use skind::rtde::wire::{ClientMsg, Frame, MessageLevel, ProtocolVersion, ServerMsg, TextMessage};
+use crate::rtde::types::{Register, Value, VarType, input_type};
+use crate::rtde::wire::{ClientMsg, Frame, MessageLevel, ProtocolVersion, ServerMsg, TextMessage};
 
 use super::controller::{Controller, InSink, OutSource, OutputStream};
 
@@ -27,7 +27,7 @@ pub struct ServerSession {
 }
 
 fn is_fieldbus_register(name: &str) -> bool {
-    matches!(Register::parse(name), Some(r) if r.input && r.index < 24 && r.kind != skind::rtde::types::RegisterKind::Bit)
+    matches!(Register::parse(name), Some(r) if r.input && r.index < 24 && r.kind != crate::rtde::types::RegisterKind::Bit)
 }
 
 impl ServerSession {
@@ -72,7 +72,7 @@ impl ServerSession {
                     .iter()
                     .zip(&names)
                     .map(|(s, n)| match s {
-                        Some(_) => skind::rtde::types::output_type(n).map(|t| t.name()).unwrap_or("NOT_FOUND"),
+                        Some(_) => crate::rtde::types::output_type(n).map(|t| t.name()).unwrap_or("NOT_FOUND"),
                         None => "NOT_FOUND",
                     })
                     .collect();

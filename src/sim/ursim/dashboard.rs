@@ -1,6 +1,6 @@
 //! Dashboard server commands (TCP 29999), with UR's answer formats.
 
-use skind::rtde::state::{robot_mode, runtime_state, safety_mode};
+use crate::rtde::state::{robot_mode, runtime_state, safety_mode};
 
 use super::controller::Controller;
 
@@ -129,7 +129,7 @@ pub fn answer(c: &mut Controller, line: &str) -> (String, bool) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ursim::controller::Flavour;
+    use crate::sim::ursim::controller::Flavour;
 
     #[test]
     fn answers_in_ur_format() {

@@ -27,7 +27,7 @@ use tokio::task::JoinHandle;
 pub use arm::{Arm, SkindProgram};
 pub use controller::{Controller, Flavour, ProgramPhase, SimEvent};
 use server::Shared;
-use skind::rtde::wire::ControllerVersion;
+use crate::rtde::wire::ControllerVersion;
 
 /// How to stand up the simulator.
 #[derive(Clone, Debug)]
@@ -188,7 +188,7 @@ impl UrSim {
         self.shared.lock().clear_safety();
     }
     pub fn power_on(&self) {
-        self.shared.lock().robot_mode = skind::rtde::state::robot_mode::RUNNING;
+        self.shared.lock().robot_mode = crate::rtde::state::robot_mode::RUNNING;
     }
     /// Closes every client connection (RTDE, secondary, dashboard); input ownership is released.
     pub fn disconnect_all(&self) {

@@ -5,9 +5,9 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use skind::rtde::state::{robot_mode, runtime_state, safety_bits, safety_mode};
-use skind::rtde::types::{Register, RegisterKind, Value, VarType};
-use skind::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
+use crate::rtde::state::{robot_mode, runtime_state, safety_bits, safety_mode};
+use crate::rtde::types::{Register, RegisterKind, Value, VarType};
+use crate::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
 
 use super::arm::{Arm, SkindProgram};
 
@@ -111,7 +111,7 @@ pub enum OutSource {
 
 impl OutSource {
     pub fn resolve(name: &str) -> Option<OutSource> {
-        let t = skind::rtde::types::output_type(name)?;
+        let t = crate::rtde::types::output_type(name)?;
         Some(match name {
             "timestamp" => OutSource::Timestamp,
             "actual_q" => OutSource::ActualQ,
@@ -133,7 +133,7 @@ impl OutSource {
             "output_bit_registers32_to_63" => OutSource::Bits { input: false, high: true },
             n => match Register::parse(n) {
                 Some(r) => OutSource::Reg(r),
-                None if skind::rtde::types::input_type(n).is_some() => OutSource::InputMisc(n.to_string(), t),
+                None if crate::rtde::types::input_type(n).is_some() => OutSource::InputMisc(n.to_string(), t),
                 None => OutSource::Zero(t),
             },
         })

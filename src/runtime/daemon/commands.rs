@@ -1,0 +1,125 @@
+//! COMMAND frames to the interface boxes (SPEC.md: PC -> box, each acknowledged).
+//!
+//! The daemon sends SET_MODE to every box at start and on a mode switch, and REQUEST_KEYFRAME
+//! after an event-mode queue drop. A command is retransmitted every 100 ms until the box ACKs
+//! its frame sequence, at most 3 times (SPEC.md's retransmission rule); an unacknowledged
+//! command is logged, never fatal.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::Duration;
+
+use skin_protocol::{ALL_CELLS, Command, EventMask, Flags, FrameHeader, MAX_FRAME, Mode, Record};
+
+use crate::config::{BoxEntry, SkinMode, Transport};
+use crate::runtime::net::{IngressSocket, MacAddr, SKIN_ETHERTYPE, SourceFilter, parse_mac};
+use crate::runtime::rt::monotonic_ns;
+
+enum Link {
+    Udp { socket: UdpSocket, to: SocketAddr },
+    Ethernet { socket: IngressSocket, dst: MacAddr, src: MacAddr },
+    /// No command address configured: the box is receive-only.
+    None,
+}
+
+/// Sends COMMAND frames to one box.
+pub struct BoxCommander {
+    box_id: u16,
+    link: Link,
+    sequence: AtomicU32,
+    /// Newest ACKed sequence (written by the ingress).
+    pub acked: Arc<AtomicU64>,
+}
+
+impl BoxCommander {
+    pub fn new(b: &BoxEntry) -> std::io::Result<Self> {
+        let link = match b.transport {
+            Transport::Udp => match b.command.as_deref().map(str::parse::<SocketAddr>) {
+                Some(Ok(to)) => {
+                    let bind: SocketAddr = match b.listen.as_deref().map(str::parse::<SocketAddr>) {
+                        Some(Ok(l)) => SocketAddr::new(l.ip(), 0),
+                        _ => "0.0.0.0:0".parse().expect("literal address"),
+                    };
+                    let socket = UdpSocket::bind(bind)?;
+                    socket.set_nonblocking(true)?;
+                    Link::Udp { socket, to }
+                }
+                _ => Link::None,
+            },
+            Transport::Ethernet => {
+                let iface = b.interface.clone().unwrap_or_default();
+                let dst = parse_mac(&b.source).map_err(|e| std::io::Error::other(e.to_string()))?;
+                let src = interface_mac(&iface).unwrap_or([0; 6]);
+                let socket = IngressSocket::ethernet(&iface, SKIN_ETHERTYPE, 1 << 16, SourceFilter::Any, 1, 64)?;
+                Link::Ethernet { socket, dst, src }
+            }
+        };
+        Ok(Self { box_id: b.id, link, sequence: AtomicU32::new(1), acked: Arc::new(AtomicU64::new(0)) })
+    }
+
+    /// Sends one frame with `commands`; returns its sequence number.
+    pub fn send(&self, commands: &[Command]) -> std::io::Result<u32> {
+        let sequence = self.sequence.fetch_add(1, Ordering::Relaxed);
+        let header = FrameHeader {
+            flags: Flags::COMMAND,
+            box_id: self.box_id,
+            sequence,
+            timestamp_ns: monotonic_ns(),
+            record_count: 0,
+        };
+        let records: Vec<Record> = commands.iter().map(|c| Record::Command(*c)).collect();
+        let mut buf = [0u8; MAX_FRAME];
+        let n = skin_protocol::emit_frame(&header, &records, &mut buf)
+            .map_err(|e| std::io::Error::other(format!("cannot encode COMMAND frame: {e:?}")))?;
+        match &self.link {
+            Link::Udp { socket, to } => socket.send_to(&buf[..n], to).map(|_| sequence),
+            Link::Ethernet { socket, dst, src } => socket.send_frame(*dst, *src, &buf[..n]).map(|_| sequence),
+            Link::None => Ok(sequence),
+        }
+    }
+
+    pub fn has_link(&self) -> bool {
+        !matches!(self.link, Link::None)
+    }
+
+    /// Sends and retransmits until ACKed (every 100 ms, 3 tries). `Ok(true)` when acknowledged.
+    pub async fn send_acked(&self, commands: &[Command]) -> std::io::Result<bool> {
+        if !self.has_link() {
+            return Ok(false);
+        }
+        for _ in 0..3 {
+            let seq = self.send(commands)?;
+            for _ in 0..10 {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                if self.acked.load(Ordering::Relaxed) >= u64::from(seq) {
+                    return Ok(true);
+                }
+            }
+        }
+        Ok(false)
+    }
+
+    /// SET_MODE for all cells of the box, acknowledged.
+    pub async fn set_mode(&self, mode: SkinMode) -> std::io::Result<bool> {
+        let mode = match mode {
+            SkinMode::Data => Mode::Data,
+            SkinMode::Event => Mode::Event,
+        };
+        self.send_acked(&[Command::SetMode { cell: ALL_CELLS, mode, event_mask: EventMask::ALL }]).await
+    }
+
+    /// REQUEST_KEYFRAME for all cells; fire and forget (the ingress asks again after the next
+    /// drop).
+    pub fn request_keyframe(&self) {
+        if let Err(e) = self.send(&[Command::RequestKeyframe { cell: ALL_CELLS }]) {
+            tracing::warn!(box_id = self.box_id, "keyframe request not sent: {e}");
+        }
+    }
+}
+
+/// The MAC address of a network interface (from sysfs).
+fn interface_mac(iface: &str) -> Option<MacAddr> {
+    let text = std::fs::read_to_string(format!("/sys/class/net/{iface}/address")).ok()?;
+    parse_mac(text.trim()).ok()
+}

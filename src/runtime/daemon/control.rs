@@ -1,0 +1,160 @@
+//! The control thread's tick: what runs every 2 ms on the pinned SCHED_FIFO thread. It only
+//! drains queues, reads latest-value slots, runs the sans-IO pipeline and writes slots: no
+//! allocation, no lock, no blocking call.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crossbeam_channel::Receiver;
+
+use super::robot_link::{LinkFlags, OutputCommand};
+use crate::config::SkinMode;
+use crate::control::behaviour::Preset;
+use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput};
+use crate::rtde::RobotState;
+use crate::runtime::control_socket::{BaselineReader, ParamsReader};
+use crate::runtime::queue::{RecordConsumer, RecordProducer};
+use crate::runtime::rt::{LoopControl, LoopStats, TickContext};
+use crate::runtime::slot::{SlotReader, SlotWriter};
+
+/// Requests from the control socket and the shutdown path, applied at a tick boundary.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControlRequest {
+    SetMode(SkinMode),
+    SetPreset(Preset),
+    Recover,
+    Stop,
+}
+
+/// One tick's trace for plots (Fig. 7): pushed to an optional bounded queue, drops counted.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TraceSample {
+    pub t_ns: u64,
+    /// Largest F_z,i of this tick and its cell index.
+    pub fz_max: f64,
+    pub fz_cell: usize,
+    pub active_cells: usize,
+    pub tau_skin: [f64; 6],
+    pub qd_cmd: [f64; 6],
+    pub q: [f64; 6],
+    pub state_active: bool,
+}
+
+/// Items drained per box queue per tick at most (bounds the tick's work; the rest waits one
+/// tick). 253 cells at 250 Hz bring about 130 records per tick.
+pub const DRAIN_PER_TICK: usize = 8192;
+
+pub struct ControlLoop {
+    pub pipeline: Pipeline,
+    pub queues: Vec<RecordConsumer<SkinInput>>,
+    pub robot: SlotReader<RobotState>,
+    pub command: SlotWriter<OutputCommand>,
+    pub status: SlotWriter<PipelineStatus>,
+    pub params: ParamsReader,
+    pub baselines: BaselineReader,
+    pub requests: Receiver<ControlRequest>,
+    pub link: Arc<LinkFlags>,
+    pub stats: Arc<LoopStats>,
+    pub trace: Option<RecordProducer<TraceSample>>,
+    /// Set once the controlled stop has finished and the stop command went out.
+    pub finished: Arc<AtomicBool>,
+    stopped_ticks: u32,
+}
+
+impl ControlLoop {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        pipeline: Pipeline,
+        queues: Vec<RecordConsumer<SkinInput>>,
+        robot: SlotReader<RobotState>,
+        command: SlotWriter<OutputCommand>,
+        status: SlotWriter<PipelineStatus>,
+        params: ParamsReader,
+        baselines: BaselineReader,
+        requests: Receiver<ControlRequest>,
+        link: Arc<LinkFlags>,
+        stats: Arc<LoopStats>,
+        trace: Option<RecordProducer<TraceSample>>,
+    ) -> Self {
+        Self {
+            pipeline,
+            queues,
+            robot,
+            command,
+            status,
+            params,
+            baselines,
+            requests,
+            link,
+            stats,
+            trace,
+            finished: Arc::new(AtomicBool::new(false)),
+            stopped_ticks: 0,
+        }
+    }
+
+    /// One tick (the rt loop's step function).
+    pub fn step(&mut self, ctx: TickContext) -> LoopControl {
+        let now = ctx.now_ns;
+        if let Some(p) = self.params.poll() {
+            self.pipeline.set_params(&p.thresholds, &p.gains);
+        }
+        if self.baselines.poll() {
+            self.pipeline.set_baselines(self.baselines.table());
+        }
+        while let Ok(req) = self.requests.try_recv() {
+            match req {
+                ControlRequest::SetMode(m) => self.pipeline.set_mode(m),
+                ControlRequest::SetPreset(p) => self.pipeline.set_preset(p),
+                ControlRequest::Recover => {
+                    let _ = self.pipeline.request_recovery(now);
+                }
+                ControlRequest::Stop => self.pipeline.request_stop(),
+            }
+        }
+        let pipeline = &mut self.pipeline;
+        for q in &mut self.queues {
+            q.drain(DRAIN_PER_TICK, |item| pipeline.on_skin(&item));
+        }
+        let robot = self.robot.read().ok().map(|s| RobotInput {
+            stamp_ns: s.stamp_ns,
+            q: s.value.actual_q,
+            qd: s.value.actual_qd,
+            safety_normal: s.value.safety_ok(),
+            program_playing: s.value.is_playing(),
+        });
+        let out = self.pipeline.tick(&TickInput {
+            now_ns: now,
+            robot,
+            rtde_connected: self.link.connected.load(Ordering::Relaxed),
+            overruns: self.stats.overruns(),
+        });
+        self.command.write(OutputCommand { qd: out.qd_cmd, stop: out.stop_program }, now);
+        let status = self.pipeline.status();
+        self.status.write(status, now);
+        if let Some(trace) = self.trace.as_mut() {
+            let fz = self.pipeline.skin().fz_all();
+            let (fz_cell, fz_max) =
+                fz.iter().copied().enumerate().fold((0, 0.0), |best, (i, v)| if v > best.1 { (i, v) } else { best });
+            trace.push(TraceSample {
+                t_ns: now,
+                fz_max,
+                fz_cell,
+                active_cells: status.torque.active_cells,
+                tau_skin: out.tau_skin,
+                qd_cmd: out.qd_cmd,
+                q: robot.map_or([f64::NAN; 6], |r| r.q),
+                state_active: status.state == crate::runtime::supervisor::SupervisorState::Active,
+            });
+        }
+        if out.stop_program {
+            // Keep publishing the stop for a few robot cycles, then end the loop.
+            self.stopped_ticks += 1;
+            if self.stopped_ticks > 25 || !self.link.connected.load(Ordering::Relaxed) {
+                self.finished.store(true, Ordering::Relaxed);
+                return LoopControl::Stop;
+            }
+        }
+        LoopControl::Continue
+    }
+}

@@ -1,0 +1,182 @@
+//! The daemon's side of the control socket: status assembled from the control thread's
+//! published snapshot and the counters, requests handed to the control thread at a tick
+//! boundary. Nothing here touches the control thread's memory directly.
+
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+
+use crossbeam_channel::Sender;
+
+use super::control::ControlRequest;
+use super::{Shared, cpu};
+use crate::calibration::NoiseReport;
+use crate::config::SkinMode;
+use crate::control::behaviour::Preset;
+use crate::pipeline::PipelineStatus;
+use crate::runtime::control_socket::{
+    Behaviour, BoxCounters as WireBoxCounters, CellBaseline, ControlHandler, Params, Percentiles, RtdeStatus,
+    StatusReport, ThreadCpu,
+};
+use crate::runtime::histogram::LatencySummary;
+use crate::runtime::rt::monotonic_ns;
+use crate::runtime::slot::SlotReader;
+
+pub struct DaemonHandler {
+    pub shared: Arc<Shared>,
+    pub status: Mutex<SlotReader<PipelineStatus>>,
+    pub requests: Sender<ControlRequest>,
+    pub cpu: Mutex<cpu::CpuSampler>,
+}
+
+fn percentiles(s: &LatencySummary) -> Percentiles {
+    let us = |ns: u64| ns as f64 / 1000.0;
+    Percentiles { p50: us(s.p50_ns), p99: us(s.p99_ns), p999: us(s.p999_ns), max: us(s.max_ns) }
+}
+
+fn behaviour_of(p: Preset) -> Behaviour {
+    match p {
+        Preset::Reactive => Behaviour::Reactive,
+        Preset::JointCompliant => Behaviour::JointCompliant,
+        Preset::JointSpline => Behaviour::JointSpline,
+        Preset::Kinesthetic => Behaviour::Kinesthetic,
+    }
+}
+
+fn safety_name(mode: u64) -> &'static str {
+    match mode {
+        1 => "normal",
+        2 => "reduced",
+        3 => "protective stop",
+        4 => "recovery",
+        5 => "safeguard stop",
+        6 => "system emergency stop",
+        7 => "robot emergency stop",
+        8 => "violation",
+        9 => "fault",
+        _ => "unknown",
+    }
+}
+
+impl DaemonHandler {
+    fn request(&self, r: ControlRequest) -> Result<(), String> {
+        self.requests.try_send(r).map_err(|e| format!("the control thread does not take requests: {e}"))
+    }
+
+    /// The newest published pipeline snapshot.
+    pub fn pipeline_status(&self) -> Option<PipelineStatus> {
+        self.status.lock().ok()?.read().ok().map(|s| s.value)
+    }
+}
+
+impl ControlHandler for DaemonHandler {
+    fn status(&self) -> StatusReport {
+        let sh = &self.shared;
+        let p = self.pipeline_status();
+        let loop_snap = sh.loop_stats.snapshot();
+        let now = monotonic_ns();
+        let threads = self.cpu.lock().map(|mut c| c.sample()).unwrap_or_default();
+        StatusReport {
+            state: p.map_or("starting", |p| p.state.name()).to_string(),
+            reason: p.and_then(|p| p.problem).map(|r| r.to_string()),
+            mode: p.map_or(sh.initial_mode, |p| p.mode),
+            behaviour: behaviour_of(p.map_or(sh.initial_preset, |p| p.preset)),
+            uptime_s: now.saturating_sub(sh.started_ns) as f64 * 1e-9,
+            cells_total: sh.cells as u32,
+            cells_active: p.map_or(0, |p| p.torque.active_cells as u32),
+            ticks: loop_snap.ticks,
+            overruns: loop_snap.overruns,
+            lateness_us: percentiles(&loop_snap.lateness),
+            compute_us: percentiles(&loop_snap.compute),
+            boxes: sh
+                .boxes
+                .iter()
+                .map(|b| {
+                    let s = b.counters.snapshot(b.id);
+                    WireBoxCounters {
+                        id: b.id,
+                        frames: s.frames,
+                        records: s.records,
+                        bytes: s.bytes,
+                        malformed: s.malformed_frames,
+                        foreign_sources: s.foreign_sources,
+                        unknown_cells: s.unknown_cells,
+                        sequence_gaps: s.sequence_gaps,
+                        queue_drops: s.queue_drops,
+                    }
+                })
+                .collect(),
+            threads: threads.into_iter().map(|(name, cpu_percent)| ThreadCpu { name, cpu_percent }).collect(),
+            rtde: RtdeStatus {
+                connected: sh.link.connected.load(Ordering::Relaxed),
+                program_running: sh.link.playing.load(Ordering::Relaxed),
+                safety_mode: safety_name(sh.link.safety_mode.load(Ordering::Relaxed)).to_string(),
+                state_age_ms: sh.robot_age_ms(now),
+                frequency_hz: sh.link.frequency_mhz.load(Ordering::Relaxed) as f64 / 1000.0,
+            },
+            params_version: sh.params.version(),
+        }
+    }
+
+    fn params(&self) -> Params {
+        self.shared.params.load().1
+    }
+
+    fn set_params(&self, params: Params) -> Result<u64, String> {
+        params.validate()?;
+        Ok(self.shared.params.publish(params))
+    }
+
+    fn set_mode(&self, mode: SkinMode) -> Result<(), String> {
+        self.request(ControlRequest::SetMode(mode))?;
+        for b in &self.shared.boxes {
+            let commander = b.commander.clone();
+            let id = b.id;
+            tokio::spawn(async move {
+                match commander.set_mode(mode).await {
+                    Ok(true) => tracing::info!(box_id = id, ?mode, "box switched mode"),
+                    Ok(false) if commander.has_link() => tracing::warn!(box_id = id, "mode switch not acknowledged"),
+                    Ok(false) => {}
+                    Err(e) => tracing::warn!(box_id = id, "mode switch not sent: {e}"),
+                }
+            });
+        }
+        Ok(())
+    }
+
+    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
+        let preset = Preset::from_name(behaviour.name()).ok_or_else(|| format!("unknown behaviour {}", behaviour.name()))?;
+        self.request(ControlRequest::SetPreset(preset))
+    }
+
+    fn recover(&self) -> Result<String, String> {
+        match self.pipeline_status().map(|p| p.state) {
+            Some(crate::runtime::supervisor::SupervisorState::Faulted(r)) => {
+                self.request(ControlRequest::Recover)?;
+                Ok(format!("recovery from `{r}` requested; it proceeds once every check passes"))
+            }
+            Some(s) => Err(format!("nothing to recover from: the supervisor is {}", s.name())),
+            None => Err("the control loop has not started".into()),
+        }
+    }
+
+    fn noise_start(&self) -> Result<(), String> {
+        if self.pipeline_status().is_some_and(|p| p.mode == SkinMode::Event) {
+            return Err("noise statistics need data mode (events carry only changes): `skinctl mode data` first".into());
+        }
+        self.shared.noise.start();
+        Ok(())
+    }
+
+    fn noise_stop(&self) -> Result<(), String> {
+        self.shared.noise.stop();
+        Ok(())
+    }
+
+    fn noise_report(&self, histograms: bool) -> Result<NoiseReport, String> {
+        Ok(self.shared.noise.report(histograms))
+    }
+
+    fn set_baselines(&self, cells: &[CellBaseline]) -> Result<(), String> {
+        self.shared.baselines.publish(cells).map(|_| ())
+    }
+}

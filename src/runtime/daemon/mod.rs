@@ -1,0 +1,401 @@
+//! The daemon: the design card's shape made real (docs/runtime.md).
+//!
+//! ```text
+//! boxes --UDP/Ethernet--> [ingress task per box] --SPSC queue--> [control thread, 500 Hz]
+//!                                                                   |  ^ latest-value slots
+//!                               [RTDE task] <--command slot---------+  |
+//!                                    +-------robot-state slot----------+
+//! ```
+//!
+//! [`run`] builds everything from the configuration, commands the boxes into the skin mode,
+//! starts the control thread (pinned, SCHED_FIFO, absolute deadlines), the RTDE task and the
+//! control socket, and reports readiness. On shutdown it asks the control thread for a
+//! controlled stop (ramp to zero, then `stopj` in the robot program) and waits for it.
+
+pub mod commands;
+pub mod control;
+pub mod cpu;
+pub mod handler;
+pub mod ingress;
+pub mod robot_link;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use crate::config::{Config, SkinMode};
+use crate::control::behaviour::Preset;
+use crate::pipeline::{Pipeline, PipelineStatus, SkinInput};
+use crate::rtde::RobotState;
+use crate::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot, SharedNoise};
+use crate::runtime::net::{AsyncIngress, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM, IngressSocket, SocketConfig};
+use crate::runtime::notify::Notifier;
+use crate::runtime::queue::{RecordConsumer, record_queue};
+use crate::runtime::rt::{self, LoopSnapshot, LoopStats, RtConfig, monotonic_ns};
+use crate::runtime::slot::{SlotReader, slot};
+use crate::runtime::stats::{BoxCounters, BoxCountersSnapshot};
+use crate::skin::CellIndex;
+
+pub use commands::BoxCommander;
+pub use control::{ControlLoop, ControlRequest, TraceSample};
+pub use ingress::{FrameHandler, Ingress};
+pub use robot_link::{LinkFlags, OutputCommand, RobotLink};
+
+/// How to run.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Overrides the config's skin mode.
+    pub mode: Option<SkinMode>,
+    /// Run everything, command zero velocity.
+    pub dry_run: bool,
+    /// Refuse to start without real-time scheduling.
+    pub require_rt: bool,
+    /// Serve the control socket (path from the config or $RUNTIME_DIRECTORY).
+    pub control_socket: bool,
+    /// Keep a per-tick trace for plots (bounded; drops counted).
+    pub trace: bool,
+}
+
+/// One box as the rest of the daemon sees it.
+pub struct BoxHandle {
+    pub id: u16,
+    pub counters: Arc<BoxCounters>,
+    pub commander: Arc<BoxCommander>,
+}
+
+/// What the tasks share (all lock-free or off the real-time path).
+pub struct Shared {
+    pub boxes: Vec<BoxHandle>,
+    pub link: Arc<LinkFlags>,
+    pub loop_stats: Arc<LoopStats>,
+    pub params: Arc<ParamsSlot>,
+    pub baselines: Arc<BaselineSlot>,
+    pub noise: Arc<SharedNoise>,
+    pub robot_state: std::sync::Mutex<SlotReader<RobotState>>,
+    pub started_ns: u64,
+    pub cells: usize,
+    pub initial_mode: SkinMode,
+    pub initial_preset: Preset,
+}
+
+impl Shared {
+    /// Age of the newest robot state [ms] (infinite when none).
+    pub fn robot_age_ms(&self, now_ns: u64) -> f64 {
+        match self.robot_state.lock().ok().and_then(|mut r| r.read().ok()) {
+            Some(s) => s.age_ns(now_ns) as f64 * 1e-6,
+            None => f64::INFINITY,
+        }
+    }
+}
+
+/// A running daemon.
+pub struct Daemon {
+    pub shared: Arc<Shared>,
+    pub handler: Arc<handler::DaemonHandler>,
+    pub requests: crossbeam_channel::Sender<ControlRequest>,
+    control: Option<rt::ControlThread>,
+    finished: Arc<AtomicBool>,
+    shutdown: tokio::sync::watch::Sender<bool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    trace: Option<RecordConsumer<TraceSample>>,
+    pub rt_applied: rt::RtApplied,
+    /// Local addresses the UDP boxes are received on.
+    pub listen: Vec<Option<std::net::SocketAddr>>,
+}
+
+/// What a finished run leaves behind.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    pub loop_stats: LoopSnapshot,
+    pub boxes: Vec<BoxCountersSnapshot>,
+    pub pipeline: Option<PipelineStatus>,
+    pub trace: Vec<TraceSample>,
+    /// The controlled stop finished (ramp to zero, stop command sent).
+    pub stopped_cleanly: bool,
+}
+
+#[derive(Debug)]
+pub enum DaemonError {
+    Socket { box_id: u16, what: String },
+    Control(rt::RtError),
+    ControlSocket(String),
+}
+
+impl std::fmt::Display for DaemonError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DaemonError::Socket { box_id, what } => write!(f, "interface box {box_id}: {what}"),
+            DaemonError::Control(e) => write!(f, "control thread: {e}"),
+            DaemonError::ControlSocket(e) => write!(f, "control socket: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for DaemonError {}
+
+impl Daemon {
+    /// Binds the sockets, starts every task and the control thread. Must be called inside a
+    /// tokio runtime.
+    pub async fn start(config: &Config, opts: &Options) -> Result<Daemon, DaemonError> {
+        let mode = opts.mode.unwrap_or(config.skin.mode);
+        let started_ns = monotonic_ns();
+        let cells = &config.skin.cells;
+        let ids: Vec<u16> = cells.iter().map(|c| c.id).collect();
+        let index = Arc::new(CellIndex::new(cells).map_err(|e| DaemonError::Socket { box_id: 0, what: format!("{e:?}") })?);
+        let noise = Arc::new(SharedNoise::new(&ids));
+        let params = Arc::new(ParamsSlot::new(Params { thresholds: config.thresholds, gains: config.gains }));
+        let baseline_rows: Vec<[f64; 4]> = cells.iter().map(|c| c.baseline).collect();
+        let baselines = Arc::new(BaselineSlot::new(&ids, &baseline_rows));
+
+        // Ingress: one socket, queue and task per box.
+        let mut boxes = Vec::new();
+        let mut consumers = Vec::new();
+        let mut ingresses = Vec::new();
+        let mut listen = Vec::new();
+        for b in &config.skin.boxes {
+            let err = |what: String| DaemonError::Socket { box_id: b.id, what };
+            let sc = SocketConfig::from_box(b).map_err(|e| err(e.to_string()))?;
+            let socket = IngressSocket::open(&sc, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM)
+                .map_err(|e| err(format!("cannot open its socket ({sc:?}): {e}")))?;
+            listen.push(socket.local_addr());
+            let socket = AsyncIngress::new(socket).map_err(|e| err(e.to_string()))?;
+            let commander = Arc::new(BoxCommander::new(b).map_err(|e| err(format!("command socket: {e}")))?);
+            let counters = Arc::new(BoxCounters::new());
+            let (producer, consumer) = record_queue::<SkinInput>(config.runtime.queue_capacity);
+            let frames = FrameHandler::new(
+                b.id,
+                producer,
+                counters.clone(),
+                index.clone(),
+                noise.clone(),
+                commander.clone(),
+                commander.acked.clone(),
+            );
+            ingresses.push(Ingress { socket, frames });
+            consumers.push(consumer);
+            boxes.push(BoxHandle { id: b.id, counters, commander });
+        }
+
+        let (state_writer, state_reader) = slot::<RobotState>();
+        let (command_writer, command_reader) = slot::<OutputCommand>();
+        let (status_writer, status_reader) = slot::<PipelineStatus>();
+        let link = Arc::new(LinkFlags::default());
+        let loop_stats = Arc::new(LoopStats::new());
+        let (req_tx, req_rx) = crossbeam_channel::bounded(64);
+        let shared = Arc::new(Shared {
+            boxes,
+            link: link.clone(),
+            loop_stats: loop_stats.clone(),
+            params: params.clone(),
+            baselines: baselines.clone(),
+            noise,
+            robot_state: std::sync::Mutex::new(state_reader.clone()),
+            started_ns,
+            cells: cells.len(),
+            initial_mode: mode,
+            initial_preset: Preset::from_name(&config.control.behaviour).unwrap_or(Preset::Reactive),
+        });
+
+        let mut tasks = Vec::new();
+        for ing in ingresses {
+            tasks.push(tokio::spawn(ing.run()));
+        }
+        // Command the boxes into the mode (acknowledged; not fatal when a box does not answer).
+        for b in &shared.boxes {
+            let (c, id) = (b.commander.clone(), b.id);
+            tasks.push(tokio::spawn(async move {
+                match c.set_mode(mode).await {
+                    Ok(true) => tracing::info!(box_id = id, ?mode, "interface box acknowledged the mode"),
+                    Ok(false) if c.has_link() => tracing::warn!(box_id = id, ?mode, "interface box did not acknowledge the mode"),
+                    Ok(false) => {}
+                    Err(e) => tracing::warn!(box_id = id, "cannot command the interface box: {e}"),
+                }
+            }));
+        }
+
+        let (trace_tx, trace_rx) = if opts.trace {
+            let (p, c) = record_queue::<TraceSample>(1 << 16);
+            (Some(p), Some(c))
+        } else {
+            (None, None)
+        };
+        let pipeline = Pipeline::new(config, mode, opts.dry_run);
+        let mut control = ControlLoop::new(
+            pipeline,
+            consumers,
+            state_reader,
+            command_writer,
+            status_writer,
+            ParamsReader::new(params),
+            BaselineReader::new(baselines),
+            req_rx,
+            link.clone(),
+            loop_stats.clone(),
+            trace_tx,
+        );
+        let finished = control.finished.clone();
+        let rt_cfg = RtConfig::from_runtime(&config.runtime, opts.require_rt);
+        let control_thread =
+            rt::spawn(rt_cfg, loop_stats.clone(), move |ctx| control.step(ctx)).map_err(DaemonError::Control)?;
+        let rt_applied = control_thread.applied().clone();
+        for w in &rt_applied.warnings {
+            tracing::warn!("control thread: {w}");
+        }
+
+        let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
+        let robot = RobotLink { rtde: config.rtde.clone(), state: state_writer, command: command_reader, flags: link };
+        tasks.push(tokio::spawn(robot.run(shutdown_rx)));
+
+        let handler = Arc::new(handler::DaemonHandler {
+            shared: shared.clone(),
+            status: std::sync::Mutex::new(status_reader),
+            requests: req_tx.clone(),
+            cpu: std::sync::Mutex::new(cpu::CpuSampler::default()),
+        });
+        if opts.control_socket {
+            use crate::runtime::control_socket::{bind, serve, socket_path};
+            let runtime_dir = std::env::var("RUNTIME_DIRECTORY").ok();
+            let path = socket_path(&config.runtime, runtime_dir.as_deref()).map_err(DaemonError::ControlSocket)?;
+            let listener = bind(&path).map_err(|e| DaemonError::ControlSocket(format!("{}: {e}", path.display())))?;
+            tracing::info!(path = %path.display(), "control socket listening");
+            let h = handler.clone();
+            tasks.push(tokio::spawn(async move {
+                if let Err(e) = serve(listener, h).await {
+                    tracing::error!("control socket: {e}");
+                }
+            }));
+        }
+        Ok(Daemon {
+            shared,
+            handler,
+            requests: req_tx,
+            control: Some(control_thread),
+            finished,
+            shutdown: shutdown_tx,
+            tasks,
+            trace: trace_rx,
+            rt_applied,
+            listen,
+        })
+    }
+
+    /// The newest pipeline snapshot.
+    pub fn status(&self) -> Option<PipelineStatus> {
+        self.handler.pipeline_status()
+    }
+
+    /// Ready for systemd: the robot program plays and the control loop runs and is Active.
+    pub fn is_ready(&self) -> bool {
+        self.shared.link.playing.load(Ordering::Relaxed)
+            && self.shared.loop_stats.running()
+            && self.status().is_some_and(|p| p.state == crate::runtime::supervisor::SupervisorState::Active)
+    }
+
+    /// The control loop ticked recently (for the systemd watchdog).
+    pub fn is_healthy(&self) -> bool {
+        self.shared.loop_stats.is_healthy(monotonic_ns(), 100_000_000)
+    }
+
+    /// Takes the trace so far (the demo drains it while running).
+    pub fn drain_trace(&mut self, out: &mut Vec<TraceSample>) {
+        if let Some(t) = self.trace.as_mut() {
+            t.drain(usize::MAX, |s| out.push(s));
+        }
+    }
+
+    /// Controlled stop: ramp to zero, robot program stopped, then everything ends. Waits at most
+    /// `timeout` for the ramp and the robot program.
+    pub async fn stop(mut self, timeout: Duration) -> RunSummary {
+        let _ = self.requests.send(ControlRequest::Stop);
+        let deadline = tokio::time::Instant::now() + timeout;
+        let mut trace = Vec::new();
+        while !self.finished.load(Ordering::Relaxed) && tokio::time::Instant::now() < deadline {
+            self.drain_trace(&mut trace);
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        let stopped_cleanly = self.finished.load(Ordering::Relaxed);
+        let _ = self.shutdown.send(true);
+        // Give the RTDE task a moment to see the program end, then stop everything.
+        let link_deadline = tokio::time::Instant::now() + Duration::from_millis(200);
+        while self.shared.link.playing.load(Ordering::Relaxed) && tokio::time::Instant::now() < link_deadline {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        if let Some(c) = self.control.take() {
+            c.request_stop();
+            let _ = tokio::task::spawn_blocking(move || c.join()).await;
+        }
+        self.drain_trace(&mut trace);
+        for t in &self.tasks {
+            t.abort();
+        }
+        let pipeline = self.status();
+        RunSummary {
+            loop_stats: self.shared.loop_stats.snapshot(),
+            boxes: self.shared.boxes.iter().map(|b| b.counters.snapshot(b.id)).collect(),
+            pipeline,
+            trace,
+            stopped_cleanly,
+        }
+    }
+}
+
+/// Runs the daemon until `shutdown` resolves, with systemd notification when `$NOTIFY_SOCKET`
+/// is set: READY=1 once ready, STATUS= on every supervisor state change, WATCHDOG=1 at half of
+/// WATCHDOG_USEC while the control loop is healthy, STOPPING=1 on shutdown.
+pub async fn run(
+    config: &Config,
+    opts: &Options,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<RunSummary, DaemonError> {
+    let daemon = Daemon::start(config, opts).await?;
+    let notifier = match Notifier::from_env() {
+        Some(Ok(n)) => Some(n),
+        Some(Err(e)) => {
+            tracing::warn!("NOTIFY_SOCKET is set but unusable: {e}");
+            None
+        }
+        None => None,
+    };
+    let watchdog = crate::runtime::notify::watchdog_interval();
+    let mut ready_sent = false;
+    let mut last_state = String::new();
+    let mut last_ping = tokio::time::Instant::now();
+    tokio::pin!(shutdown);
+    let mut poll = tokio::time::interval(Duration::from_millis(20));
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = poll.tick() => {}
+        }
+        if daemon.control.as_ref().is_some_and(|c| c.is_finished()) {
+            tracing::error!("the control thread ended");
+            break;
+        }
+        let Some(n) = notifier.as_ref() else { continue };
+        if !ready_sent && daemon.is_ready() {
+            ready_sent = true;
+            let _ = n.ready();
+            tracing::info!("ready");
+        }
+        if let Some(p) = daemon.status() {
+            let line = match p.problem.filter(|_| matches!(p.state, crate::runtime::supervisor::SupervisorState::Faulted(_))) {
+                Some(r) => format!("{}: {r}", p.state.name()),
+                None => p.state.name().to_string(),
+            };
+            if line != last_state {
+                let _ = n.status(&format!("{line}, {} mode, {}", match p.mode { SkinMode::Data => "data", SkinMode::Event => "event" }, p.preset.name()));
+                last_state = line;
+            }
+        }
+        if let Some(w) = watchdog {
+            if last_ping.elapsed() >= w && daemon.is_healthy() {
+                let _ = n.watchdog();
+                last_ping = tokio::time::Instant::now();
+            }
+        }
+    }
+    if let Some(n) = notifier.as_ref() {
+        let _ = n.stopping();
+    }
+    Ok(daemon.stop(Duration::from_millis(2000)).await)
+}

@@ -1,0 +1,164 @@
+//! The RTDE task: connects (the whole handshake, with backoff), streams zero-velocity Run
+//! commands, uploads the robot program, and then, for every robot state package, publishes the
+//! state to the control thread and sends the newest command back. Loss of the stream (closed
+//! socket, or no package for `stale_after_ms`) is reported and the whole handshake is redone;
+//! the program is uploaded again (its watchdog has stopped it meanwhile).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use crate::config::RtdeSection;
+use crate::rtde::{
+    Backoff, CommandMode, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand, connect_with_backoff,
+    render_program, upload_program,
+};
+use crate::runtime::rt::monotonic_ns;
+use crate::runtime::slot::{SlotReader, SlotWriter};
+
+/// What the control thread publishes for the robot each tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct OutputCommand {
+    pub qd: [f64; 6],
+    /// End the robot program with stopj (controlled stop finished).
+    pub stop: bool,
+}
+
+/// Flags the RTDE task shares (read by the control thread and the status report).
+#[derive(Debug, Default)]
+pub struct LinkFlags {
+    pub connected: AtomicBool,
+    /// The robot program is PLAYING (seen at least once on this connection).
+    pub playing: AtomicBool,
+    /// The program ended after a Stop command.
+    pub program_stopped: AtomicBool,
+    /// Output frequency of the current session, in mHz.
+    pub frequency_mhz: AtomicU64,
+    pub safety_mode: AtomicU64,
+    pub reconnects: AtomicU64,
+    pub states: AtomicU64,
+    pub commands: AtomicU64,
+}
+
+pub struct RobotLink {
+    pub rtde: RtdeSection,
+    pub state: SlotWriter<RobotState>,
+    pub command: SlotReader<OutputCommand>,
+    pub flags: Arc<LinkFlags>,
+}
+
+impl RobotLink {
+    /// Runs until `stop` resolves to true and the program has been told to stop.
+    pub async fn run(mut self, mut shutdown: tokio::sync::watch::Receiver<bool>) {
+        let session_cfg = match SessionConfig::from_section(&self.rtde) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::error!("RTDE configuration: {e}");
+                return;
+            }
+        };
+        let program = match ProgramParams::from_section(&self.rtde).and_then(|p| render_program(&p)) {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::error!("robot program: {e}");
+                return;
+            }
+        };
+        let mut backoff = Backoff::default();
+        let mut counter: i32 = 0;
+        loop {
+            if *shutdown.borrow() {
+                return;
+            }
+            let connect = connect_with_backoff(&session_cfg, &mut backoff, None, |e, d| {
+                tracing::warn!("RTDE: {e}; retrying in {} ms", d.as_millis());
+            });
+            let session = tokio::select! {
+                s = connect => s,
+                _ = shutdown.changed() => return,
+            };
+            let session = match session {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::error!("RTDE: {e}");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue;
+                }
+            };
+            let (mut reader, mut writer, info) = session.into_split();
+            tracing::info!(
+                controller = %format!("{}.{}.{}.{}", info.controller.major, info.controller.minor, info.controller.bugfix, info.controller.build),
+                frequency = info.frequency,
+                "RTDE session started"
+            );
+            self.flags.frequency_mhz.store((info.frequency * 1000.0) as u64, Ordering::Relaxed);
+            self.flags.connected.store(true, Ordering::Relaxed);
+            self.flags.playing.store(false, Ordering::Relaxed);
+            // The program is uploaded while zero-velocity Run commands stream, so its watchdog
+            // sees the counter move from its first line on.
+            let upload = {
+                let (host, port, program) = (self.rtde.host.clone(), self.rtde.script_port, program.clone());
+                let timeout = Duration::from_millis(self.rtde.connect_timeout_ms);
+                tokio::spawn(async move { upload_program(&host, port, &program, timeout).await })
+            };
+            let mut upload = Some(upload);
+            let err = loop {
+                let state = tokio::select! {
+                    s = reader.next_state() => s,
+                    _ = shutdown.changed(), if !*shutdown.borrow() => continue,
+                };
+                let state = match state {
+                    Ok(s) => s,
+                    Err(e) => break e,
+                };
+                if let Some(u) = upload.as_mut().filter(|u| u.is_finished()) {
+                    match u.await {
+                        Ok(Ok(())) => tracing::info!("robot program uploaded"),
+                        Ok(Err(e)) => tracing::error!("robot program upload failed: {e}"),
+                        Err(e) => tracing::error!("robot program upload task: {e}"),
+                    }
+                    upload = None;
+                }
+                let now = monotonic_ns();
+                self.state.write(state, now);
+                self.flags.states.fetch_add(1, Ordering::Relaxed);
+                self.flags.safety_mode.store(state.safety_mode as u64, Ordering::Relaxed);
+                if state.is_playing() && !self.flags.playing.swap(true, Ordering::Relaxed) {
+                    tracing::info!("robot program PLAYING");
+                }
+                if self.flags.playing.load(Ordering::Relaxed) && !state.is_playing() {
+                    self.flags.playing.store(false, Ordering::Relaxed);
+                    if self.flags.program_stopped.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    tracing::warn!(runtime_state = state.runtime_state, "robot program no longer playing");
+                }
+                let out = self.command.read().map(|s| s.value).unwrap_or_default();
+                counter = counter.wrapping_add(1);
+                let cmd = VelocityCommand {
+                    qd: if out.stop { [0.0; 6] } else { out.qd },
+                    acceleration: self.rtde.acceleration,
+                    counter,
+                    mode: if out.stop { CommandMode::Stop } else { CommandMode::Run },
+                };
+                if out.stop {
+                    self.flags.program_stopped.store(true, Ordering::Relaxed);
+                }
+                if let Err(e) = writer.send(&cmd).await {
+                    break e;
+                }
+                self.flags.commands.fetch_add(1, Ordering::Relaxed);
+            };
+            self.flags.connected.store(false, Ordering::Relaxed);
+            self.flags.playing.store(false, Ordering::Relaxed);
+            self.flags.reconnects.fetch_add(1, Ordering::Relaxed);
+            match err {
+                RtdeError::Closed => tracing::error!("RTDE stream lost: the controller closed the connection"),
+                e => tracing::error!("RTDE stream lost: {e}"),
+            }
+            if self.flags.program_stopped.load(Ordering::Relaxed) {
+                return;
+            }
+        }
+    }
+}
