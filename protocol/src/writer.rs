@@ -95,11 +95,7 @@ pub fn encode_frame(header: &FrameHeader, records: &[Record]) -> Result<Vec<u8>>
 /// Split `samples` into as few DATA frames of at most `max_frame` bytes as possible; the header's
 /// sequence increments per frame (std convenience for the simulator and tests).
 #[cfg(feature = "std")]
-pub fn pack_data_frames(
-    header: &FrameHeader,
-    samples: &[crate::CellSample],
-    max_frame: usize,
-) -> Result<Vec<Vec<u8>>> {
+pub fn pack_data_frames(header: &FrameHeader, samples: &[crate::CellSample], max_frame: usize) -> Result<Vec<Vec<u8>>> {
     let per_frame = max_frame.saturating_sub(HEADER_LEN) / crate::record::DATA_LEN;
     if per_frame == 0 {
         return Err(Error::Exhausted);
