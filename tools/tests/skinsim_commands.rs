@@ -1,0 +1,163 @@
+//! COMMAND frames change mode, thresholds, rate and LED of the addressed cells and are acknowledged.
+
+mod skinsim_common;
+
+use skin_protocol::{
+    ALL_CELLS, ALL_CHANNELS, AckStatus, Command, EventMask, Flags, FrameHeader, Modality, Mode, Record, encode_frame,
+};
+use skind::config::SkinMode;
+use skind_tools::skinsim::{CommandError, Outbox, Scenario};
+use skinsim_common::*;
+
+fn command_frame(box_id: u16, sequence: u32, cmds: &[Command]) -> Vec<u8> {
+    let recs: Vec<Record> = cmds.iter().map(|c| Record::Command(*c)).collect();
+    encode_frame(&FrameHeader { flags: Flags::COMMAND, box_id, sequence, timestamp_ns: 0, record_count: 0 }, &recs)
+        .unwrap()
+}
+
+#[test]
+fn commands_change_the_addressed_cells_and_are_acknowledged() {
+    let config = minimal();
+    let mut sim = sim(&config, Scenario::idle(), SkinMode::Data, 1);
+    let cmds = [
+        Command::SetMode {
+            cell: 2,
+            mode: Mode::Event,
+            event_mask: EventMask(EventMask::FORCE.0 | EventMask::PROXIMITY.0),
+        },
+        Command::SetThreshold { cell: 2, modality: Modality::Proximity, channel: 0, threshold: 500 },
+        Command::SetThreshold { cell: 2, modality: Modality::Force, channel: ALL_CHANNELS, threshold: 9 },
+        Command::SetRate { cell: 1, rate_hz: 100 },
+        Command::SetLed { cell: ALL_CELLS, rgb: [255, 0, 10] },
+        Command::SetRate { cell: 3, rate_hz: 0 },
+        Command::SetMode { cell: 999, mode: Mode::Event, event_mask: EventMask::ALL },
+        Command::SetThreshold { cell: 2, modality: Modality::Force, channel: 3, threshold: 1 },
+        Command::RequestKeyframe { cell: ALL_CELLS },
+    ];
+    let mut out = Outbox::new();
+    let n = sim.handle_command(0, &command_frame(1, 77, &cmds), &mut out).unwrap();
+    assert_eq!(n, cmds.len());
+    let mut acks = Vec::new();
+    let mut keyframes = 0;
+    for (_, f) in out.iter() {
+        for r in skin_protocol::decode(f).unwrap().1 {
+            match r {
+                Record::Ack(a) => acks.push(a),
+                Record::Keyframe(k) => {
+                    keyframes += 1;
+                    assert_eq!(k.cells_total, 4);
+                }
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+    }
+    assert_eq!(keyframes, 4, "keyframe of all 4 cells on request");
+    let statuses: Vec<_> = acks.iter().map(|a| (a.sequence, a.index, a.cell, a.status)).collect();
+    assert_eq!(
+        statuses,
+        vec![
+            (77, 0, 2, AckStatus::Ok),
+            (77, 1, 2, AckStatus::Ok),
+            (77, 2, 2, AckStatus::Ok),
+            (77, 3, 1, AckStatus::Ok),
+            (77, 4, ALL_CELLS, AckStatus::Ok),
+            (77, 5, 3, AckStatus::BadValue),
+            (77, 6, 999, AckStatus::UnknownCell),
+            (77, 7, 2, AckStatus::BadValue),
+            (77, 8, ALL_CELLS, AckStatus::Ok),
+        ]
+    );
+    assert_eq!(acks[0].command, 0x10);
+    let c2 = sim.cell_settings(2).unwrap();
+    assert_eq!(c2.mode, Mode::Event);
+    assert_eq!(c2.thresholds[..4], [9, 9, 9, 500]);
+    assert_eq!(sim.cell_settings(1).unwrap().rate_hz, 100.0);
+    assert_eq!(sim.cell_settings(3).unwrap().rate_hz, 250.0, "a rejected command changes nothing");
+    assert!((1..=4).all(|id| sim.cell_settings(id).unwrap().led == [255, 0, 10]));
+
+    // One second: cell 1 at 100 Hz, cells 3 and 4 at 250 Hz, cell 2 in event mode (a keyframe on
+    // entry, then silence: it is idle). STATUS counts the rejected commands.
+    let mut data = [0u32; 5];
+    let mut kf2 = 0;
+    let mut events = 0;
+    let mut rejected = 0;
+    for k in 0..250u64 {
+        out.clear();
+        sim.step_scripted(k * 4_000_000, &mut out);
+        for (_, f) in out.iter() {
+            for r in skin_protocol::decode(f).unwrap().1 {
+                match r {
+                    Record::Data(s) => data[usize::from(s.cell)] += 1,
+                    Record::Keyframe(k) if k.sample.cell == 2 => kf2 += 1,
+                    Record::Event(_) => events += 1,
+                    Record::Status(s) => rejected = s.rejected_commands,
+                    _ => {}
+                }
+            }
+        }
+    }
+    assert_eq!(data, [0, 100, 0, 250, 250]);
+    assert_eq!((kf2, events), (1, 0));
+    assert_eq!(rejected, 3);
+
+    // Back to data mode, everything at 50 Hz.
+    out.clear();
+    let back = [
+        Command::SetMode { cell: 2, mode: Mode::Data, event_mask: EventMask::ALL },
+        Command::SetRate { cell: ALL_CELLS, rate_hz: 50 },
+    ];
+    sim.handle_command(1_000_000_000, &command_frame(1, 78, &back), &mut out).unwrap();
+    let mut data = [0u32; 5];
+    for k in 250..500u64 {
+        out.clear();
+        sim.step_scripted(k * 4_000_000, &mut out);
+        for (_, f) in out.iter() {
+            for r in skin_protocol::decode(f).unwrap().1 {
+                if let Record::Data(s) = r {
+                    data[usize::from(s.cell)] += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(data[1..], [50, 50, 50, 50]);
+}
+
+#[test]
+fn lowering_a_threshold_makes_an_idle_cell_talk() {
+    let config = minimal();
+    let mut sim = sim(&config, Scenario::idle(), SkinMode::Event, 3);
+    let mut out = Outbox::new();
+    let cmds = [Command::SetThreshold { cell: 1, modality: Modality::Proximity, channel: 0, threshold: 0 }];
+    sim.handle_command(0, &command_frame(1, 1, &cmds), &mut out).unwrap();
+    let mut events_by_cell = [0u32; 5];
+    for k in 0..250u64 {
+        out.clear();
+        sim.step_scripted(k * 4_000_000, &mut out);
+        for (_, f) in out.iter() {
+            for r in skin_protocol::decode(f).unwrap().1 {
+                if let Record::Event(e) = r {
+                    assert_eq!(e.modality, Modality::Proximity);
+                    events_by_cell[usize::from(e.cell)] += 1;
+                }
+            }
+        }
+    }
+    assert!(events_by_cell[1] > 100, "noise now exceeds a zero threshold: {events_by_cell:?}");
+    assert_eq!(events_by_cell[2..], [0, 0, 0]);
+}
+
+#[test]
+fn bad_command_frames_are_rejected_without_acks() {
+    let config = minimal();
+    let mut sim = sim(&config, Scenario::idle(), SkinMode::Data, 1);
+    let mut out = Outbox::new();
+    assert!(matches!(sim.handle_command(0, b"garbage", &mut out), Err(CommandError::Malformed(_))));
+    let no_flag = encode_frame(&FrameHeader { box_id: 1, ..Default::default() }, &[]).unwrap();
+    assert_eq!(sim.handle_command(0, &no_flag, &mut out), Err(CommandError::NotCommand));
+    let other_box = command_frame(9, 1, &[Command::SetLed { cell: 1, rgb: [1, 2, 3] }]);
+    assert_eq!(sim.handle_command(0, &other_box, &mut out), Err(CommandError::UnknownBox(9)));
+    assert!(out.is_empty());
+    let mut trunc = command_frame(1, 1, &[Command::SetLed { cell: 1, rgb: [1, 2, 3] }]);
+    trunc.truncate(trunc.len() - 2);
+    assert!(matches!(sim.handle_command(0, &trunc, &mut out), Err(CommandError::Malformed(_))));
+}
