@@ -3,6 +3,8 @@
 
 mod skinsim_common;
 
+use core::f64::consts::FRAC_PI_2;
+
 use skind::config::SkinMode;
 use skind_tools::skinsim::{Outbox, Scenario};
 use skinsim_common::*;
@@ -124,7 +126,7 @@ fn a_moving_link_adds_its_acceleration() {
     let mut accel = Vec::new();
     for k in 0..50u64 {
         let t = k as f64 * 0.004;
-        sim.step(k * 4_000_000, &[10.0 * t * t, -1.5708, 1.5708, -1.5708, -1.5708, 0.0], &mut out);
+        sim.step(k * 4_000_000, &[10.0 * t * t, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0], &mut out);
         accel.push(sim.last_sample(4).unwrap().accel);
     }
     let static_g = accel[0];
