@@ -13,9 +13,11 @@
 pub mod geometry;
 pub mod outbox;
 pub mod rng;
+pub mod runner;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;
+pub mod transport;
 pub mod zoh;
 
 pub use outbox::Outbox;

@@ -1,0 +1,229 @@
+//! Sockets of the simulated boxes: UDP (one socket per box, bound to the box's command address,
+//! sending to the PC's ingress address) or raw Ethernet (AF_PACKET on a named interface, `lo`
+//! included, EtherType 0x88B5; needs CAP_NET_RAW). Both are non-blocking: the runner polls them.
+
+use std::io;
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+
+use skin_protocol::ethernet::{self, EthernetHeader};
+use skind::config::BoxEntry;
+
+/// Where and how frames go.
+pub enum Transport {
+    Udp(Vec<UdpBox>),
+    Ethernet(PacketSocket),
+}
+
+/// One box's UDP socket.
+pub struct UdpBox {
+    pub box_id: u16,
+    pub socket: UdpSocket,
+    pub dest: SocketAddr,
+}
+
+/// Resolve `HOST:PORT`.
+pub fn resolve(addr: &str) -> io::Result<SocketAddr> {
+    addr.to_socket_addrs()?
+        .next()
+        .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, format!("{addr}: no address")))
+}
+
+impl Transport {
+    /// UDP sockets for `boxes`: each binds its `command` address (127.0.0.1:0 when none) and sends to
+    /// `dest`, else to its `listen` address (the daemon's ingress).
+    pub fn udp(boxes: &[BoxEntry], dest: Option<SocketAddr>) -> io::Result<Transport> {
+        let mut out = Vec::new();
+        for b in boxes {
+            let bind = match &b.command {
+                Some(a) => resolve(a)?,
+                None => resolve("127.0.0.1:0")?,
+            };
+            let dest = match (dest, &b.listen) {
+                (Some(d), _) => d,
+                (None, Some(l)) => resolve(l)?,
+                (None, None) => {
+                    return Err(io::Error::new(
+                        io::ErrorKind::InvalidInput,
+                        format!("box {}: no listen address in the config and no --dest", b.id),
+                    ));
+                }
+            };
+            let socket = UdpSocket::bind(bind)
+                .map_err(|e| io::Error::new(e.kind(), format!("box {}: cannot bind {bind}: {e}", b.id)))?;
+            socket.set_nonblocking(true)?;
+            out.push(UdpBox { box_id: b.id, socket, dest });
+        }
+        Ok(Transport::Udp(out))
+    }
+
+    /// A raw-Ethernet socket on `interface` for `boxes` (source MAC of each box: its `source` when
+    /// that is a MAC, else 02:00:00:00:<box id>), sending to `dest_mac`.
+    pub fn ethernet(interface: &str, boxes: &[BoxEntry], dest_mac: [u8; 6]) -> io::Result<Transport> {
+        let macs = boxes.iter().map(|b| (b.id, parse_mac(&b.source).unwrap_or_else(|| default_mac(b.id)))).collect();
+        Ok(Transport::Ethernet(PacketSocket::open(interface, macs, dest_mac)?))
+    }
+
+    /// Send one frame of box `box_id`. Errors are returned (the runner counts them).
+    pub fn send(&mut self, box_id: u16, frame: &[u8]) -> io::Result<()> {
+        match self {
+            Transport::Udp(boxes) => match boxes.iter().find(|b| b.box_id == box_id) {
+                Some(b) => b.socket.send_to(frame, b.dest).map(|_| ()),
+                None => Err(io::Error::new(io::ErrorKind::NotFound, format!("no socket for box {box_id}"))),
+            },
+            Transport::Ethernet(p) => p.send(box_id, frame),
+        }
+    }
+
+    /// Next received COMMAND candidate frame, if any: copies it into `buf`, returns its length.
+    pub fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        match self {
+            Transport::Udp(boxes) => {
+                for b in boxes.iter() {
+                    match b.socket.recv_from(buf) {
+                        Ok((n, _)) => return Ok(Some(n)),
+                        Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                        Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
+                        Err(e) => return Err(e),
+                    }
+                }
+                Ok(None)
+            }
+            Transport::Ethernet(p) => p.recv(buf),
+        }
+    }
+
+    /// Bytes a frame of `len` takes below the skin protocol (UDP+IPv4 headers, or the Ethernet
+    /// header and padding), for traffic figures.
+    pub fn overhead(&self, len: usize) -> usize {
+        match self {
+            Transport::Udp(_) => 28,
+            Transport::Ethernet(_) => ethernet::HEADER_LEN + ethernet::MIN_FRAME_LEN.saturating_sub(len + 14),
+        }
+    }
+}
+
+/// `aa:bb:cc:dd:ee:ff`.
+pub fn parse_mac(s: &str) -> Option<[u8; 6]> {
+    let mut mac = [0u8; 6];
+    let mut parts = s.split(':');
+    for m in mac.iter_mut() {
+        *m = u8::from_str_radix(parts.next()?, 16).ok()?;
+    }
+    parts.next().is_none().then_some(mac)
+}
+
+/// Locally administered MAC for box `id`.
+pub fn default_mac(id: u16) -> [u8; 6] {
+    let [h, l] = id.to_be_bytes();
+    [0x02, 0x00, 0x00, 0x00, h, l]
+}
+
+/// AF_PACKET socket bound to one interface and EtherType 0x88B5.
+pub struct PacketSocket {
+    fd: libc::c_int,
+    macs: Vec<(u16, [u8; 6])>,
+    dest_mac: [u8; 6],
+    frame: Vec<u8>,
+}
+
+impl PacketSocket {
+    fn open(interface: &str, macs: Vec<(u16, [u8; 6])>, dest_mac: [u8; 6]) -> io::Result<PacketSocket> {
+        let name = std::ffi::CString::new(interface)
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "interface name contains NUL"))?;
+        // SAFETY: `name` is a valid NUL-terminated string for the duration of the call.
+        let ifindex = unsafe { libc::if_nametoindex(name.as_ptr()) };
+        if ifindex == 0 {
+            return Err(io::Error::new(io::ErrorKind::NotFound, format!("no network interface {interface}")));
+        }
+        let proto = skin_protocol::ETHERTYPE.to_be();
+        // SAFETY: plain socket(2) call; the result is checked.
+        let fd = unsafe { libc::socket(libc::AF_PACKET, libc::SOCK_RAW | libc::SOCK_NONBLOCK, i32::from(proto)) };
+        if fd < 0 {
+            let e = io::Error::last_os_error();
+            return Err(io::Error::new(e.kind(), format!("AF_PACKET socket (needs CAP_NET_RAW / root): {e}")));
+        }
+        // SAFETY: sockaddr_ll is plain old data; zeroed is a valid value.
+        let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
+        sll.sll_family = libc::AF_PACKET as u16;
+        sll.sll_protocol = proto;
+        sll.sll_ifindex = ifindex as i32;
+        // SAFETY: `sll` is a valid sockaddr_ll and the length passed is its size.
+        let rc = unsafe {
+            libc::bind(
+                fd,
+                &sll as *const libc::sockaddr_ll as *const libc::sockaddr,
+                std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t,
+            )
+        };
+        if rc < 0 {
+            let e = io::Error::last_os_error();
+            // SAFETY: fd is ours.
+            unsafe { libc::close(fd) };
+            return Err(io::Error::new(e.kind(), format!("bind to {interface}: {e}")));
+        }
+        Ok(PacketSocket { fd, macs, dest_mac, frame: Vec::with_capacity(1514) })
+    }
+
+    fn send(&mut self, box_id: u16, payload: &[u8]) -> io::Result<()> {
+        let src = self.macs.iter().find(|(b, _)| *b == box_id).map_or(default_mac(box_id), |(_, m)| *m);
+        self.frame.clear();
+        self.frame.resize(ethernet::HEADER_LEN, 0);
+        let _ = EthernetHeader::skin(self.dest_mac, src).emit(&mut self.frame);
+        self.frame.extend_from_slice(payload);
+        if self.frame.len() < ethernet::MIN_FRAME_LEN {
+            self.frame.resize(ethernet::MIN_FRAME_LEN, 0);
+        }
+        // SAFETY: the buffer pointer and length describe `self.frame`.
+        let rc = unsafe { libc::send(self.fd, self.frame.as_ptr().cast(), self.frame.len(), 0) };
+        if rc < 0 { Err(io::Error::last_os_error()) } else { Ok(()) }
+    }
+
+    fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+        let mut raw = [0u8; 2048];
+        loop {
+            // SAFETY: sockaddr_ll is plain old data.
+            let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
+            let mut len = std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t;
+            // SAFETY: `raw` and `sll` are valid for writes of the lengths given.
+            let n = unsafe {
+                libc::recvfrom(
+                    self.fd,
+                    raw.as_mut_ptr().cast(),
+                    raw.len(),
+                    0,
+                    &mut sll as *mut libc::sockaddr_ll as *mut libc::sockaddr,
+                    &mut len,
+                )
+            };
+            if n < 0 {
+                let e = io::Error::last_os_error();
+                return if e.kind() == io::ErrorKind::WouldBlock { Ok(None) } else { Err(e) };
+            }
+            // Our own frames come back on `lo` as outgoing packets: skip them.
+            if sll.sll_pkttype == libc::PACKET_OUTGOING as u8 {
+                continue;
+            }
+            let frame = &raw[..n as usize];
+            let Ok((eth, payload)) = ethernet::split(frame) else { continue };
+            // On `lo` our own frames also come back as incoming ones; on a shared segment other
+            // boxes' upstream frames pass by. Only COMMAND frames addressed to us (or broadcast)
+            // from someone else are for the box.
+            let from_us = self.macs.iter().any(|(_, m)| *m == eth.src);
+            let to_us = eth.dst == [0xFF; 6] || self.macs.iter().any(|(_, m)| *m == eth.dst);
+            let command = payload.get(3).is_some_and(|f| f & skin_protocol::Flags::COMMAND.0 != 0);
+            if from_us || !to_us || !command {
+                continue;
+            }
+            let k = payload.len().min(buf.len());
+            buf[..k].copy_from_slice(&payload[..k]);
+            return Ok(Some(k));
+        }
+    }
+}
+
+impl Drop for PacketSocket {
+    fn drop(&mut self) {
+        // SAFETY: fd is owned by this value and closed once.
+        unsafe { libc::close(self.fd) };
+    }
+}
