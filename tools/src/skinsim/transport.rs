@@ -200,7 +200,7 @@ impl PacketSocket {
                 return if e.kind() == io::ErrorKind::WouldBlock { Ok(None) } else { Err(e) };
             }
             // Our own frames come back on `lo` as outgoing packets: skip them.
-            if sll.sll_pkttype == libc::PACKET_OUTGOING as u8 {
+            if sll.sll_pkttype == libc::PACKET_OUTGOING {
                 continue;
             }
             let frame = &raw[..n as usize];
