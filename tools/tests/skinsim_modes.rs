@@ -54,7 +54,8 @@ fn data_mode_packs_mtu_sized_frames_with_sequence_numbers() {
         e.0 += 1;
         e.1 += recs.filter(|r| matches!(r, Record::Data(_))).count();
     }
-    for (frames, data) in per_step.values() {
+    // The first step also carries the start-up keyframe snapshot (253 x 22 bytes, 4 more frames).
+    for (frames, data) in per_step.values().skip(1) {
         assert_eq!(*data, 253, "every cell once per 4 ms");
         assert!(*frames == 3 || *frames == 4, "253 records of 16 bytes: 90 + 90 + 73 (+ STATUS)");
     }
@@ -156,4 +157,29 @@ fn zero_order_hold_of_the_event_stream_reproduces_data_mode_within_the_threshold
     assert_eq!(compared, 651 * 253);
     assert!(dec.events > 500, "the push produced events");
     assert!(max_err[0] > 0 && max_err[1] > 0, "the hold really lags: {max_err:?}");
+}
+
+#[test]
+fn periodic_keyframes_when_asked_for() {
+    use skind_tools::skinsim::{SimOptions, SkinSim};
+    let config = minimal();
+    let opts =
+        SimOptions { seed: 1, mode: Some(SkinMode::Event), keyframe_ns: Some(1_000_000_000), ..Default::default() };
+    let mut s = SkinSim::new(&config, scenario("idle"), opts).unwrap();
+    let mut snapshots = BTreeSet::new();
+    let mut records = 0;
+    run(&mut s, 3.0, |_, out| {
+        for (_, f) in out.iter() {
+            for r in skin_protocol::decode(f).unwrap().1 {
+                if let Record::Keyframe(k) = r {
+                    assert_eq!(k.cells_total, 4);
+                    snapshots.insert(k.snapshot);
+                    records += 1;
+                }
+            }
+        }
+    });
+    // Start-up snapshot, then at 1, 2 and 3 s.
+    assert_eq!(snapshots.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+    assert_eq!(records, 16);
 }

@@ -10,7 +10,7 @@ use std::time::Duration;
 use skin_protocol::{AckStatus, Command, EventMask, Flags, FrameHeader, Mode, Record, encode_frame};
 use skind::config::{BoxEntry, SkinMode};
 use skind_tools::skinsim::runner::{RunOptions, run_realtime};
-use skind_tools::skinsim::transport::Transport;
+use skind_tools::skinsim::transport::{Peer, Transport};
 use skind_tools::skinsim::zoh::ZohDecoder;
 use skind_tools::skinsim::{Scenario, SimOptions, SkinSim};
 use skinsim_common::*;
@@ -40,7 +40,10 @@ fn udp_frames_arrive_and_commands_are_acknowledged() {
         &[Record::Command(Command::SetMode { cell: 4, mode: Mode::Event, event_mask: EventMask::ALL })],
     )
     .unwrap();
-    pc.send_to(&cmd, box_addr).unwrap();
+    // COMMANDs come from another socket than the ingress: the ACK must go back to it.
+    let commander = UdpSocket::bind("127.0.0.1:0").unwrap();
+    commander.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    commander.send_to(&cmd, box_addr).unwrap();
     std::thread::sleep(Duration::from_millis(20));
     let stop = AtomicBool::new(false);
     let opts = RunOptions { duration: Some(Duration::from_millis(200)), ..Default::default() };
@@ -52,13 +55,19 @@ fn udp_frames_arrive_and_commands_are_acknowledged() {
         assert_eq!(from, box_addr, "frames come from the box's command address");
         dec.feed(&buf[..n]);
     }
-    assert_eq!(dec.frames, report.frames_sent);
-    assert_eq!(dec.acks.len(), 1);
-    assert_eq!((dec.acks[0].sequence, dec.acks[0].cell, dec.acks[0].status), (5, 4, AckStatus::Ok));
+    let (n, from) = commander.recv_from(&mut buf).unwrap();
+    assert_eq!(from, box_addr);
+    let mut acks = ZohDecoder::new();
+    acks.feed(&buf[..n]);
+    assert_eq!(acks.acks.len(), 1);
+    assert_eq!((acks.acks[0].sequence, acks.acks[0].cell, acks.acks[0].status), (5, 4, AckStatus::Ok));
+    assert_eq!(dec.frames + 1, report.frames_sent, "everything else went to the ingress");
+    assert!(dec.acks.is_empty());
     assert_eq!(sim.cell_settings(4).unwrap().mode, Mode::Event);
-    // 0..=200 ms at 250 Hz: 51 samples per data-mode cell, cell 4 only a keyframe.
+    // 0..=200 ms at 250 Hz: 51 samples per data-mode cell; cell 4 (event mode, idle) only its
+    // start-up keyframe.
     assert_eq!(dec.data, 3 * 51);
-    assert_eq!(dec.keyframes, 1);
+    assert_eq!(dec.keyframes, 4, "the start-up snapshot");
 }
 
 #[test]
@@ -96,7 +105,8 @@ fn raw_ethernet_on_loopback() {
     let mut buf = [0u8; 2048];
     let mut got = None;
     for _ in 0..100 {
-        if let Some(n) = tx.recv(&mut buf).unwrap() {
+        if let Some((n, peer)) = tx.recv(&mut buf).unwrap() {
+            assert_eq!(peer, Peer::Mac([0x02, 0, 0, 0, 0, 0x08]), "the PC's MAC, for the ACK");
             got = Some(n);
             break;
         }

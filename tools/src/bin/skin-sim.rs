@@ -55,6 +55,10 @@ struct Args {
     /// Heartbeat (STATUS) period [ms].
     #[arg(long, default_value_t = 100)]
     heartbeat_ms: u64,
+    /// Send a KEYFRAME snapshot of every cell this often in event mode [s] (SPEC.md 4.4
+    /// recommends 1 s; default: only at start, on mode entry and on request).
+    #[arg(long)]
+    keyframe_s: Option<f64>,
     /// Probability that a frame is lost / duplicated / reordered / corrupted (one bit flipped).
     #[arg(long, default_value_t = 0.0)]
     loss: f64,
@@ -129,6 +133,7 @@ fn run(args: Args) -> Result<(), String> {
         }),
         sample_rate_hz: args.rate,
         heartbeat_ns: args.heartbeat_ms.max(1) * 1_000_000,
+        keyframe_ns: args.keyframe_s.map(|s| (s.max(0.001) * 1e9) as u64),
         link_faults: LinkFaults {
             loss: args.loss,
             duplication: args.duplication,

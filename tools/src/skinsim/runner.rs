@@ -11,7 +11,7 @@ use skind::model::DOF;
 
 use super::outbox::Outbox;
 use super::sim::SkinSim;
-use super::transport::Transport;
+use super::transport::{Peer, Transport};
 
 /// Joint positions written by a live source (RTDE); None until the first value arrives.
 pub type SharedQ = Arc<Mutex<Option<[f64; DOF]>>>;
@@ -74,13 +74,13 @@ pub fn run_realtime(sim: &mut SkinSim, transport: &mut Transport, opts: &RunOpti
         // Commands first, acknowledged at once.
         loop {
             match transport.recv(&mut rx) {
-                Ok(Some(n)) => {
+                Ok(Some((n, peer))) => {
                     out.clear();
                     rep.commands += 1;
                     if sim.handle_command(t_ns, &rx[..n], &mut out).is_err() {
                         rep.command_errors += 1;
                     }
-                    send_all(transport, &out, &mut rep);
+                    send_all(transport, &out, Some(peer), &mut rep);
                 }
                 Ok(None) => break,
                 Err(_) => {
@@ -95,7 +95,7 @@ pub fn run_realtime(sim: &mut SkinSim, transport: &mut Transport, opts: &RunOpti
             Some(q) => sim.step(t_ns, &q, &mut out),
             None => sim.step_scripted(t_ns, &mut out),
         }
-        send_all(transport, &out, &mut rep);
+        send_all(transport, &out, None, &mut rep);
         rep.steps += 1;
     }
     rep.elapsed_s = start.elapsed().as_secs_f64();
@@ -103,9 +103,14 @@ pub fn run_realtime(sim: &mut SkinSim, transport: &mut Transport, opts: &RunOpti
     rep
 }
 
-fn send_all(transport: &mut Transport, out: &Outbox, rep: &mut RunReport) {
+/// Send `out`; frames answering a COMMAND (ACKs, requested keyframes) go to its sender.
+fn send_all(transport: &mut Transport, out: &Outbox, reply_to: Option<Peer>, rep: &mut RunReport) {
     for (box_id, f) in out.iter() {
-        match transport.send(box_id, f) {
+        let sent = match reply_to {
+            Some(peer) => transport.send_to(box_id, f, peer),
+            None => transport.send(box_id, f),
+        };
+        match sent {
             Ok(()) => {
                 rep.frames_sent += 1;
                 rep.bytes_sent += f.len() as u64;

@@ -42,6 +42,9 @@ pub struct SimOptions {
     pub sample_rate_hz: Option<f64>,
     /// Heartbeat (STATUS) period of each box [ns].
     pub heartbeat_ns: u64,
+    /// Periodic KEYFRAME snapshot of every cell of a box that has event-mode cells [ns]
+    /// (SPEC.md 4.4 recommends 1 s); None: only at start, on mode entry and on request.
+    pub keyframe_ns: Option<u64>,
     /// Link faults.
     pub link_faults: LinkFaults,
     /// Cell faults added to the scenario's `[[fault]]` rows (a stuck cell for tuning tests).
@@ -59,6 +62,7 @@ impl Default for SimOptions {
             mode: None,
             sample_rate_hz: None,
             heartbeat_ns: 100_000_000,
+            keyframe_ns: None,
             link_faults: LinkFaults::default(),
             cell_faults: Vec::new(),
             sensor: SensorModel::default(),
@@ -168,6 +172,7 @@ struct BoxRt {
     next_seq: u32,
     sent_any: bool,
     heartbeat_due_ns: u64,
+    keyframe_due_ns: u64,
     snapshot: u16,
     rejected: u32,
     default_rate_hz: u16,
@@ -233,6 +238,7 @@ impl SkinSim {
                 next_seq: 0,
                 sent_any: false,
                 heartbeat_due_ns: 0,
+                keyframe_due_ns: options.keyframe_ns.unwrap_or(u64::MAX),
                 snapshot: 0,
                 rejected: 0,
                 default_rate_hz: rate.round() as u16,
@@ -286,7 +292,8 @@ impl SkinSim {
                 led: [0; 3],
                 last_sent: CellSample { cell: c.id, ..Default::default() },
                 last_sample: CellSample { cell: c.id, ..Default::default() },
-                needs_keyframe: mode == Mode::Event,
+                // SPEC 4.4: a snapshot after every RESTART, i.e. with the first samples.
+                needs_keyframe: true,
                 fault,
                 frozen: None,
                 truth: CellTruth::default(),
@@ -536,10 +543,30 @@ impl SkinSim {
                     }
                 }
                 _ => {
+                    if c.needs_keyframe {
+                        c.needs_keyframe = false;
+                        let rec = Record::Keyframe(KeyframeEntry {
+                            snapshot,
+                            cells_total: keyframes,
+                            mode: c.mode,
+                            event_mask: c.mask,
+                            sample: s,
+                        });
+                        self.stats.keyframe_records += 1;
+                        push(&mut self.boxes[b], out, t_ns, &rec, max);
+                    }
                     c.last_sent = s;
                     self.stats.data_records += 1;
                     push(&mut self.boxes[b], out, t_ns, &Record::Data(s), max);
                 }
+            }
+        }
+        if t_ns >= self.boxes[b].keyframe_due_ns {
+            let bx = &mut self.boxes[b];
+            bx.keyframe_due_ns = t_ns.saturating_add(self.options.keyframe_ns.unwrap_or(u64::MAX));
+            if bx.cells.iter().any(|&i| self.cells[i].mode == Mode::Event) {
+                let cells = bx.cells.clone();
+                self.snapshot(b, &cells, t_ns, out);
             }
         }
         if t_ns >= self.boxes[b].heartbeat_due_ns {
@@ -616,26 +643,35 @@ impl SkinSim {
         out.finish();
         if keyframe_all || !keyframe_cells.is_empty() {
             let cells: Vec<usize> = if keyframe_all { self.boxes[b].cells.clone() } else { keyframe_cells };
-            let cells: Vec<usize> = cells.into_iter().filter(|&i| !self.is_dead(i, t_ns)).collect();
-            let snapshot = self.boxes[b].snapshot;
-            self.boxes[b].snapshot = snapshot.wrapping_add(1);
-            for &i in &cells {
-                let c = &self.cells[i];
-                let rec = Record::Keyframe(KeyframeEntry {
-                    snapshot,
-                    cells_total: cells.len() as u16,
-                    mode: c.mode,
-                    event_mask: c.mask,
-                    sample: c.last_sent,
-                });
-                self.stats.keyframe_records += 1;
-                push(&mut self.boxes[b], out, t_ns, &rec, max);
-            }
-            out.finish();
+            self.snapshot(b, &cells, t_ns, out);
         }
         self.apply_link_faults(first_slot, out);
         self.count_out(first_slot, out);
         Ok(n)
+    }
+
+    /// A KEYFRAME snapshot of the last values `cells` (of box `b`) sent.
+    fn snapshot(&mut self, b: usize, cells: &[usize], t_ns: u64, out: &mut Outbox) {
+        let max = self.options.max_frame;
+        let total = cells.iter().filter(|&&i| !self.is_dead(i, t_ns)).count() as u16;
+        let snapshot = self.boxes[b].snapshot;
+        self.boxes[b].snapshot = snapshot.wrapping_add(1);
+        for &i in cells {
+            if self.is_dead(i, t_ns) {
+                continue;
+            }
+            let c = &self.cells[i];
+            let rec = Record::Keyframe(KeyframeEntry {
+                snapshot,
+                cells_total: total,
+                mode: c.mode,
+                event_mask: c.mask,
+                sample: c.last_sent,
+            });
+            self.stats.keyframe_records += 1;
+            push(&mut self.boxes[b], out, t_ns, &rec, max);
+        }
+        out.finish();
     }
 
     fn apply(&mut self, b: usize, cmd: &Command, kf_all: &mut bool, kf_cells: &mut Vec<usize>) -> AckStatus {

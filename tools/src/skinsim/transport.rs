@@ -21,6 +21,13 @@ pub struct UdpBox {
     pub dest: SocketAddr,
 }
 
+/// Where a received COMMAND frame came from; its ACKs go back there (SPEC.md 2.1, 2.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    Udp(SocketAddr),
+    Mac([u8; 6]),
+}
+
 /// Resolve `HOST:PORT`.
 pub fn resolve(addr: &str) -> io::Result<SocketAddr> {
     addr.to_socket_addrs()?
@@ -74,13 +81,26 @@ impl Transport {
         }
     }
 
-    /// Next received COMMAND candidate frame, if any: copies it into `buf`, returns its length.
-    pub fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+    /// Send one frame of box `box_id` to `peer` (ACKs answer the sender of the COMMAND).
+    pub fn send_to(&mut self, box_id: u16, frame: &[u8], peer: Peer) -> io::Result<()> {
+        match (self, peer) {
+            (Transport::Udp(boxes), Peer::Udp(addr)) => match boxes.iter().find(|b| b.box_id == box_id) {
+                Some(b) => b.socket.send_to(frame, addr).map(|_| ()),
+                None => Err(io::Error::new(io::ErrorKind::NotFound, format!("no socket for box {box_id}"))),
+            },
+            (Transport::Ethernet(p), Peer::Mac(mac)) => p.send_mac(box_id, frame, mac),
+            (t, _) => t.send(box_id, frame),
+        }
+    }
+
+    /// Next received COMMAND candidate frame, if any: copies it into `buf`, returns its length and
+    /// sender.
+    pub fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Peer)>> {
         match self {
             Transport::Udp(boxes) => {
                 for b in boxes.iter() {
                     match b.socket.recv_from(buf) {
-                        Ok((n, _)) => return Ok(Some(n)),
+                        Ok((n, from)) => return Ok(Some((n, Peer::Udp(from)))),
                         Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
                         Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
                         Err(e) => return Err(e),
@@ -165,10 +185,14 @@ impl PacketSocket {
     }
 
     fn send(&mut self, box_id: u16, payload: &[u8]) -> io::Result<()> {
+        self.send_mac(box_id, payload, self.dest_mac)
+    }
+
+    fn send_mac(&mut self, box_id: u16, payload: &[u8], dest_mac: [u8; 6]) -> io::Result<()> {
         let src = self.macs.iter().find(|(b, _)| *b == box_id).map_or(default_mac(box_id), |(_, m)| *m);
         self.frame.clear();
         self.frame.resize(ethernet::HEADER_LEN, 0);
-        let _ = EthernetHeader::skin(self.dest_mac, src).emit(&mut self.frame);
+        let _ = EthernetHeader::skin(dest_mac, src).emit(&mut self.frame);
         self.frame.extend_from_slice(payload);
         if self.frame.len() < ethernet::MIN_FRAME_LEN {
             self.frame.resize(ethernet::MIN_FRAME_LEN, 0);
@@ -178,7 +202,7 @@ impl PacketSocket {
         if rc < 0 { Err(io::Error::last_os_error()) } else { Ok(()) }
     }
 
-    fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+    fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Peer)>> {
         let mut raw = [0u8; 2048];
         loop {
             // SAFETY: sockaddr_ll is plain old data.
@@ -216,7 +240,7 @@ impl PacketSocket {
             }
             let k = payload.len().min(buf.len());
             buf[..k].copy_from_slice(&payload[..k]);
-            return Ok(Some(k));
+            return Ok(Some((k, Peer::Mac(eth.src))));
         }
     }
 }
