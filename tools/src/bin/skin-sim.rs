@@ -3,13 +3,14 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
 use skind::config::SkinMode;
-use skind_tools::skinsim::runner::{RunOptions, run_realtime, run_virtual};
+use skind_tools::skinsim::rtde_q;
+use skind_tools::skinsim::runner::{RunOptions, SharedQ, run_realtime, run_virtual};
 use skind_tools::skinsim::transport::{Transport, parse_mac, resolve};
 use skind_tools::skinsim::{CellFault, FaultKind, LinkFaults, Scenario, SimOptions, SkinSim};
 
@@ -40,7 +41,8 @@ struct Args {
     /// Destination MAC for --interface (default: broadcast).
     #[arg(long, default_value = "ff:ff:ff:ff:ff:ff")]
     dest_mac: String,
-    /// Joint positions from a UR controller's RTDE interface (not implemented in this build).
+    /// Joint positions live from a UR controller's RTDE interface (ur-sim or a real arm), read-only
+    /// (`actual_q` only); default port 30004. Without it: the scenario's fixed or scripted q.
     #[arg(long)]
     rtde: Option<String>,
     /// Seed of every random stream.
@@ -185,7 +187,24 @@ fn run(args: Args) -> Result<(), String> {
         let stop = stop.clone();
         let _ = ctrlc_hook(move || stop.store(true, Ordering::Relaxed));
     }
-    let opts = RunOptions { duration: args.duration.map(Duration::from_secs_f64), tick_ns: None, live_q: None };
+    let mut live_q = None;
+    if let Some(host) = &args.rtde {
+        let addr = rtde_q::rtde_addr(host).map_err(|e| format!("--rtde {host}: {e}"))?;
+        let shared: SharedQ = Arc::new(Mutex::new(None));
+        let stats = Arc::new(rtde_q::RtdeQStats::default());
+        rtde_q::spawn(addr, config.rtde.frequency, shared.clone(), stop.clone(), stats);
+        // Objects anchored to links are placed at the first q stepped: wait for the live one.
+        let t0 = std::time::Instant::now();
+        while shared.lock().map(|g| g.is_none()).unwrap_or(true) {
+            if t0.elapsed() > Duration::from_secs(5) {
+                return Err(format!("--rtde {addr}: no joint positions within 5 s"));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        eprintln!("skin-sim: joint positions live from RTDE {addr}");
+        live_q = Some(shared);
+    }
+    let opts = RunOptions { duration: args.duration.map(Duration::from_secs_f64), tick_ns: None, live_q };
     eprintln!(
         "skin-sim: {} cells on {} box(es), scenario {name}, seed {}",
         sim.cell_count(),

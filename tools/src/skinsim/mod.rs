@@ -13,6 +13,7 @@
 pub mod geometry;
 pub mod outbox;
 pub mod rng;
+pub mod rtde_q;
 pub mod runner;
 pub mod scenario;
 pub mod sensor;
