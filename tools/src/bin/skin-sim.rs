@@ -166,11 +166,6 @@ fn run(args: Args) -> Result<(), String> {
         );
         return Ok(());
     }
-    if let Some(host) = &args.rtde {
-        return Err(format!(
-            "--rtde {host}: live joint positions over RTDE are not implemented in this build; use the scenario's q"
-        ));
-    }
 
     let mut transport = match &args.interface {
         Some(ifname) => {
