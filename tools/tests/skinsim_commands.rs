@@ -161,3 +161,64 @@ fn bad_command_frames_are_rejected_without_acks() {
     trunc.truncate(trunc.len() - 2);
     assert!(matches!(sim.handle_command(0, &trunc, &mut out), Err(CommandError::Malformed(_))));
 }
+
+#[test]
+fn two_boxes_keep_their_own_sequences_and_commands() {
+    let mut config = minimal();
+    let mut second = config.skin.boxes[0].clone();
+    second.id = 2;
+    config.skin.boxes.push(second);
+    for c in config.skin.cells.iter_mut().filter(|c| c.id >= 3) {
+        c.box_id = 2;
+    }
+    let mut sim = sim(&config, Scenario::idle(), SkinMode::Data, 1);
+    let mut out = Outbox::new();
+    let mut seqs: [Vec<u32>; 3] = Default::default();
+    let mut cells_of: [std::collections::BTreeSet<u16>; 3] = Default::default();
+    for k in 0..10u64 {
+        out.clear();
+        sim.step_scripted(k * 4_000_000, &mut out);
+        for (b, f) in out.iter() {
+            let (h, recs) = skin_protocol::decode(f).unwrap();
+            assert_eq!(h.box_id, b);
+            assert_eq!(h.flags.contains(Flags::RESTART), k == 0, "RESTART on each box's first frame only");
+            seqs[usize::from(b)].push(h.sequence);
+            for r in recs {
+                if let Record::Data(s) = r {
+                    cells_of[usize::from(b)].insert(s.cell);
+                }
+            }
+        }
+    }
+    assert_eq!(seqs[1], (0..10).collect::<Vec<u32>>());
+    assert_eq!(seqs[2], (0..10).collect::<Vec<u32>>());
+    assert_eq!(cells_of[1].iter().copied().collect::<Vec<_>>(), vec![1, 2]);
+    assert_eq!(cells_of[2].iter().copied().collect::<Vec<_>>(), vec![3, 4]);
+
+    out.clear();
+    sim.handle_command(0, &command_frame(2, 1, &[Command::SetLed { cell: ALL_CELLS, rgb: [0, 0, 255] }]), &mut out)
+        .unwrap();
+    assert_eq!((1..=4).map(|id| sim.cell_settings(id).unwrap().led[2]).collect::<Vec<_>>(), vec![0, 0, 255, 255]);
+    let unknown_for_box_2 = command_frame(2, 2, &[Command::SetLed { cell: 1, rgb: [1, 1, 1] }]);
+    out.clear();
+    sim.handle_command(0, &unknown_for_box_2, &mut out).unwrap();
+    let ack = out.iter().flat_map(|(_, f)| skin_protocol::decode(f).unwrap().1.collect::<Vec<_>>()).next();
+    assert!(matches!(ack, Some(Record::Ack(a)) if a.status == AckStatus::UnknownCell), "cell 1 is on box 1");
+
+    // Box id 0xFFFF: every box applies it and answers.
+    out.clear();
+    let every =
+        command_frame(skind_tools::skinsim::EVERY_BOX, 3, &[Command::SetRate { cell: ALL_CELLS, rate_hz: 100 }]);
+    sim.handle_command(0, &every, &mut out).unwrap();
+    let ackers: Vec<u16> = out.iter().map(|(b, _)| b).collect();
+    assert_eq!(ackers, vec![1, 2]);
+    assert!((1..=4).all(|id| sim.cell_settings(id).unwrap().rate_hz == 100.0));
+    // Received on box 1's own socket, it is box 1's only.
+    out.clear();
+    let every = command_frame(skind_tools::skinsim::EVERY_BOX, 4, &[Command::SetRate { cell: ALL_CELLS, rate_hz: 50 }]);
+    sim.handle_command_on(0, &every, Some(1), &mut out).unwrap();
+    assert_eq!(
+        (1..=4).map(|id| sim.cell_settings(id).unwrap().rate_hz).collect::<Vec<_>>(),
+        vec![50.0, 50.0, 100.0, 100.0]
+    );
+}

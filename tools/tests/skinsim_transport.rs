@@ -105,7 +105,7 @@ fn raw_ethernet_on_loopback() {
     let mut buf = [0u8; 2048];
     let mut got = None;
     for _ in 0..100 {
-        if let Some((n, peer)) = tx.recv(&mut buf).unwrap() {
+        if let Some((n, peer, _)) = tx.recv(&mut buf).unwrap() {
             assert_eq!(peer, Peer::Mac([0x02, 0, 0, 0, 0, 0x08]), "the PC's MAC, for the ACK");
             got = Some(n);
             break;

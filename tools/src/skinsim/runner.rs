@@ -74,10 +74,10 @@ pub fn run_realtime(sim: &mut SkinSim, transport: &mut Transport, opts: &RunOpti
         // Commands first, acknowledged at once.
         loop {
             match transport.recv(&mut rx) {
-                Ok(Some((n, peer))) => {
+                Ok(Some((n, peer, receiver))) => {
                     out.clear();
                     rep.commands += 1;
-                    if sim.handle_command(t_ns, &rx[..n], &mut out).is_err() {
+                    if sim.handle_command_on(t_ns, &rx[..n], receiver, &mut out).is_err() {
                         rep.command_errors += 1;
                     }
                     send_all(transport, &out, Some(peer), &mut rep);

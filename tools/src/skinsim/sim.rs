@@ -204,6 +204,9 @@ pub struct SkinSim {
     order: Vec<usize>,
 }
 
+/// Box id of a COMMAND frame addressed to every box (SPEC.md 3.2).
+pub const EVERY_BOX: u16 = 0xFFFF;
+
 const MIN_RATE_HZ: u16 = 1;
 const MAX_RATE_HZ: u16 = 1000;
 
@@ -600,12 +603,42 @@ impl SkinSim {
     /// `out`); a REQUEST_KEYFRAME is followed by the KEYFRAME snapshot. Returns the number of
     /// command records.
     pub fn handle_command(&mut self, t_ns: u64, frame: &[u8], out: &mut Outbox) -> Result<usize, CommandError> {
-        let (header, records) = skin_protocol::decode(frame).map_err(CommandError::Malformed)?;
+        self.handle_command_on(t_ns, frame, None, out)
+    }
+
+    /// [`Self::handle_command`] for a frame that arrived at box `receiver` (its own socket), or at
+    /// any box (`None`, a shared socket). Box id 0xFFFF addresses every box (SPEC.md 3.2): the
+    /// receiver only, or every simulated box when `receiver` is None.
+    pub fn handle_command_on(
+        &mut self,
+        t_ns: u64,
+        frame: &[u8],
+        receiver: Option<u16>,
+        out: &mut Outbox,
+    ) -> Result<usize, CommandError> {
+        let (header, _) = skin_protocol::decode(frame).map_err(CommandError::Malformed)?;
         if !header.flags.contains(Flags::COMMAND) {
             self.stats.commands_rejected += 1;
             return Err(CommandError::NotCommand);
         }
-        let b = self.boxes.iter().position(|b| b.id == header.box_id).ok_or(CommandError::UnknownBox(header.box_id))?;
+        let targets: Vec<usize> = match (header.box_id, receiver) {
+            (EVERY_BOX, Some(r)) => self.boxes.iter().position(|b| b.id == r).into_iter().collect(),
+            (EVERY_BOX, None) => (0..self.boxes.len()).collect(),
+            (id, Some(r)) if id != r => return Err(CommandError::UnknownBox(id)),
+            (id, _) => self.boxes.iter().position(|b| b.id == id).into_iter().collect(),
+        };
+        if targets.is_empty() {
+            return Err(CommandError::UnknownBox(header.box_id));
+        }
+        let mut n = 0;
+        for b in targets {
+            n = self.command_box(b, t_ns, frame, out)?;
+        }
+        Ok(n)
+    }
+
+    fn command_box(&mut self, b: usize, t_ns: u64, frame: &[u8], out: &mut Outbox) -> Result<usize, CommandError> {
+        let (header, records) = skin_protocol::decode(frame).map_err(CommandError::Malformed)?;
         let max = self.options.max_frame;
         let first_slot = out.slot_count();
         let mut keyframe_all = false;

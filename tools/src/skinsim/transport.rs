@@ -93,14 +93,14 @@ impl Transport {
         }
     }
 
-    /// Next received COMMAND candidate frame, if any: copies it into `buf`, returns its length and
-    /// sender.
-    pub fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Peer)>> {
+    /// Next received COMMAND candidate frame, if any: copies it into `buf`, returns its length, its
+    /// sender and the box whose socket received it (None: the shared raw-Ethernet socket).
+    pub fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Peer, Option<u16>)>> {
         match self {
             Transport::Udp(boxes) => {
                 for b in boxes.iter() {
                     match b.socket.recv_from(buf) {
-                        Ok((n, from)) => return Ok(Some((n, Peer::Udp(from)))),
+                        Ok((n, from)) => return Ok(Some((n, Peer::Udp(from), Some(b.box_id)))),
                         Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
                         Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
                         Err(e) => return Err(e),
@@ -108,7 +108,7 @@ impl Transport {
                 }
                 Ok(None)
             }
-            Transport::Ethernet(p) => p.recv(buf),
+            Transport::Ethernet(p) => Ok(p.recv(buf)?.map(|(n, peer)| (n, peer, None))),
         }
     }
 
