@@ -21,7 +21,8 @@ pub type SharedQ = Arc<Mutex<Option<[f64; DOF]>>>;
 pub struct RunOptions {
     /// Stop after this long (None: until `stop` is set).
     pub duration: Option<Duration>,
-    /// Step period [ns]; None: [`SkinSim::tick_ns`].
+    /// Step period [ns]; None: 1 ms, the period of the fastest rate SET_RATE accepts (cells due
+    /// at 4 ms multiples are still sampled exactly then).
     pub tick_ns: Option<u64>,
     /// Live joint positions; None or empty: the scenario's q.
     pub live_q: Option<SharedQ>,
@@ -48,7 +49,7 @@ pub struct RunReport {
 
 /// Run until `stop` is set or the duration has passed.
 pub fn run_realtime(sim: &mut SkinSim, transport: &mut Transport, opts: &RunOptions, stop: &AtomicBool) -> RunReport {
-    let tick = opts.tick_ns.unwrap_or_else(|| sim.tick_ns()).max(100_000);
+    let tick = opts.tick_ns.unwrap_or(1_000_000).max(100_000);
     let mut out = Outbox::new();
     let mut rx = vec![0u8; 2048];
     let mut rep = RunReport::default();
