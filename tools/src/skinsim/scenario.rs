@@ -224,6 +224,29 @@ impl Scenario {
         if self.robot.q.is_some() && !self.robot.waypoints.is_empty() {
             return err("[robot]: give either q or [[robot.waypoint]] rows, not both".into());
         }
+        if self.robot.q.is_some_and(|q| q.iter().any(|v| !v.is_finite())) {
+            return err("[robot]: q must be finite".into());
+        }
+        let m = super::sensor::SensorModel::default().with(&self.sensor);
+        let positive = [m.prox_d_max_m, m.prox_d_sat_m, m.force_full_scale_n, m.stiffness_n_per_m];
+        let non_negative = [
+            m.noise_force,
+            m.noise_proximity,
+            m.noise_accel,
+            m.noise_temperature_c,
+            m.drift_force,
+            m.drift_proximity,
+            m.drift_temperature_c,
+        ];
+        if positive.iter().any(|v| !(v.is_finite() && *v > 0.0))
+            || non_negative.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+            || m.prox_d_sat_m >= m.prox_d_max_m
+            || !m.ambient_c.is_finite()
+        {
+            return err("[sensor]: distances, full scale and stiffness > 0, noise and drift >= 0, \
+                        prox_d_sat_m < prox_d_max_m"
+                .into());
+        }
         if !sorted(self.robot.waypoints.iter().map(|w| w.t)) {
             return err("[[robot.waypoint]]: t must be finite and increasing".into());
         }
@@ -384,6 +407,8 @@ mod tests {
     fn rejects_bad_files_with_messages() {
         assert!(Scenario::parse("[[object]]\nradius = -1.0\n[[object.waypoint]]\nt=0.0\np=[0.0,0.0,0.0]").is_err());
         assert!(Scenario::parse("bogus = 1").unwrap_err().0.contains("bogus"));
+        assert!(Scenario::parse("[sensor]\nprox_d_sat_m = 0.2").unwrap_err().0.contains("prox_d_sat_m"));
+        assert!(Scenario::parse("[robot]\nq = [0.0, 0.0, 0.0, 0.0, 0.0, nan]").is_err());
         let e = Scenario::parse("[[fault]]\ncell = 3\nkind = \"melted\"").unwrap_err();
         assert!(e.0.contains("melted") || e.0.contains("variant"), "{e}");
     }
