@@ -6,7 +6,8 @@
 //! - [`geometry`]: spheres and capsules, penetration and normal-ray distance;
 //! - [`sim`]: the sans-IO core [`SkinSim`] (`step(t_ns, q, out)`, `handle_command`);
 //! - [`zoh`]: a zero-order-hold decoder of the box stream (tests, plots, demos);
-//! - [`transport`] and [`runner`]: UDP and AF_PACKET sockets, real-time pacing.
+//! - [`transport`] and [`runner`]: UDP and AF_PACKET sockets, real-time pacing, virtual-time figures;
+//! - [`rtde_q`]: live joint positions from a UR controller (read-only RTDE observer).
 //!
 //! See docs/skin-sim.md.
 
