@@ -151,8 +151,17 @@ fn run(args: Args) -> Result<(), String> {
     if args.virtual_time {
         let seconds = args.duration.unwrap_or(10.0);
         let r = run_virtual(&mut sim, seconds, None);
+        let phases: Vec<String> = r
+            .phases
+            .iter()
+            .map(|(n, secs, bytes, frames)| {
+                let rate = if *secs > 0.0 { *bytes as f64 / secs } else { 0.0 };
+                let ip = if *secs > 0.0 { (*bytes + 28 * frames) as f64 / secs } else { 0.0 };
+                format!("{{\"phase\":\"{n}\",\"s\":{secs:.2},\"bytes_per_s\":{rate:.1},\"ip_bytes_per_s\":{ip:.1}}}")
+            })
+            .collect();
         println!(
-            "{{\"scenario\":\"{name}\",\"cells\":{},\"simulated_s\":{:.3},\"frames\":{},\"bytes\":{},\"bytes_per_s\":{:.1},\"ip_bytes_per_s\":{:.1},\"event_records\":{},\"samples\":{},\"wall_s\":{:.3},\"samples_per_s\":{:.0}}}",
+            "{{\"scenario\":\"{name}\",\"cells\":{},\"simulated_s\":{:.3},\"frames\":{},\"bytes\":{},\"bytes_per_s\":{:.1},\"ip_bytes_per_s\":{:.1},\"event_records\":{},\"samples\":{},\"wall_s\":{:.3},\"samples_per_s\":{:.0},\"phases\":[{}]}}",
             sim.cell_count(),
             r.simulated_s,
             r.frames,
@@ -162,7 +171,8 @@ fn run(args: Args) -> Result<(), String> {
             r.event_records,
             r.samples,
             r.wall_s,
-            r.samples_per_wall_s()
+            r.samples_per_wall_s(),
+            phases.join(",")
         );
         return Ok(());
     }

@@ -124,7 +124,7 @@ fn send_all(transport: &mut Transport, out: &Outbox, reply_to: Option<Peer>, rep
 
 /// Figures of a virtual-time run (no sockets): traffic per second of simulated time and the
 /// simulator's own speed.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct VirtualReport {
     pub simulated_s: f64,
     pub wall_s: f64,
@@ -134,6 +134,8 @@ pub struct VirtualReport {
     pub ip_bytes: u64,
     pub samples: u64,
     pub event_records: u64,
+    /// Per scenario phase: name, simulated seconds, bytes (skin payload), frames.
+    pub phases: Vec<(String, f64, u64, u64)>,
 }
 
 impl VirtualReport {
@@ -157,13 +159,23 @@ pub fn run_virtual(sim: &mut SkinSim, seconds: f64, tick_ns: Option<u64>) -> Vir
     let before = sim.stats();
     let start = Instant::now();
     let mut rep = VirtualReport::default();
+    let phases: Vec<(String, f64, f64)> =
+        sim.scenario().phases.iter().map(|p| (p.name.clone(), p.start, p.end)).collect();
+    rep.phases = phases.iter().map(|(n, a, b)| (n.clone(), (b.min(seconds) - a).max(0.0), 0, 0)).collect();
     for k in 0..steps {
         out.clear();
-        sim.step_scripted(k * tick, &mut out);
+        let t_ns = k * tick;
+        sim.step_scripted(t_ns, &mut out);
+        let t = t_ns as f64 * 1e-9;
+        let phase = phases.iter().position(|(_, a, b)| t >= *a && t < *b);
         for (_, f) in out.iter() {
             rep.frames += 1;
             rep.bytes += f.len() as u64;
             rep.ip_bytes += f.len() as u64 + 28;
+            if let Some(p) = phase {
+                rep.phases[p].2 += f.len() as u64;
+                rep.phases[p].3 += 1;
+            }
         }
     }
     rep.wall_s = start.elapsed().as_secs_f64();
