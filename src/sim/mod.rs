@@ -5,4 +5,5 @@
 
 pub mod demo;
 pub mod layout;
+pub mod skinsim;
 pub mod ursim;

@@ -9,8 +9,8 @@ use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, Ack, AckStatus, CellSample, Command, Event, EventMask, Flags, FrameHeader, Health,
     KeyframeEntry, MAX_FRAME, Modality, Mode, Record, Status,
 };
-use skind::config::{Config, SkinMode};
-use skind::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
+use crate::config::{Config, SkinMode};
+use crate::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
 
 use super::geometry::Shape;
 use super::outbox::{Outbox, first_flags};

@@ -6,7 +6,7 @@ use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
 use skin_protocol::ethernet::{self, EthernetHeader};
-use skind::config::BoxEntry;
+use crate::config::BoxEntry;
 
 /// Where and how frames go.
 pub enum Transport {

@@ -25,7 +25,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 use serde::Deserialize;
-use skind::model::DOF;
+use crate::model::DOF;
 
 use super::sensor::SensorOverrides;
 
