@@ -80,7 +80,12 @@ fn main() -> ExitCode {
         }
     };
     let opts = Options { mode, dry_run: cli.dry_run, require_rt: cli.require_rt, control_socket: true, trace: false };
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).thread_name("skind-io").enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("skind-io")
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("skind: cannot start the runtime: {e}");

@@ -5,7 +5,8 @@
 //! its frame sequence, at most 3 times (SPEC.md's retransmission rule); an unacknowledged
 //! command is logged, never fatal.
 
-use std::net::{SocketAddr, UdpSocket};
+use std::net::SocketAddr;
+use std::os::fd::AsRawFd;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
@@ -13,12 +14,22 @@ use std::time::Duration;
 use skin_protocol::{ALL_CELLS, Command, EventMask, Flags, FrameHeader, MAX_FRAME, Mode, Record};
 
 use crate::config::{BoxEntry, SkinMode, Transport};
-use crate::runtime::net::{IngressSocket, MacAddr, SKIN_ETHERTYPE, SourceFilter, parse_mac};
+use socket2::Socket;
+
+use crate::runtime::net::{MacAddr, SKIN_ETHERTYPE, interface_index, parse_mac, send_ethernet};
 use crate::runtime::rt::monotonic_ns;
 
 enum Link {
-    Udp { socket: UdpSocket, to: SocketAddr },
-    Ethernet { socket: IngressSocket, dst: MacAddr, src: MacAddr },
+    Udp {
+        socket: Socket,
+        to: SocketAddr,
+    },
+    Ethernet {
+        socket: Socket,
+        ifindex: i32,
+        dst: MacAddr,
+        src: MacAddr,
+    },
     /// No command address configured: the box is receive-only.
     None,
 }
@@ -33,26 +44,19 @@ pub struct BoxCommander {
 }
 
 impl BoxCommander {
-    pub fn new(b: &BoxEntry) -> std::io::Result<Self> {
+    /// `socket` is a handle on the box's ingress socket (UDP or AF_PACKET), so that ACKs come
+    /// back to the ingress.
+    pub fn new(b: &BoxEntry, socket: Socket) -> std::io::Result<Self> {
         let link = match b.transport {
             Transport::Udp => match b.command.as_deref().map(str::parse::<SocketAddr>) {
-                Some(Ok(to)) => {
-                    let bind: SocketAddr = match b.listen.as_deref().map(str::parse::<SocketAddr>) {
-                        Some(Ok(l)) => SocketAddr::new(l.ip(), 0),
-                        _ => "0.0.0.0:0".parse().expect("literal address"),
-                    };
-                    let socket = UdpSocket::bind(bind)?;
-                    socket.set_nonblocking(true)?;
-                    Link::Udp { socket, to }
-                }
+                Some(Ok(to)) => Link::Udp { socket, to },
                 _ => Link::None,
             },
             Transport::Ethernet => {
                 let iface = b.interface.clone().unwrap_or_default();
                 let dst = parse_mac(&b.source).map_err(|e| std::io::Error::other(e.to_string()))?;
                 let src = interface_mac(&iface).unwrap_or([0; 6]);
-                let socket = IngressSocket::ethernet(&iface, SKIN_ETHERTYPE, 1 << 16, SourceFilter::Any, 1, 64)?;
-                Link::Ethernet { socket, dst, src }
+                Link::Ethernet { socket, ifindex: interface_index(&iface)?, dst, src }
             }
         };
         Ok(Self { box_id: b.id, link, sequence: AtomicU32::new(1), acked: Arc::new(AtomicU64::new(0)) })
@@ -73,8 +77,10 @@ impl BoxCommander {
         let n = skin_protocol::emit_frame(&header, &records, &mut buf)
             .map_err(|e| std::io::Error::other(format!("cannot encode COMMAND frame: {e:?}")))?;
         match &self.link {
-            Link::Udp { socket, to } => socket.send_to(&buf[..n], to).map(|_| sequence),
-            Link::Ethernet { socket, dst, src } => socket.send_frame(*dst, *src, &buf[..n]).map(|_| sequence),
+            Link::Udp { socket, to } => socket.send_to(&buf[..n], &(*to).into()).map(|_| sequence),
+            Link::Ethernet { socket, ifindex, dst, src } => {
+                send_ethernet(socket.as_raw_fd(), *ifindex, *dst, *src, SKIN_ETHERTYPE, &buf[..n]).map(|_| sequence)
+            }
             Link::None => Ok(sequence),
         }
     }

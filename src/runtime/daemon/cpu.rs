@@ -25,10 +25,16 @@ pub fn process_cpu_s() -> f64 {
 }
 
 /// Samples the process's threads and reports each one's CPU share since the previous sample.
-#[derive(Default)]
 pub struct CpuSampler {
     last: HashMap<String, u64>,
     last_ns: u64,
+}
+
+impl CpuSampler {
+    /// The first sample reports the average since `started_ns` (the daemon's start).
+    pub fn new(started_ns: u64) -> Self {
+        Self { last: HashMap::new(), last_ns: started_ns }
+    }
 }
 
 impl CpuSampler {
@@ -51,11 +57,7 @@ impl CpuSampler {
             .iter()
             .map(|(name, &t)| {
                 let before = self.last.get(name).copied().unwrap_or(0);
-                let pct = if self.last_ns == 0 || dt <= 0.0 {
-                    0.0
-                } else {
-                    t.saturating_sub(before) as f64 / hz / dt * 100.0
-                };
+                let pct = if dt <= 0.0 { 0.0 } else { t.saturating_sub(before) as f64 / hz / dt * 100.0 };
                 (name.clone(), pct)
             })
             .collect();

@@ -144,7 +144,8 @@ impl ControlHandler for DaemonHandler {
     }
 
     fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
-        let preset = Preset::from_name(behaviour.name()).ok_or_else(|| format!("unknown behaviour {}", behaviour.name()))?;
+        let preset =
+            Preset::from_name(behaviour.name()).ok_or_else(|| format!("unknown behaviour {}", behaviour.name()))?;
         self.request(ControlRequest::SetPreset(preset))
     }
 

@@ -34,6 +34,7 @@ use crate::runtime::queue::{RecordConsumer, record_queue};
 use crate::runtime::rt::{self, LoopSnapshot, LoopStats, RtConfig, monotonic_ns};
 use crate::runtime::slot::{SlotReader, slot};
 use crate::runtime::stats::{BoxCounters, BoxCountersSnapshot};
+use crate::runtime::supervisor::SupervisorState;
 use crate::skin::CellIndex;
 
 pub use commands::BoxCommander;
@@ -141,7 +142,8 @@ impl Daemon {
         let started_ns = monotonic_ns();
         let cells = &config.skin.cells;
         let ids: Vec<u16> = cells.iter().map(|c| c.id).collect();
-        let index = Arc::new(CellIndex::new(cells).map_err(|e| DaemonError::Socket { box_id: 0, what: format!("{e:?}") })?);
+        let index =
+            Arc::new(CellIndex::new(cells).map_err(|e| DaemonError::Socket { box_id: 0, what: format!("{e:?}") })?);
         let noise = Arc::new(SharedNoise::new(&ids));
         let params = Arc::new(ParamsSlot::new(Params { thresholds: config.thresholds, gains: config.gains }));
         let baseline_rows: Vec<[f64; 4]> = cells.iter().map(|c| c.baseline).collect();
@@ -158,8 +160,12 @@ impl Daemon {
             let socket = IngressSocket::open(&sc, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM)
                 .map_err(|e| err(format!("cannot open its socket ({sc:?}): {e}")))?;
             listen.push(socket.local_addr());
+            // Commands leave from the ingress socket itself, so the box's ACKs (sent back to the
+            // command's source) arrive where the ingress reads.
+            let command_socket = socket.socket().try_clone().map_err(|e| err(format!("command socket: {e}")))?;
+            let commander =
+                Arc::new(BoxCommander::new(b, command_socket).map_err(|e| err(format!("command socket: {e}")))?);
             let socket = AsyncIngress::new(socket).map_err(|e| err(e.to_string()))?;
-            let commander = Arc::new(BoxCommander::new(b).map_err(|e| err(format!("command socket: {e}")))?);
             let counters = Arc::new(BoxCounters::new());
             let (producer, consumer) = record_queue::<SkinInput>(config.runtime.queue_capacity);
             let frames = FrameHandler::new(
@@ -206,7 +212,9 @@ impl Daemon {
             tasks.push(tokio::spawn(async move {
                 match c.set_mode(mode).await {
                     Ok(true) => tracing::info!(box_id = id, ?mode, "interface box acknowledged the mode"),
-                    Ok(false) if c.has_link() => tracing::warn!(box_id = id, ?mode, "interface box did not acknowledge the mode"),
+                    Ok(false) if c.has_link() => {
+                        tracing::warn!(box_id = id, ?mode, "interface box did not acknowledge the mode")
+                    }
                     Ok(false) => {}
                     Err(e) => tracing::warn!(box_id = id, "cannot command the interface box: {e}"),
                 }
@@ -250,12 +258,20 @@ impl Daemon {
             shared: shared.clone(),
             status: std::sync::Mutex::new(status_reader),
             requests: req_tx.clone(),
-            cpu: std::sync::Mutex::new(cpu::CpuSampler::default()),
+            cpu: std::sync::Mutex::new(cpu::CpuSampler::new(started_ns)),
         });
         if opts.control_socket {
             use crate::runtime::control_socket::{bind, serve, socket_path};
             let runtime_dir = std::env::var("RUNTIME_DIRECTORY").ok();
-            let path = socket_path(&config.runtime, runtime_dir.as_deref()).map_err(DaemonError::ControlSocket)?;
+            // Outside systemd: /run/skind-<config stem>/skind.sock, where skinctl looks too.
+            let path = socket_path(&config.runtime, runtime_dir.as_deref()).unwrap_or_else(|_| {
+                let stem = config.path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                std::path::PathBuf::from(format!("/run/skind-{stem}/skind.sock"))
+            });
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| DaemonError::ControlSocket(format!("cannot create {}: {e}", dir.display())))?;
+            }
             let listener = bind(&path).map_err(|e| DaemonError::ControlSocket(format!("{}: {e}", path.display())))?;
             tracing::info!(path = %path.display(), "control socket listening");
             let h = handler.clone();
@@ -288,7 +304,7 @@ impl Daemon {
     pub fn is_ready(&self) -> bool {
         self.shared.link.playing.load(Ordering::Relaxed)
             && self.shared.loop_stats.running()
-            && self.status().is_some_and(|p| p.state == crate::runtime::supervisor::SupervisorState::Active)
+            && self.status().is_some_and(|p| p.state == SupervisorState::Active)
     }
 
     /// The control loop ticked recently (for the systemd watchdog).
@@ -371,22 +387,36 @@ pub async fn run(
             tracing::error!("the control thread ended");
             break;
         }
-        let Some(n) = notifier.as_ref() else { continue };
         if !ready_sent && daemon.is_ready() {
             ready_sent = true;
-            let _ = n.ready();
-            tracing::info!("ready");
+            tracing::info!("ready: sockets bound, robot program playing, control loop active");
+            if let Some(n) = notifier.as_ref() {
+                let _ = n.ready();
+            }
         }
         if let Some(p) = daemon.status() {
-            let line = match p.problem.filter(|_| matches!(p.state, crate::runtime::supervisor::SupervisorState::Faulted(_))) {
-                Some(r) => format!("{}: {r}", p.state.name()),
-                None => p.state.name().to_string(),
+            let line = match p.state {
+                SupervisorState::Faulted(r) => format!("faulted: {r}"),
+                s => s.name().to_string(),
             };
             if line != last_state {
-                let _ = n.status(&format!("{line}, {} mode, {}", match p.mode { SkinMode::Data => "data", SkinMode::Event => "event" }, p.preset.name()));
+                let mode = match p.mode {
+                    SkinMode::Data => "data",
+                    SkinMode::Event => "event",
+                };
+                let status = format!("{line}, {mode} mode, {}", p.preset.name());
+                if matches!(p.state, SupervisorState::Faulted(_)) {
+                    tracing::warn!("supervisor: {status}");
+                } else {
+                    tracing::info!("supervisor: {status}");
+                }
+                if let Some(n) = notifier.as_ref() {
+                    let _ = n.status(&status);
+                }
                 last_state = line;
             }
         }
+        let Some(n) = notifier.as_ref() else { continue };
         if let Some(w) = watchdog {
             if last_ping.elapsed() >= w && daemon.is_healthy() {
                 let _ = n.watchdog();

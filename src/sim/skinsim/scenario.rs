@@ -23,9 +23,9 @@
 
 use std::path::Path;
 
+use crate::model::DOF;
 use nalgebra::Vector3;
 use serde::Deserialize;
-use crate::model::DOF;
 
 use super::sensor::SensorOverrides;
 

@@ -5,8 +5,8 @@
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
-use skin_protocol::ethernet::{self, EthernetHeader};
 use crate::config::BoxEntry;
+use skin_protocol::ethernet::{self, EthernetHeader};
 
 /// Where and how frames go.
 pub enum Transport {

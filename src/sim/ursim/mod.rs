@@ -24,10 +24,10 @@ use std::time::Duration;
 use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 
+use crate::rtde::wire::ControllerVersion;
 pub use arm::{Arm, SkindProgram};
 pub use controller::{Controller, Flavour, ProgramPhase, SimEvent};
 use server::Shared;
-use crate::rtde::wire::ControllerVersion;
 
 /// How to stand up the simulator.
 #[derive(Clone, Debug)]
