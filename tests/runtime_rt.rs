@@ -184,3 +184,20 @@ fn stop_request_ends_the_loop() {
     assert!(stats.last_tick_end_ns() > 0);
     assert!(!stats.is_healthy(stats.last_tick_end_ns(), 1_000_000_000), "a stopped loop is not healthy");
 }
+
+#[test]
+fn panic_in_step_ends_the_thread_and_clears_running() {
+    let stats = Arc::new(LoopStats::new());
+    let t = rt::spawn(cfg(), stats.clone(), |c| {
+        if c.tick_index == 3 {
+            panic!("step failed on purpose");
+        }
+        LoopControl::Continue
+    })
+    .unwrap();
+    let r = t.join();
+    assert!(r.is_err(), "the panic reaches join()");
+    assert_eq!(stats.ticks(), 3);
+    assert!(!stats.running());
+    assert!(!stats.is_healthy(stats.last_tick_end_ns(), u64::MAX));
+}

@@ -506,7 +506,15 @@ fn run_loop<F>(period_ns: u64, stop: &AtomicBool, stats: &LoopStats, mut step: F
 where
     F: FnMut(TickContext) -> LoopControl,
 {
+    /// Clears `running` when the loop ends, also when the step panics.
+    struct Running<'a>(&'a AtomicBool);
+    impl Drop for Running<'_> {
+        fn drop(&mut self) {
+            self.0.store(false, Ordering::Release);
+        }
+    }
     stats.running.store(true, Ordering::Release);
+    let _running = Running(&stats.running);
     let mut pacer = Pacer::new(monotonic_ns(), period_ns);
     let mut tick_index = 0u64;
     let mut missed = 0u64;
@@ -532,7 +540,6 @@ where
             break;
         }
     }
-    stats.running.store(false, Ordering::Release);
     LoopExit { ticks: tick_index, stopped_by_step }
 }
 

@@ -224,6 +224,19 @@ mod tests {
     }
 
     #[test]
+    fn read_in_the_middle_of_a_write_is_contended_not_torn() {
+        let (mut w, mut r) = slot::<u64>();
+        w.write(1, 10);
+        // Freeze the slot as a writer would leave it mid-write (odd sequence).
+        w.shared.seq.store(3, Ordering::Release);
+        assert_eq!(r.read(), Err(ReadError::Contended));
+        assert_eq!(r.read_new(), Err(ReadError::Contended));
+        assert_eq!(r.last_seen_version(), 0, "a failed read does not count as seen");
+        w.shared.seq.store(2, Ordering::Release);
+        assert_eq!(r.read().map(|s| s.value), Ok(1));
+    }
+
+    #[test]
     fn read_new_reports_only_newer_values() {
         let (mut w, mut r) = slot::<u32>();
         assert_eq!(r.read_new(), Err(ReadError::Empty));
