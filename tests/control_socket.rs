@@ -298,7 +298,9 @@ fn behaviour_names_match_the_config() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml");
     let text = std::fs::read_to_string(path).unwrap();
     for b in Behaviour::ALL {
-        let t = text.replace("behaviour = \"reactive\"", &format!("behaviour = \"{}\"", b.name()));
+        // joint-spline also needs its goal q_g (eq. 15).
+        let goal = if b == Behaviour::JointSpline { "\nq_g = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]" } else { "" };
+        let t = text.replace("behaviour = \"reactive\"", &format!("behaviour = \"{}\"{goal}", b.name()));
         assert!(skind::config::parse(&t, path).is_ok(), "{} refused by the config", b.name());
         let json = serde_json::to_string(&b).unwrap();
         assert_eq!(json, format!("\"{}\"", b.name()));

@@ -1,0 +1,270 @@
+//! The sans-IO control pipeline: supervisor states, the reaction to touch, the fault ramp, the
+//! controlled stop, and a whole control-loop tick without allocation.
+
+use skin_protocol::{CellSample, Event, Modality, Record, Status};
+use skind::config::{self, Config, SkinMode};
+use skind::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
+use skind::runtime::supervisor::{FaultReason, SupervisorState};
+
+const PERIOD_NS: u64 = 2_000_000;
+/// A pose with the forearm well away from every limit.
+const Q0: [f64; 6] = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0];
+
+fn config() -> Config {
+    config::load("config/minimal.toml").expect("minimal.toml loads")
+}
+
+fn robot(now_ns: u64, q: [f64; 6]) -> RobotInput {
+    RobotInput { stamp_ns: now_ns, q, qd: [0.0; 6], safety_normal: true, program_playing: true }
+}
+
+/// Raw counts that Alg. 1 turns into a clear touch on a cell with the default baseline.
+fn pressed(cell: u16, force_per_channel: u16) -> CellSample {
+    CellSample { cell, force: [force_per_channel; 3], proximity: 0, accel: [0, 0, 256], temperature: [60, 60] }
+}
+
+/// A simple arm: the real robot follows the command exactly (enough for the pipeline's logic).
+struct Rig {
+    p: Pipeline,
+    now: u64,
+    q: [f64; 6],
+    qd: [f64; 6],
+}
+
+impl Rig {
+    fn new(cfg: &Config, mode: SkinMode, dry_run: bool) -> Self {
+        Self { p: Pipeline::new(cfg, mode, dry_run), now: 1_000_000_000, q: Q0, qd: [0.0; 6] }
+    }
+
+    fn frame(&mut self, records: &[Record]) {
+        self.p.on_skin(&SkinInput::Frame { box_id: 1, arrival_ns: self.now, gaps: 0 });
+        for r in records {
+            self.p.on_skin(&SkinInput::Record(*r));
+        }
+    }
+
+    /// One tick with a fresh robot state; returns the command.
+    fn tick(&mut self) -> [f64; 6] {
+        self.now += PERIOD_NS;
+        let input = TickInput {
+            now_ns: self.now,
+            robot: Some(RobotInput { qd: self.qd, ..robot(self.now, self.q) }),
+            rtde_connected: true,
+            overruns: 0,
+        };
+        let out = self.p.tick(&input);
+        for l in 0..6 {
+            self.qd[l] = out.qd_cmd[l];
+            self.q[l] += out.qd_cmd[l] * PERIOD_NS as f64 * 1e-9;
+        }
+        out.qd_cmd
+    }
+
+    fn state(&self) -> SupervisorState {
+        self.p.status().state
+    }
+}
+
+fn norm(v: &[f64; 6]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+#[test]
+fn becomes_active_with_skin_and_robot_and_rests_without_touch() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..50 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        let cmd = rig.tick();
+        assert_eq!(norm(&cmd), 0.0, "no touch: no motion");
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+}
+
+#[test]
+fn a_touch_moves_the_arm_and_is_forgotten_on_release() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..10 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        rig.tick();
+    }
+    let mut peak = 0.0f64;
+    for _ in 0..250 {
+        rig.frame(&[Record::Data(pressed(1, 150))]); // about 0.44 of full scale: F_z of ~17 N
+        peak = peak.max(norm(&rig.tick()));
+    }
+    assert!(rig.p.status().torque.active_cells == 1);
+    assert!(peak > 0.01, "the touch moves the arm: peak |qd| = {peak}");
+    let moved = Q0.iter().zip(&rig.q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved > 1e-3, "q changed by {moved} rad");
+    for _ in 0..1500 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        rig.tick();
+    }
+    assert!(norm(&rig.qd) < 1e-3, "the reactive behaviour comes to rest after release: |qd| = {}", norm(&rig.qd));
+}
+
+#[test]
+fn event_mode_reacts_like_data_mode() {
+    let cfg = config();
+    let mut data = Rig::new(&cfg, SkinMode::Data, false);
+    let mut event = Rig::new(&cfg, SkinMode::Event, false);
+    let mut max_diff = 0.0f64;
+    let mut peak = 0.0f64;
+    for k in 0..600 {
+        let force = if (100..400).contains(&k) { 150 } else { 4 };
+        data.frame(&[Record::Data(pressed(1, force))]);
+        // Event mode: a heartbeat every tick, force events only on change.
+        let mut recs = vec![Record::Status(Status::default())];
+        if k == 0 || k == 100 || k == 400 {
+            for ch in 0..3 {
+                recs.push(Record::Event(Event {
+                    cell: 1,
+                    modality: Modality::Force,
+                    channel: ch,
+                    value: force,
+                    time_offset_us: 0,
+                }));
+            }
+        }
+        event.frame(&recs);
+        let a = data.tick();
+        let b = event.tick();
+        peak = peak.max(norm(&a));
+        let d = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        max_diff = max_diff.max(d);
+    }
+    assert!(peak > 0.01);
+    // F_z,e,th and q_e,th are not zero in minimal.toml: event mode may lag a joint event behind.
+    assert!(max_diff <= 0.05 * peak, "event vs data: max |dqd| {max_diff} vs peak {peak}");
+}
+
+#[test]
+fn skin_silence_faults_ramps_to_zero_and_recovers() {
+    let cfg = config();
+    let decel = cfg.runtime.fault_deceleration;
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..150 {
+        rig.frame(&[Record::Data(pressed(1, 150))]);
+        rig.tick();
+    }
+    let moving = rig.qd;
+    assert!(norm(&moving) > 0.01);
+    // The box goes quiet: after skin_silence_ms the supervisor faults.
+    let silence_ticks = cfg.runtime.skin_silence_ms * 1_000_000 / PERIOD_NS;
+    let mut prev = rig.qd;
+    let mut faulted_at = None;
+    for k in 0..(silence_ticks + 400) {
+        let cmd = rig.tick();
+        if faulted_at.is_none() {
+            if let SupervisorState::Faulted(r) = rig.state() {
+                assert_eq!(r, FaultReason::SkinSilence);
+                faulted_at = Some(k);
+            }
+        }
+        if faulted_at.is_some() {
+            for l in 0..6 {
+                let a = (cmd[l] - prev[l]).abs() / (PERIOD_NS as f64 * 1e-9);
+                assert!(a <= decel * 1.000001 + 1e-9, "ramp decelerates at most {decel}: {a}");
+            }
+        }
+        prev = cmd;
+    }
+    let k = faulted_at.expect("skin silence faults");
+    assert!((silence_ticks - 2..=silence_ticks + 2).contains(&k), "fault after {k} ticks");
+    assert_eq!(norm(&rig.qd), 0.0, "held at zero");
+    // Frames again: automatic recovery, Active after the settle time, from a re-initialised
+    // virtual robot (no jump).
+    for _ in 0..400 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        let cmd = rig.tick();
+        assert!(norm(&cmd) < 0.05, "no jump on recovery");
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+}
+
+#[test]
+fn missed_heartbeats_fault_in_event_mode() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Event, false);
+    for _ in 0..20 {
+        rig.frame(&[Record::Status(Status::default())]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+    // Frames without heartbeats do not count as heartbeats.
+    let ticks = cfg.runtime.heartbeat_timeout_ms * 1_000_000 / PERIOD_NS + 5;
+    for _ in 0..ticks {
+        rig.frame(&[]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Faulted(FaultReason::MissedHeartbeats));
+}
+
+#[test]
+fn non_finite_robot_state_faults() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..20 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        rig.tick();
+    }
+    rig.now += PERIOD_NS;
+    let mut bad = robot(rig.now, Q0);
+    bad.q[2] = f64::NAN;
+    let out = rig.p.tick(&TickInput { now_ns: rig.now, robot: Some(bad), rtde_connected: true, overruns: 0 });
+    assert!(out.qd_cmd.iter().all(|v| v.is_finite()));
+    assert_eq!(rig.state(), SupervisorState::Faulted(FaultReason::NonFinite));
+}
+
+#[test]
+fn controlled_stop_ramps_to_zero_then_stops_the_program() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..150 {
+        rig.frame(&[Record::Data(pressed(1, 150))]);
+        rig.tick();
+    }
+    let v0 = rig.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(v0 > 0.01);
+    rig.p.request_stop();
+    let mut ticks = 0;
+    loop {
+        rig.frame(&[Record::Data(pressed(1, 150))]);
+        rig.tick();
+        ticks += 1;
+        if rig.p.is_stopped() {
+            break;
+        }
+        assert!(ticks < 10_000);
+    }
+    let t = ticks as f64 * PERIOD_NS as f64 * 1e-9;
+    let bound = v0 / cfg.runtime.fault_deceleration + 2.0 * PERIOD_NS as f64 * 1e-9;
+    assert!(t <= bound, "stopped in {t} s, bound {bound} s");
+    assert_eq!(norm(&rig.qd), 0.0);
+}
+
+#[test]
+fn dry_run_computes_but_commands_zero() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, true);
+    for _ in 0..200 {
+        rig.frame(&[Record::Data(pressed(1, 150))]);
+        assert_eq!(norm(&rig.tick()), 0.0);
+    }
+    let s = rig.p.status();
+    assert_eq!(s.state, SupervisorState::Active);
+    assert!(s.tau_skin.iter().any(|t| t.abs() > 0.1), "the skin torque is still computed");
+}
+
+#[test]
+fn unknown_cells_are_counted_not_applied() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    rig.frame(&[Record::Data(pressed(999, 500))]);
+    rig.tick();
+    let s = rig.p.status();
+    assert_eq!(s.skin.unknown_cells, 1);
+    assert_eq!(s.torque.active_cells, 0);
+}
