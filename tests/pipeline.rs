@@ -240,8 +240,8 @@ fn controlled_stop_ramps_to_zero_then_stops_the_program() {
         assert!(ticks < 10_000);
     }
     let t = ticks as f64 * PERIOD_NS as f64 * 1e-9;
-    let bound = v0 / cfg.runtime.fault_deceleration + 2.0 * PERIOD_NS as f64 * 1e-9;
-    assert!(t <= bound, "stopped in {t} s, bound {bound} s");
+    let bound = skind::pipeline::STOP_TIME_S + 2.0 * PERIOD_NS as f64 * 1e-9;
+    assert!(t <= bound, "stopped in {t} s, bound {bound} s (SIGTERM: zero within 100 ms)");
     assert_eq!(norm(&rig.qd), 0.0);
 }
 

@@ -24,6 +24,13 @@ use crate::control::torque::TorqueStats;
 use crate::model::DOF;
 use crate::runtime::supervisor::{FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 
+/// A controlled stop reaches zero within this time (ramp duration; the robot program's stopj
+/// follows at once) [s].
+pub const STOP_TIME_S: f64 = 0.09;
+
+/// speedj's acceleration limit, the fastest a controlled stop may decelerate [rad/s^2].
+pub const MAX_STOP_DECELERATION: f64 = 40.0;
+
 /// Behaviour flags that mean the command cannot be trusted: the supervisor faults on them.
 const UNTRUSTED: Flags = Flags(Flags::NON_FINITE.0 | Flags::BAD_STATE.0);
 
@@ -51,6 +58,7 @@ pub struct Pipeline {
     behaviour: Behaviour,
     supervisor: Supervisor,
     ramp: Ramp,
+    fault_deceleration: f64,
     period_s: f64,
     dry_run: bool,
     /// Time of the first tick and of the previous tick [ns].
@@ -79,6 +87,7 @@ impl Pipeline {
             behaviour: Behaviour::new(config),
             supervisor: Supervisor::new(SupervisorConfig::from_sections(&config.runtime, &config.rtde)),
             ramp: Ramp::from_runtime(&config.runtime),
+            fault_deceleration: config.runtime.fault_deceleration,
             period_s: config.runtime.period_us as f64 * 1e-6,
             dry_run,
             start_ns: None,
@@ -197,10 +206,16 @@ impl Pipeline {
         }
     }
 
-    /// Controlled stop: ramp the command to zero, then report `stop_program`.
+    /// Controlled stop (SIGTERM, shutdown): ramp the command to zero within [`STOP_TIME_S`],
+    /// then report `stop_program`. The ramp decelerates at the configured fault deceleration, or
+    /// faster when that would take longer than [`STOP_TIME_S`], never beyond speedj's
+    /// [`MAX_STOP_DECELERATION`].
     pub fn request_stop(&mut self) {
         if !self.stopping {
             self.stopping = true;
+            let v_max = self.last_cmd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let decel = (v_max / STOP_TIME_S).clamp(self.fault_deceleration, MAX_STOP_DECELERATION);
+            self.ramp = Ramp::new(decel);
             self.ramp.start(self.last_cmd);
         }
     }
