@@ -8,7 +8,7 @@
 //!                                              |                    |      ^
 //!          auto: checks pass / manual: request_recovery()           v      | any check fails
 //!                                                               Recovering +
-//!                                           checks pass for recovery_settle_ns
+//!                      checks pass for recovery_settle_ns and the ramp holds zero
 //!                                                  -> Active (or Ready if it never was Active)
 //! ```
 //!
@@ -189,6 +189,9 @@ pub struct Inputs {
     pub non_finite: bool,
     /// Overruns counted so far (cumulative, [`super::rt::LoopStats::overruns`]).
     pub overruns: u64,
+    /// The command being sent is zero (the fault [`Ramp`] holds). `Recovering` only hands back
+    /// to the controller once it is, so a recovery never cuts a ramp short.
+    pub command_stopped: bool,
 }
 
 impl Inputs {
@@ -206,6 +209,7 @@ impl Inputs {
             program_playing: true,
             non_finite: false,
             overruns: 0,
+            command_stopped: true,
         }
     }
 }
@@ -426,7 +430,9 @@ impl Supervisor {
             (SupervisorState::Faulted(_), None) if self.cfg.recovery == Recovery::Auto => {
                 Some(self.go(SupervisorState::Recovering, now))
             }
-            (SupervisorState::Recovering, None) if now.saturating_sub(self.since_ns) >= self.cfg.recovery_settle_ns => {
+            (SupervisorState::Recovering, None)
+                if i.command_stopped && now.saturating_sub(self.since_ns) >= self.cfg.recovery_settle_ns =>
+            {
                 let to = if self.was_active { SupervisorState::Active } else { SupervisorState::Ready };
                 Some(self.go(to, now))
             }
@@ -649,6 +655,10 @@ mod tests {
         i.now_ns += MS;
         i.robot_state_ns = Some(i.now_ns);
         i.last_skin_frame_ns = Some(i.now_ns);
+        // Settled, but the ramp is still braking: wait for it.
+        i.command_stopped = false;
+        assert_eq!(s.step(&i), None);
+        i.command_stopped = true;
         assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Active));
         assert!(s.may_command());
     }
