@@ -151,6 +151,7 @@ impl Pipeline {
             program_playing: input.robot.is_some_and(|r| r.program_playing),
             non_finite,
             overruns: input.overruns,
+            command_stopped: self.last_cmd.iter().all(|v| *v == 0.0),
         };
         let mut entered_active = false;
         if let Some(t) = self.supervisor.step(&inputs) {
