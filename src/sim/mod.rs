@@ -5,5 +5,6 @@
 
 pub mod demo;
 pub mod layout;
+pub mod plot;
 pub mod skinsim;
 pub mod ursim;
