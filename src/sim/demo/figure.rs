@@ -6,19 +6,19 @@
 use std::path::Path;
 
 use crate::config::SkinMode;
-use crate::sim::plot::{BLACK, BLUE, Canvas, DARK_GREY, GREY, JOINTS, Rgb, WHITE};
+use crate::sim::plot::{BLACK, Canvas, DARK_GREY, GREY, JOINTS, Rgb, WHITE};
 use crate::sim::skinsim::Scenario;
 
 use super::session::{ModeRun, TracePoint};
 
 const W: i64 = 1600;
-const H: i64 = 1080;
+const H: i64 = 1140;
 const LEFT: i64 = 110;
 const RIGHT: i64 = 30;
 const GAP_X: i64 = 110;
-const TOP: i64 = 90;
+const TOP: i64 = 110;
 const ROW_H: i64 = 250;
-const GAP_Y: i64 = 70;
+const GAP_Y: i64 = 90;
 const FONT: i64 = 2;
 
 struct Row {
@@ -94,7 +94,7 @@ pub fn draw(runs: &[ModeRun], scenario: &Scenario, path: &Path) -> Result<(), St
                 SkinMode::Data => "DATA MODE",
                 SkinMode::Event => "EVENT MODE",
             };
-            c.text(x0, y0 - 26, &format!("{mode}: {}", row.title), FONT, BLACK);
+            c.text(x0, y0 - 44, &format!("{mode}: {} [{}]", row.title, row.unit), FONT, BLACK);
             let px = |t: f64| x0 + ((t / t_end) * pw as f64).round() as i64;
             let py = |v: f64| y0 + ROW_H - (((v - lo) / (hi - lo)) * ROW_H as f64).round() as i64;
             // Phase bands and names.
@@ -108,7 +108,7 @@ pub fn draw(runs: &[ModeRun], scenario: &Scenario, path: &Path) -> Result<(), St
                 }
                 c.line(a, y0, a, y0 + ROW_H, 1, GREY);
                 let w = Canvas::text_width(&ph.name, FONT);
-                c.text((a + b - w) / 2, y0 + 6, &ph.name, FONT, DARK_GREY);
+                c.text((a + b - w) / 2, y0 - 16, &ph.name, FONT, DARK_GREY);
             }
             // Y grid and labels.
             let mut v = lo;
@@ -119,7 +119,6 @@ pub fn draw(runs: &[ModeRun], scenario: &Scenario, path: &Path) -> Result<(), St
                 c.text(x0 - 10 - Canvas::text_width(&s, FONT), y - 5, &s, FONT, BLACK);
                 v += step;
             }
-            c.text(x0 - 10 - Canvas::text_width(row.unit, FONT), y0 - 4 + ROW_H / 2 - 20, row.unit, FONT, BLUE);
             // X ticks every second, labelled every two.
             let mut t = 0.0;
             while t <= t_end + 1e-9 {
@@ -172,7 +171,7 @@ pub fn draw(runs: &[ModeRun], scenario: &Scenario, path: &Path) -> Result<(), St
         c.text(x + 36, y, &s, FONT, BLACK);
         x += 70;
     }
-    let note = "SHADED/LINED: SCENARIO PHASES I-VI";
+    let note = "I-VI: THE SCENARIO'S PHASES (TABLE I)";
     c.text(W - RIGHT - Canvas::text_width(note, FONT), y, note, FONT, DARK_GREY);
     c.write_png(path)
 }

@@ -6,9 +6,11 @@
 //! ur-sim. A status line is shown while it runs; a summary and a Fig. 7-like PNG come at the end
 //! (docs/demo.md).
 
+pub mod config_file;
 pub mod cpu;
 pub mod figure;
 pub mod session;
+pub mod skin;
 
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write as _};
@@ -17,7 +19,9 @@ use std::process::ExitCode;
 
 use crate::config::{Config, SkinMode};
 use crate::sim::skinsim::Scenario;
-pub use session::{Live, ModeRun, PhaseStats, TracePoint, loopback_config, run_mode};
+pub use config_file::write_config_file;
+pub use session::{Live, ModeRun, PhaseStats, TracePoint, free_udp_port, loopback_config, run_mode};
+pub use skin::SkinThread;
 
 /// The default arm configuration and scenario (relative to the repository root).
 pub const DEFAULT_CONFIG: &str = "config/tomm-right-arm.toml";
@@ -94,7 +98,12 @@ pub fn summary_text(demo: &Demo) -> String {
     let mut s = String::new();
     for r in &demo.runs {
         let _ = writeln!(s, "== {} mode ({:.1} s of the scenario) ==", mode_name(r.mode), r.scenario_s);
-        let _ = writeln!(s, "  supervisor states: {}", r.states_seen.join(" -> "));
+        let _ = writeln!(
+            s,
+            "  supervisor states: {}; left Active {} time(s) during the scenario",
+            r.states_seen.join(" -> "),
+            r.faults
+        );
         let phases: Vec<String> = r
             .phases
             .iter()

@@ -14,6 +14,7 @@ use crate::runtime::daemon::{Daemon, Options, TraceSample};
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::stats::BoxCountersSnapshot;
+use crate::runtime::supervisor::SupervisorState;
 use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
 use crate::sim::skinsim::transport::Transport;
 use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};
@@ -62,6 +63,9 @@ pub struct ModeRun {
     pub scenario_s: f64,
     /// Supervisor states in the order they were first seen.
     pub states_seen: Vec<String>,
+    /// Times the supervisor left Active during the scenario, from the per-tick trace (exact,
+    /// unlike `states_seen`, which is polled every 20 ms).
+    pub faults: usize,
     pub phases: Vec<PhaseStats>,
     /// max over ticks and joints of |tau_skin,i| [Nm].
     pub peak_tau: f64,
@@ -94,7 +98,8 @@ pub struct ModeRun {
     pub rt_warnings: Vec<String>,
 }
 
-fn free_udp_port() -> Result<u16, String> {
+/// A UDP port on 127.0.0.1 that was free a moment ago.
+pub fn free_udp_port() -> Result<u16, String> {
     let s = UdpSocket::bind("127.0.0.1:0").map_err(|e| format!("no free UDP port: {e}"))?;
     s.local_addr().map(|a| a.port()).map_err(|e| e.to_string())
 }
@@ -148,8 +153,22 @@ pub async fn run_mode(
     let rt_warnings = daemon.rt_applied.warnings.clone();
 
     // The robot program plays before the skin starts (phase I is idle anyway).
+    let mut states_seen: Vec<String> = Vec::new();
+    let mut note_state = |daemon: &Daemon| {
+        if let Some(p) = daemon.status() {
+            let name = match (p.state, p.problem) {
+                (SupervisorState::Faulted(r), _) => format!("faulted ({r})"),
+                (s, Some(r)) if s != SupervisorState::Active => format!("{} ({r})", s.name()),
+                (s, _) => s.name().to_string(),
+            };
+            if !states_seen.contains(&name) {
+                states_seen.push(name);
+            }
+        }
+    };
     let t_wait = Instant::now();
     while !daemon.shared.link.playing.load(Ordering::Relaxed) {
+        note_state(&daemon);
         if t_wait.elapsed() > Duration::from_secs(10) {
             return Err("the daemon did not get the robot program playing on ur-sim within 10 s".into());
         }
@@ -200,18 +219,12 @@ pub async fn run_mode(
         .map_err(|e| format!("skin-sim thread: {e}"))?;
 
     let mut raw: Vec<TraceSample> = Vec::with_capacity((scenario_s * 600.0) as usize + 1024);
-    let mut states_seen: Vec<String> = Vec::new();
     let mut last_live = Instant::now() - Duration::from_secs(1);
     while !runner.is_finished() {
         tokio::time::sleep(Duration::from_millis(20)).await;
         daemon.drain_trace(&mut raw);
+        note_state(&daemon);
         let p = daemon.status();
-        if let Some(p) = &p {
-            let name = p.state.name().to_string();
-            if !states_seen.contains(&name) {
-                states_seen.push(name);
-            }
-        }
         if last_live.elapsed() >= Duration::from_millis(100) {
             last_live = Instant::now();
             let t_s = (monotonic_ns().saturating_sub(t0_ns)) as f64 * 1e-9;
@@ -234,6 +247,7 @@ pub async fn run_mode(
     let wall = wall0.elapsed().as_secs_f64().max(1e-9);
     let (cpu1, ctl1) = (cpu::process_s(), cpu::threads_s("skind-control"));
     let q_end = ursim.snapshot().q;
+    drop(note_state);
     let summary = daemon.stop(Duration::from_secs(2)).await;
     raw.extend_from_slice(&summary.trace);
     stop.store(true, Ordering::Relaxed);
@@ -279,11 +293,13 @@ pub async fn run_mode(
         Some((_, i)) => displacement(&cfg, i, &q_start, &q_end),
         None => (0.0, 0.0),
     };
+    let faults = trace.windows(2).filter(|w| w[0].sample.state_active && !w[1].sample.state_active).count();
     let dq: Vec<f64> = q_end.iter().zip(&q_start).map(|(a, b)| a - b).collect();
     Ok(ModeRun {
         mode,
         scenario_s,
         states_seen,
+        faults,
         phases,
         peak_tau,
         peak_fz,

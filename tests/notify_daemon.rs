@@ -1,0 +1,181 @@
+//! The real `skind` binary under a systemd-style notify socket, against in-process ur-sim and
+//! skin-sim (paper-push, joint positions live over RTDE): READY=1, WATCHDOG=1 and STOPPING=1
+//! arrive in that order; SIGTERM while the arm moves ends in zero commanded velocity at ur-sim
+//! within 100 ms, and the process exits 0.
+//!
+//! "Commanded velocity" is what ur-sim's robot program reads from the input registers skind
+//! writes over RTDE (the speedj target). It is sampled every 1 ms from the test, so the measured
+//! time is at most ~1 ms (sampling) + one 2 ms controller cycle late; the 100 ms bound is checked
+//! on the measured time as it is (no margin subtracted).
+
+use std::os::unix::net::UnixDatagram;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use skind::sim::demo::{SkinThread, free_udp_port, loopback_config, write_config_file};
+use skind::sim::skinsim::{Scenario, SimOptions};
+use skind::sim::ursim::{Flavour, ProgramPhase, SimConfig, UrSim};
+
+fn root(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// The speedj target ur-sim's program runs now (None while no skind program runs).
+fn commanded(sim: &UrSim) -> Option<[f64; 6]> {
+    sim.with_controller(|c| {
+        let p = c.program.as_ref()?;
+        if !matches!(c.phase, ProgramPhase::Running) {
+            return None;
+        }
+        let b = p.in_base as usize;
+        let mut qd = [0.0; 6];
+        qd.copy_from_slice(&c.inputs.double[b..b + 6]);
+        Some(qd)
+    })
+}
+
+/// Kills the daemon if the test fails half-way (no orphaned skind holding the test's pipes).
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn norm(v: &[f64; 6]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+#[test]
+fn notify_sequence_and_sigterm_during_motion() {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let original = root("config/tomm-right-arm.toml");
+    let config = skind::config::load(&original).unwrap();
+    let scenario = Scenario::load(root("config/scenarios/paper-push.toml")).unwrap();
+    let mut sim_cfg = SimConfig::loopback(Flavour::ESeries);
+    sim_cfg.initial_q = scenario.robot.q.unwrap();
+    let ursim = rt.block_on(UrSim::start(sim_cfg)).unwrap();
+
+    let dir = std::env::temp_dir().join(format!("skind-notify-daemon-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cfg = loopback_config(&config, &ursim).unwrap();
+    for b in &mut cfg.skin.boxes {
+        b.listen = Some(format!("127.0.0.1:{}", free_udp_port().unwrap()));
+    }
+    let cfg_path = dir.join("arm.toml");
+    write_config_file(&original, &cfg, Some(&dir.join("skind.sock")), &cfg_path).unwrap();
+    let cfg = skind::config::load(&cfg_path).unwrap();
+
+    let notify_path = dir.join("notify.sock");
+    let _ = std::fs::remove_file(&notify_path);
+    let notify = UnixDatagram::bind(&notify_path).unwrap();
+    notify.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let (tx, rx) = mpsc::channel::<(Instant, String)>();
+    let listener = std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(60) {
+            if let Ok(n) = notify.recv(&mut buf) {
+                let msg = String::from_utf8_lossy(&buf[..n]).into_owned();
+                let stop = msg.contains("STOPPING=1");
+                if tx.send((Instant::now(), msg)).is_err() || stop {
+                    return;
+                }
+            }
+        }
+    });
+
+    let child = Command::new(env!("CARGO_BIN_EXE_skind"))
+        .arg("--config")
+        .arg(&cfg_path)
+        .env("NOTIFY_SOCKET", &notify_path)
+        .env("WATCHDOG_USEC", "100000")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut child = KillOnDrop(child);
+    let skin = SkinThread::start(&cfg, scenario, SimOptions::default(), Some(ursim.rtde_addr()), None).unwrap();
+
+    let mut msgs: Vec<(Instant, String)> = Vec::new();
+    let wait_for = |msgs: &mut Vec<(Instant, String)>, what: &str, limit: Duration| {
+        let t0 = Instant::now();
+        while !msgs.iter().any(|(_, m)| m.contains(what)) {
+            assert!(t0.elapsed() < limit, "no {what} within {limit:?}; got {msgs:?}");
+            if let Ok(m) = rx.recv_timeout(Duration::from_millis(50)) {
+                msgs.push(m);
+            }
+        }
+    };
+    wait_for(&mut msgs, "READY=1", Duration::from_secs(20));
+    // Motion: the push of phase III (4.1 s - 6.4 s of the scenario) makes the daemon command
+    // the arm away.
+    let t0 = Instant::now();
+    loop {
+        if commanded(&ursim).is_some_and(|q| norm(&q) > 0.08) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "the arm never moved");
+        std::thread::sleep(Duration::from_millis(1));
+        while let Ok(m) = rx.try_recv() {
+            msgs.push(m);
+        }
+    }
+    let moving = commanded(&ursim).unwrap();
+    let pid = child.0.id() as libc::pid_t;
+    // SAFETY: kill has no memory-safety preconditions; pid is our child.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let t_term = Instant::now();
+    let mut t_zero = None;
+    while t_term.elapsed() < Duration::from_secs(2) {
+        match commanded(&ursim) {
+            Some(q) if q.iter().all(|v| *v == 0.0) => {
+                t_zero = Some(t_term.elapsed());
+                break;
+            }
+            // The program ended (stopj after the ramp): the last command it ran is what counts.
+            None => {
+                t_zero = Some(t_term.elapsed());
+                break;
+            }
+            Some(_) => std::thread::sleep(Duration::from_millis(1)),
+        }
+    }
+    let t_zero = t_zero.expect("commanded velocity never reached zero after SIGTERM");
+    println!("moving at |qd| {:.3} rad/s; zero commanded velocity {:?} after SIGTERM", norm(&moving), t_zero);
+    assert!(t_zero <= Duration::from_millis(100), "zero velocity only after {t_zero:?}");
+
+    let t_exit = Instant::now();
+    let status = loop {
+        if let Some(s) = child.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t_exit.elapsed() < Duration::from_secs(10), "skind did not exit after SIGTERM");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(status.success(), "exit status {status:?}");
+    listener.join().unwrap();
+    msgs.extend(rx.try_iter());
+    skin.finish();
+
+    // READY, then watchdog pings, then STOPPING last.
+    let kinds: Vec<&str> = msgs.iter().map(|(_, m)| m.as_str()).collect();
+    let ready = kinds.iter().position(|m| *m == "READY=1").unwrap();
+    let stopping = kinds.iter().position(|m| *m == "STOPPING=1").expect("STOPPING=1");
+    assert_eq!(stopping, kinds.len() - 1, "{kinds:?}");
+    let pings_after_ready = kinds[ready..stopping].iter().filter(|m| **m == "WATCHDOG=1").count();
+    assert!(pings_after_ready >= 2, "{kinds:?}");
+    assert!(kinds.iter().filter(|m| **m == "READY=1").count() == 1, "{kinds:?}");
+    assert!(kinds.iter().any(|m| m.starts_with("STATUS=active")), "{kinds:?}");
+    // The robot program was stopped after the ramp.
+    let events = ursim.events();
+    assert!(events.iter().any(|e| matches!(e, skind::sim::ursim::SimEvent::ProgramStopj { .. })), "{events:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
