@@ -247,7 +247,6 @@ pub async fn run_mode(
     let wall = wall0.elapsed().as_secs_f64().max(1e-9);
     let (cpu1, ctl1) = (cpu::process_s(), cpu::threads_s("skind-control"));
     let q_end = ursim.snapshot().q;
-    drop(note_state);
     let summary = daemon.stop(Duration::from_secs(2)).await;
     raw.extend_from_slice(&summary.trace);
     stop.store(true, Ordering::Relaxed);
