@@ -127,8 +127,15 @@ pub fn summary_text(demo: &Demo) -> String {
         let c = &r.counters;
         let _ = writeln!(
             s,
-            "  counters: frames {} (sent {}), records {}, queue drops {}, sequence gaps {}, malformed {}, unknown cells {}",
-            c.frames, r.sim.frames_sent, c.records, c.queue_drops, c.sequence_gaps, c.malformed_frames, c.unknown_cells
+            "  counters: frames {} (sent {}), records {}, queue drops {}, sequence gaps {}, malformed {}, unknown cells {}, keyframe requests {}",
+            c.frames,
+            r.sim.frames_sent,
+            c.records,
+            c.queue_drops,
+            c.sequence_gaps,
+            c.malformed_frames,
+            c.unknown_cells,
+            c.keyframe_requests
         );
         let l = &r.lateness;
         let _ = writeln!(
