@@ -8,6 +8,7 @@ pub mod config;
 pub mod control;
 pub mod model;
 pub mod pipeline;
+pub mod replay;
 pub mod rtde;
 pub mod runtime;
 pub mod sim;

@@ -1,0 +1,209 @@
+//! tcpdump captures of skin traffic: read (pcap, with `pcap-file`), write (tests, recordings
+//! made from skin-sim frames) and paced replay into a real UDP socket.
+//!
+//! Link types read: Ethernet (what `tcpdump -i lo` and `-i eth1` write on Linux), Linux cooked
+//! capture (`-i any`) and raw IPv4. From Ethernet, IPv4/UDP datagrams give their payload (the
+//! skin frame, SPEC.md over UDP) and EtherType 0x88B5 frames give theirs (skin over raw
+//! Ethernet). IP fragments, IPv6 and other protocols are skipped and counted.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use pcap_file::DataLink;
+use pcap_file::pcap::{PcapHeader, PcapPacket, PcapReader, PcapWriter};
+
+use super::{Recording, Timed};
+
+/// EtherType of the skin protocol over raw Ethernet.
+pub const ETHERTYPE_SKIN: u16 = 0x88B5;
+const ETHERTYPE_IPV4: u16 = 0x0800;
+
+/// One skin frame from a capture.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Captured {
+    /// Capture timestamp (absolute, since the epoch).
+    pub ts: Duration,
+    /// UDP source and destination ports (None for raw Ethernet).
+    pub ports: Option<(u16, u16)>,
+    pub payload: Vec<u8>,
+}
+
+/// What reading a capture found.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Capture {
+    pub frames: Vec<Captured>,
+    /// Packets that were not a skin frame (other protocols, fragments, truncated, other ports).
+    pub skipped: u64,
+}
+
+#[derive(Debug)]
+pub struct PcapError(pub String);
+
+impl std::fmt::Display for PcapError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for PcapError {}
+
+fn be16(b: &[u8], at: usize) -> Option<u16> {
+    Some(u16::from_be_bytes([*b.get(at)?, *b.get(at + 1)?]))
+}
+
+/// The UDP ports and payload of an IPv4 packet, None when it is not a whole UDP datagram.
+fn ipv4_udp(ip: &[u8]) -> Option<((u16, u16), &[u8])> {
+    let vihl = *ip.first()?;
+    if vihl >> 4 != 4 || *ip.get(9)? != 17 {
+        return None;
+    }
+    let ihl = usize::from(vihl & 0x0F) * 4;
+    let frag = be16(ip, 6)?;
+    if frag & 0x3FFF != 0 {
+        return None; // a fragment
+    }
+    let total = usize::from(be16(ip, 2)?).min(ip.len());
+    let udp = ip.get(ihl..total)?;
+    let len = usize::from(be16(udp, 4)?);
+    let payload = udp.get(8..len)?;
+    Some(((be16(udp, 0)?, be16(udp, 2)?), payload))
+}
+
+/// The skin frame of one captured packet.
+fn skin_payload(link: DataLink, data: &[u8]) -> Option<(Option<(u16, u16)>, &[u8])> {
+    let (ethertype, rest) = match link {
+        DataLink::ETHERNET => (be16(data, 12)?, data.get(14..)?),
+        DataLink::LINUX_SLL => (be16(data, 14)?, data.get(16..)?),
+        DataLink::RAW | DataLink::IPV4 => (ETHERTYPE_IPV4, data),
+        _ => return None,
+    };
+    match ethertype {
+        ETHERTYPE_IPV4 => ipv4_udp(rest).map(|(p, b)| (Some(p), b)),
+        ETHERTYPE_SKIN => Some((None, rest)),
+        _ => None,
+    }
+}
+
+/// Reads every skin frame of a capture; `dst_port` keeps only UDP datagrams to that port.
+pub fn read(input: impl Read, dst_port: Option<u16>) -> Result<Capture, PcapError> {
+    let mut reader = PcapReader::new(input).map_err(|e| PcapError(format!("not a pcap capture: {e}")))?;
+    let link = reader.header().datalink;
+    let mut cap = Capture::default();
+    while let Some(p) = reader.next_packet() {
+        let p = p.map_err(|e| PcapError(format!("broken capture after {} frames: {e}", cap.frames.len())))?;
+        match skin_payload(link, &p.data) {
+            Some((ports, payload)) if dst_port.is_none() || ports.is_some_and(|(_, d)| Some(d) == dst_port) => {
+                cap.frames.push(Captured { ts: p.timestamp, ports, payload: payload.to_vec() })
+            }
+            _ => cap.skipped += 1,
+        }
+    }
+    Ok(cap)
+}
+
+/// Writes skin frames as Ethernet/IPv4/UDP packets from `src` to `dst` (127.0.0.1 and zero
+/// MACs, as `tcpdump -i lo` records them). `frames` are (timestamp, payload).
+pub fn write<'a>(
+    output: impl Write,
+    src: SocketAddr,
+    dst: SocketAddr,
+    frames: impl IntoIterator<Item = (Duration, &'a [u8])>,
+) -> Result<usize, PcapError> {
+    let header = PcapHeader { datalink: DataLink::ETHERNET, ..PcapHeader::default() };
+    let mut w = PcapWriter::with_header(output, header).map_err(|e| PcapError(e.to_string()))?;
+    let ip = |a: SocketAddr| match a {
+        SocketAddr::V4(v) => v.ip().octets(),
+        SocketAddr::V6(_) => [127, 0, 0, 1],
+    };
+    let mut buf = Vec::with_capacity(2048);
+    let mut n = 0;
+    for (ts, payload) in frames {
+        buf.clear();
+        buf.extend_from_slice(&[0; 12]);
+        buf.extend_from_slice(&ETHERTYPE_IPV4.to_be_bytes());
+        let total = (20 + 8 + payload.len()) as u16;
+        let mut iph = [0u8; 20];
+        iph[0] = 0x45;
+        iph[2..4].copy_from_slice(&total.to_be_bytes());
+        iph[6] = 0x40; // don't fragment
+        iph[8] = 64;
+        iph[9] = 17;
+        iph[12..16].copy_from_slice(&ip(src));
+        iph[16..20].copy_from_slice(&ip(dst));
+        let sum = {
+            let mut s = iph.chunks(2).fold(0u32, |s, c| s + u32::from(u16::from_be_bytes([c[0], c[1]])));
+            while s > 0xFFFF {
+                s = (s & 0xFFFF) + (s >> 16);
+            }
+            !(s as u16)
+        };
+        iph[10..12].copy_from_slice(&sum.to_be_bytes());
+        buf.extend_from_slice(&iph);
+        buf.extend_from_slice(&src.port().to_be_bytes());
+        buf.extend_from_slice(&dst.port().to_be_bytes());
+        buf.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
+        buf.extend_from_slice(&[0, 0]); // no UDP checksum (allowed over IPv4)
+        buf.extend_from_slice(payload);
+        let p = PcapPacket::new(ts, buf.len() as u32, &buf);
+        w.write_packet(&p).map_err(|e| PcapError(e.to_string()))?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// A capture as a replay input stream: arrival = capture timestamp - the first one + `start_ns`.
+pub fn to_recording(capture: &Capture, start_ns: u64) -> Recording {
+    let t0 = capture.frames.first().map_or(Duration::ZERO, |f| f.ts);
+    Recording {
+        items: capture
+            .frames
+            .iter()
+            .map(|f| Timed::Skin {
+                arrival_ns: start_ns + f.ts.saturating_sub(t0).as_nanos() as u64,
+                bytes: f.payload.clone(),
+            })
+            .collect(),
+    }
+}
+
+/// What a paced replay did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PlayReport {
+    pub sent: u64,
+    pub bytes: u64,
+    pub send_errors: u64,
+    /// Frames sent more than 1 ms after their due time.
+    pub late: u64,
+    pub elapsed_s: f64,
+}
+
+/// Sends every frame of `capture` to `dest` from `socket`, frame i at
+/// `start + (ts_i - ts_0) / speed` on the monotonic clock (absolute pacing: a late frame does
+/// not delay the ones after it). `speed` <= 0 or non-finite: as fast as possible.
+pub fn play(capture: &Capture, socket: &UdpSocket, dest: SocketAddr, speed: f64) -> PlayReport {
+    let t0 = capture.frames.first().map_or(Duration::ZERO, |f| f.ts);
+    let paced = speed.is_finite() && speed > 0.0;
+    let start = Instant::now();
+    let mut rep = PlayReport::default();
+    for f in &capture.frames {
+        if paced {
+            let due = start + f.ts.saturating_sub(t0).div_f64(speed);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            } else if now - due > Duration::from_millis(1) {
+                rep.late += 1;
+            }
+        }
+        match socket.send_to(&f.payload, dest) {
+            Ok(_) => {
+                rep.sent += 1;
+                rep.bytes += f.payload.len() as u64;
+            }
+            Err(_) => rep.send_errors += 1,
+        }
+    }
+    rep.elapsed_s = start.elapsed().as_secs_f64();
+    rep
+}
