@@ -1,0 +1,174 @@
+//! End to end over loopback, in-process: ur-sim (port 0) <-RTDE-> skind <-UDP- skin-sim's
+//! real-time runner, for paper-push in data mode and in event mode. Asserts counts and
+//! trajectories with generous tolerances (docs/replay.md), never speed: a loaded 2-core VM only
+//! makes the trajectories noisier.
+
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use skind::config::{Config, SkinMode, load};
+use skind::replay::cell_pose;
+use skind::runtime::daemon::{Daemon, Options, RunSummary, TraceSample};
+use skind::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
+use skind::sim::skinsim::transport::Transport;
+use skind::sim::skinsim::{Scenario, SimOptions, SimStats, SkinSim, rtde_q};
+use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+
+/// Paper-push through phase V (contact and withdrawal); phase VI is only heartbeats.
+const SECONDS: f64 = 9.6;
+
+fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+struct Run {
+    summary: RunSummary,
+    report: RunReport,
+    sim: SimStats,
+    active_seen_before_push: bool,
+}
+
+fn run(mode: SkinMode) -> (Config, Run) {
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let scenario =
+        Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios/paper-push.toml")).expect("scenario");
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let out = rt.block_on(async {
+        let mut sc = SimConfig::loopback(Flavour::ESeries);
+        sc.initial_q = scenario.q_at(0.0);
+        let ur = UrSim::start(sc).await.expect("ur-sim");
+        config.rtde.port = ur.rtde_addr().port();
+        config.rtde.script_port = ur.secondary_addr().unwrap().port();
+        config.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+        // Generous supervisor time-outs: on a loaded 2-core VM a debug build's threads can stall
+        // for 100 ms, and this test is about the response, not the fault timing (the supervisor's
+        // own tests cover that).
+        config.runtime.skin_silence_ms = 1000;
+        config.runtime.heartbeat_timeout_ms = 2000;
+        config.rtde.stale_after_ms = 500;
+        let listen = format!("127.0.0.1:{}", free_port());
+        config.skin.boxes[0].listen = Some(listen.clone());
+        config.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free_port()));
+        // The box's sockets exist before the daemon starts, so its SET_MODE finds the box.
+        let mut transport =
+            Transport::udp(&config.skin.boxes, Some(listen.parse().unwrap())).expect("skin-sim sockets");
+        let opts = Options { mode: Some(mode), trace: true, ..Options::default() };
+        let mut daemon = Daemon::start(&config, &opts).await.expect("daemon");
+        assert_eq!(daemon.listen[0].map(|a| a.to_string()), Some(listen));
+
+        // skin-sim with live q from ur-sim, as `skin-sim --rtde` runs it.
+        let stop = Arc::new(AtomicBool::new(false));
+        let q: SharedQ = Arc::new(Mutex::new(None));
+        let observer = rtde_q::spawn(ur.rtde_addr(), 500.0, q.clone(), stop.clone(), Arc::default());
+        let sim_cfg = config.clone();
+        let sim_stop = stop.clone();
+        let skin = std::thread::spawn(move || {
+            while q.lock().unwrap().is_none() {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let mut sim = SkinSim::new(&sim_cfg, scenario, SimOptions::default()).expect("skin-sim");
+            let ro = RunOptions { duration: Some(Duration::from_secs_f64(SECONDS)), tick_ns: None, live_q: Some(q) };
+            let report = run_realtime(&mut sim, &mut transport, &ro, &AtomicBool::new(false));
+            sim_stop.store(true, Ordering::Relaxed);
+            (report, sim.stats())
+        });
+        // Active well before the push (phase III starts at 4.1 s of the scenario).
+        let mut active_seen = false;
+        let mut trace: Vec<TraceSample> = Vec::new();
+        for _ in 0..350 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            active_seen |= daemon.is_ready();
+            daemon.drain_trace(&mut trace);
+        }
+        while !skin.is_finished() {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            daemon.drain_trace(&mut trace);
+        }
+        let (report, sim) = skin.join().unwrap();
+        let _ = observer.join();
+        // Everything sent is on the loopback socket by now; let the ingress drain it.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        daemon.drain_trace(&mut trace);
+        let mut summary = daemon.stop(Duration::from_secs(3)).await;
+        trace.append(&mut summary.trace);
+        summary.trace = trace;
+        drop(ur);
+        Run { summary, report, sim, active_seen_before_push: active_seen }
+    });
+    (config, out)
+}
+
+/// Touched cell (largest F_z over the run), peak |qd_cmd|, that cell's displacement along its
+/// initial outward normal at the end [m] (negative: away from the object) and the commanded
+/// joint travel sum_ticks sum_joints |qd_cmd| dt [rad].
+fn response(config: &Config, trace: &[TraceSample]) -> (usize, f64, f64, f64) {
+    let (cell, _) = trace.iter().fold((0, 0.0), |b, s| if s.fz_max > b.1 { (s.fz_cell, s.fz_max) } else { b });
+    let valid: Vec<&TraceSample> = trace.iter().filter(|s| s.q.iter().all(|v| v.is_finite())).collect();
+    let (p0, n0) = cell_pose(config, cell, &valid.first().expect("robot state").q);
+    let (p1, _) = cell_pose(config, cell, &valid.last().unwrap().q);
+    let peak = trace.iter().flat_map(|s| s.qd_cmd.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+    let travel = trace.iter().flat_map(|s| s.qd_cmd.iter()).map(|v| v.abs() * 0.002).sum();
+    (cell, peak, (p1 - p0).dot(&n0), travel)
+}
+
+fn check_nothing_lost(name: &str, r: &Run) {
+    let b = r.summary.boxes[0];
+    assert_eq!(r.report.send_errors, 0, "{name}: skin-sim send errors");
+    assert_eq!(b.frames, r.report.frames_sent, "{name}: frames received vs sent");
+    let s = r.sim;
+    let records = s.data_records + s.event_records + s.keyframe_records + s.status_records + s.ack_records;
+    assert_eq!(b.records, records, "{name}: records received vs sent");
+    assert_eq!((b.malformed_frames, b.queue_drops, b.sequence_gaps, b.foreign_sources), (0, 0, 0, 0), "{name}: {b:?}");
+    assert_eq!(b.unknown_cells, 0, "{name}");
+    let p = r.summary.pipeline.expect("pipeline status");
+    assert_eq!(p.frames, b.frames - b.duplicates, "{name}: frames reaching the pipeline");
+}
+
+#[test]
+fn paper_push_in_data_and_event_mode_over_loopback() {
+    let (config, data) = run(SkinMode::Data);
+    let (_, event) = run(SkinMode::Event);
+    for (name, r, mode) in [("data", &data, SkinMode::Data), ("event", &event, SkinMode::Event)] {
+        assert!(r.active_seen_before_push, "{name}: the daemon was not Active within 3.5 s");
+        check_nothing_lost(name, r);
+        let p = r.summary.pipeline.unwrap();
+        assert_eq!(p.mode, mode);
+        match mode {
+            // The box was commanded into event mode: events and keyframes, no data after that.
+            SkinMode::Event => assert!(r.sim.event_records > 0 && r.sim.keyframe_records > 0, "{name}: {:?}", r.sim),
+            SkinMode::Data => assert_eq!(r.sim.event_records, 0, "{name}"),
+        }
+        assert!(r.summary.trace.iter().any(|s| s.active_cells > 0), "{name}: no active cell");
+        // The contact ends: the last second of the trace has no active cell.
+        let last = r.summary.trace.len().saturating_sub(500);
+        assert!(r.summary.trace[last..].iter().all(|s| s.active_cells == 0), "{name}: contact did not end");
+    }
+    for (name, r) in [("data", &data), ("event", &event)] {
+        let t = &r.summary.trace;
+        let act = t.iter().filter(|s| s.state_active).count();
+        let cells = t.iter().filter(|s| s.active_cells > 0).count();
+        let tau = t.iter().flat_map(|s| s.tau_skin.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+        eprintln!(
+            "{name}: ticks {} active-state {act} contact-ticks {cells} max|tau| {tau:.3} {:?}",
+            t.len(),
+            r.summary.pipeline.map(|p| (p.state, p.problem))
+        );
+    }
+    let (cd, pd, dd, td) = response(&config, &data.summary.trace);
+    let (ce, pe, de, te) = response(&config, &event.summary.trace);
+    eprintln!(
+        "e2e fig7 (data/event): cell {cd}/{ce}, peak |qd| {pd:.4}/{pe:.4} rad/s, displacement {dd:.4}/{de:.4} m, travel {td:.4}/{te:.4} rad"
+    );
+    assert_eq!(cd, ce, "both modes find the same touched cell");
+    // Moving away: the touched cell went against its outward normal (the push's direction).
+    assert!(dd < -0.01 && de < -0.01, "displacement along the normal: data {dd} m, event {de} m");
+    // Fig. 7: the same response. The integrated quantities (the cell's displacement, the joint
+    // travel) agree within 30 %; the peak |qd| is one tick's value, which real-time jitter on a
+    // loaded VM moves (a late robot state, a fault ramp), so it only has to agree within a
+    // factor of 2.5. The virtual-time comparison in tests/replay_closed_loop.rs is tighter.
+    assert!((dd - de).abs() <= 0.3 * dd.abs(), "displacement data {dd} vs event {de}");
+    assert!(td > 0.005 && (td - te).abs() <= 0.3 * td, "joint travel data {td} vs event {te}");
+    assert!(pd > 0.02 && pe > 0.02 && pd.max(pe) <= 2.5 * pd.min(pe), "peak |qd| data {pd} vs event {pe}");
+}
