@@ -38,6 +38,8 @@ enum Command {
     Recover(skinctl::ctl::RecoverArgs),
     /// Collect noise from the idle skin; propose baselines and thresholds; flag broken cells.
     Tune(skinctl::tune::Args),
+    /// Send a tcpdump capture of skin traffic to a daemon, paced on its timestamps.
+    Replay(skinctl::replay::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,5 +54,6 @@ fn main() -> ExitCode {
         Command::Behaviour(a) => skinctl::ctl::run_behaviour(a),
         Command::Recover(a) => skinctl::ctl::run_recover(a),
         Command::Tune(a) => skinctl::tune::run(a),
+        Command::Replay(a) => skinctl::replay::run(a),
     }
 }

@@ -5,6 +5,7 @@ pub mod ctl;
 pub mod dynamics;
 pub mod layout;
 pub mod plot;
+pub mod replay;
 pub mod status;
 pub mod thresholds;
 pub mod torque;
