@@ -70,8 +70,11 @@ fn ipv4_udp(ip: &[u8]) -> Option<((u16, u16), &[u8])> {
     Some(((be16(udp, 0)?, be16(udp, 2)?), payload))
 }
 
+/// UDP (source, destination) ports; None for raw Ethernet.
+type Ports = Option<(u16, u16)>;
+
 /// The skin frame of one captured packet.
-fn skin_payload(link: DataLink, data: &[u8]) -> Option<(Option<(u16, u16)>, &[u8])> {
+fn skin_payload(link: DataLink, data: &[u8]) -> Option<(Ports, &[u8])> {
     let (ethertype, rest) = match link {
         DataLink::ETHERNET => (be16(data, 12)?, data.get(14..)?),
         DataLink::LINUX_SLL => (be16(data, 14)?, data.get(16..)?),

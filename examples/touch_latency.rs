@@ -1,0 +1,167 @@
+//! Touch-to-command latency, in-process over loopback: skin frame sent -> the RTDE package that
+//! carries the reaction. Release build (docs/bench/daemon.md):
+//!
+//!   cargo run --release --example touch_latency -- [data|event] [TOUCHES]
+//!
+//! ur-sim (port 0) and the daemon run in this process; a skin sender steps skin-sim's core on a
+//! 1 ms real-time grid with the arm fixed at paper-push's q and a sphere that touches the forearm
+//! every 0.4 s (a 1 ms step into 10 mm of contact, 50 ms held). For each touch:
+//! - t_touch: just before the first frame whose sample of the pressed cell carries the force is
+//!   sent (CLOCK_MONOTONIC, the daemon's clock);
+//! - t_tick: the first control tick after t_touch whose trace has an active cell;
+//! - t_cmd: the first robot-state arrival after that tick (the RTDE task sends the newest command
+//!   right after it publishes each state, docs/runtime.md), read by polling the state slot.
+//!
+//! Prints p50/p99/max of t_tick - t_touch and t_cmd - t_touch [us] as one JSON line.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use skind::config::{SkinMode, load};
+use skind::runtime::daemon::{Daemon, Options, TraceSample};
+use skind::runtime::rt::monotonic_ns;
+use skind::sim::skinsim::transport::Transport;
+use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
+use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+
+const PERIOD_S: f64 = 0.4;
+
+fn scenario(touches: usize) -> String {
+    let mut s = String::from(
+        "name = \"poke\"\nduration_s = 1000.0\n[robot]\nq = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]\n\
+         [[object]]\nname = \"poke\"\nshape = \"sphere\"\nradius = 0.05\nanchor_link = 3\nstiffness = 1000.0\n",
+    );
+    let (far, pressed) = (0.163, 0.101); // gap 0.052 (out of proximity range), gap -0.010
+    for k in 0..touches {
+        let t0 = 0.5 + k as f64 * PERIOD_S;
+        for (t, z) in [(t0, far), (t0 + 0.2, far), (t0 + 0.201, pressed), (t0 + 0.251, pressed), (t0 + 0.252, far)] {
+            s += &format!("[[object.waypoint]]\nt = {t:.3}\np = [0.0825, 0.0, {z}]\n");
+        }
+    }
+    s
+}
+
+fn pct(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { f64::NAN } else { v[((v.len() - 1) as f64 * p).round() as usize] }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let mode = if args.get(1).map(String::as_str) == Some("event") { SkinMode::Event } else { SkinMode::Data };
+    let touches: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let scenario = Scenario::parse(&scenario(touches)).expect("scenario");
+    let free = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    rt.block_on(async {
+        let mut sc = SimConfig::loopback(Flavour::ESeries);
+        sc.initial_q = scenario.q_at(0.0);
+        let ur = UrSim::start(sc).await.expect("ur-sim");
+        config.rtde.port = ur.rtde_addr().port();
+        config.rtde.script_port = ur.secondary_addr().unwrap().port();
+        config.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+        let listen = format!("127.0.0.1:{}", free());
+        config.skin.boxes[0].listen = Some(listen.clone());
+        config.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free()));
+        let mut transport = Transport::udp(&config.skin.boxes, Some(listen.parse().unwrap())).unwrap();
+        let mut daemon =
+            Daemon::start(&config, &Options { mode: Some(mode), trace: true, ..Options::default() }).await.unwrap();
+
+        // Robot-state arrivals, polled from the state slot.
+        let stop = Arc::new(AtomicBool::new(false));
+        let states = Arc::new(Mutex::new(Vec::<u64>::new()));
+        let (shared, st, stop2) = (daemon.shared.clone(), states.clone(), stop.clone());
+        let poller = std::thread::spawn(move || {
+            let mut last = 0;
+            while !stop2.load(Ordering::Relaxed) {
+                if let Some(s) = shared.robot_state.lock().ok().and_then(|mut r| r.read().ok())
+                    && s.stamp_ns != last
+                {
+                    last = s.stamp_ns;
+                    st.lock().unwrap().push(last);
+                }
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        });
+        // The skin sender: 1 ms real-time grid, commands answered.
+        let sim_cfg = config.clone();
+        let sender = std::thread::spawn(move || {
+            let mut sim = SkinSim::new(&sim_cfg, scenario, SimOptions { mode: Some(mode), ..SimOptions::default() })
+                .expect("sim");
+            let ids: Vec<u16> = sim_cfg.skin.cells.iter().map(|c| c.id).collect();
+            let mut out = Outbox::new();
+            let mut rx = vec![0u8; 2048];
+            let mut touch_ns = Vec::new();
+            let mut pressed = false;
+            let start = Instant::now();
+            let steps = ((0.5 + touches as f64 * PERIOD_S + 0.3) * 1000.0) as u64;
+            for k in 0..steps {
+                let due = start + Duration::from_millis(k);
+                if let Some(d) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(d);
+                }
+                while let Ok(Some((n, peer, recv))) = transport.recv(&mut rx) {
+                    out.clear();
+                    let _ = sim.handle_command_on(k * 1_000_000, &rx[..n], recv, &mut out);
+                    for (b, f) in out.iter() {
+                        let _ = transport.send_to(b, f, peer);
+                    }
+                }
+                out.clear();
+                sim.step_scripted(k * 1_000_000, &mut out);
+                let force = ids.iter().filter_map(|id| sim.truth(*id)).fold(0.0f64, |m, t| m.max(t.force_n));
+                let now_pressed = force > 1.0;
+                if now_pressed && !pressed && k > 400 {
+                    touch_ns.push(monotonic_ns());
+                }
+                pressed = now_pressed;
+                for (b, f) in out.iter() {
+                    let _ = transport.send(b, f);
+                }
+            }
+            touch_ns
+        });
+        let mut trace: Vec<TraceSample> = Vec::new();
+        while !sender.is_finished() {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            daemon.drain_trace(&mut trace);
+        }
+        let touches_ns = sender.join().unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        daemon.drain_trace(&mut trace);
+        stop.store(true, Ordering::Relaxed);
+        poller.join().unwrap();
+        let states = states.lock().unwrap().clone();
+        let (mut to_tick, mut to_cmd) = (Vec::new(), Vec::new());
+        for &t in &touches_ns {
+            let Some(tick) = trace.iter().find(|s| s.t_ns >= t && s.active_cells > 0 && s.state_active) else {
+                continue;
+            };
+            if tick.t_ns - t > 100_000_000 {
+                continue; // not this touch's reaction (the daemon was not active)
+            }
+            to_tick.push((tick.t_ns - t) as f64 * 1e-3);
+            if let Some(c) = states.iter().find(|&&s| s > tick.t_ns) {
+                to_cmd.push((c - t) as f64 * 1e-3);
+            }
+        }
+        let summary = daemon.stop(Duration::from_secs(2)).await;
+        println!(
+            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{}}}",
+            if mode == SkinMode::Event { "event" } else { "data" },
+            touches_ns.len(),
+            to_cmd.len(),
+            pct(&mut to_tick.clone(), 0.5),
+            pct(&mut to_tick.clone(), 0.99),
+            pct(&mut to_tick, 1.0),
+            pct(&mut to_cmd.clone(), 0.5),
+            pct(&mut to_cmd.clone(), 0.99),
+            pct(&mut to_cmd, 1.0),
+            states.len(),
+            summary.boxes[0].frames,
+        );
+        drop(ur);
+    });
+}

@@ -1,0 +1,44 @@
+# Shared by tools/measure/*.sh: a private copy of the example config on spare ports, and the
+# processes of one run (ur-sim, skind). Source it; needs BIN (release binaries) and ROOT.
+set -euo pipefail
+ROOT=${ROOT:-$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)}
+BIN=${BIN:-$ROOT/target/release}
+BASE_PORT=${BASE_PORT:-41000}
+WORK=${WORK:-$(mktemp -d /tmp/skind-measure.XXXXXX)}
+P_RTDE=$((BASE_PORT + 4)); P_SCRIPT=$((BASE_PORT + 2)); P_DASH=$((BASE_PORT + 9))
+P_LISTEN=$((BASE_PORT + 100)); P_CMD=$((BASE_PORT + 101))
+
+# make_config CELLS: $WORK/arm.toml, 253 cells (the example's table) or a dense layout of CELLS.
+make_config() {
+    local cells=$1 table="$ROOT/config/tomm-right-arm.cells.toml"
+    if [ "$cells" != 253 ]; then
+        table="$WORK/dense-$cells.cells.toml"
+        "$BIN/skinctl" layout --preset dense --cells "$cells" --out "$table"
+    fi
+    sed -e "s|^cells_file = .*|cells_file = \"$table\"|" \
+        -e "s|^listen = \"127.0.0.1:50100\"|listen = \"127.0.0.1:$P_LISTEN\"|" \
+        -e "s|^command = \"127.0.0.1:50101\"|command = \"127.0.0.1:$P_CMD\"|" \
+        -e "s|^port = 30004|port = $P_RTDE|" \
+        -e "s|^script_port = 30002|script_port = $P_SCRIPT|" \
+        -e "s|^dashboard_port = 29999|dashboard_port = $P_DASH|" \
+        -e "s|^\[runtime\]|[runtime]\ncontrol_socket = \"$WORK/skind.sock\"|" \
+        "$ROOT/config/tomm-right-arm.toml" > "$WORK/arm.toml"
+}
+
+# start_daemon MODE: ur-sim and skind in MODE; sets UR_PID, SKIND_PID.
+start_daemon() {
+    "$BIN/ur-sim" --no-stdin --rtde-port "$P_RTDE" --secondary-port "$P_SCRIPT" --dashboard-port "$P_DASH" \
+        > "$WORK/ur-sim.log" 2>&1 &
+    UR_PID=$!
+    sleep 0.5
+    "$BIN/skind" --config "$WORK/arm.toml" --mode "$1" > "$WORK/skind-$1.log" 2>&1 &
+    SKIND_PID=$!
+    sleep 2
+}
+
+stop_daemon() {
+    kill -INT "$SKIND_PID" 2>/dev/null || true
+    wait "$SKIND_PID" 2>/dev/null || true
+    kill "$UR_PID" 2>/dev/null || true
+    wait "$UR_PID" 2>/dev/null || true
+}

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# CPU of the whole skind process (every thread, user+sys, per second of wall time) per phase of
+# paper-push, data mode vs event mode: the first paper's Table II.
+#
+#   cargo build --release --workspace --bins
+#   tools/measure/cpu.sh [CELLS]        # CELLS = 253 (default, the example's table) or e.g. 1260
+#
+# CPU time is the sum of the first field of /proc/<pid>/task/*/schedstat (ns on CPU, every
+# thread; the same quantity as utime+stime of /proc/<pid>/stat at ns instead of 10 ms
+# resolution), read at the scenario's phase boundaries. The scenario clock starts when skin-sim
+# is launched (it waits for its first RTDE q, a few ms). ur-sim and skin-sim are not counted.
+source "$(dirname "$0")/common.sh"
+CELLS=${1:-253}
+make_config "$CELLS"
+for mode in data event; do
+    start_daemon "$mode"
+    python3 - "$SKIND_PID" "$mode" "$CELLS" "$BIN" "$WORK" "$P_RTDE" "$ROOT" <<'PY'
+import glob, json, os, subprocess, sys, time
+pid, mode, cells, bin_, work, rtde, root = sys.argv[1:]
+phases = [("I", 0.0, 2.0), ("II", 2.0, 4.1), ("III", 4.1, 6.4), ("IV", 6.4, 8.9), ("V", 8.9, 9.6), ("VI", 9.6, 13.0)]
+def cpu_ns():
+    t = 0
+    for f in glob.glob(f"/proc/{pid}/task/*/schedstat"):
+        try:
+            t += int(open(f).read().split()[0])
+        except OSError:
+            pass
+    return t
+def stat_ticks():
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return int(f[11]) + int(f[12])
+sim = subprocess.Popen([f"{bin_}/skin-sim", "--config", f"{work}/arm.toml", "--scenario",
+    f"{root}/config/scenarios/paper-push.toml", "--rtde", f"127.0.0.1:{rtde}", "--mode", mode,
+    "--duration", "13.2"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+t0 = time.monotonic()
+c0, s0 = cpu_ns(), stat_ticks()
+rows, last_c, last_t = [], c0, t0
+for name, a, b in phases:
+    while time.monotonic() - t0 < b:
+        time.sleep(0.002)
+    now, c = time.monotonic(), cpu_ns()
+    rows.append({"phase": name, "s": round(now - last_t, 3), "cpu_pct": round(100.0 * (c - last_c) / 1e9 / (now - last_t), 2)})
+    last_c, last_t = c, now
+total_s = time.monotonic() - t0
+s1 = stat_ticks()
+out = sim.communicate()[0].decode().strip().splitlines()
+status = subprocess.run([f"{bin_}/skinctl", "status", "--json", "--config", f"{work}/arm.toml"], capture_output=True, text=True).stdout
+print(json.dumps({"mode": mode, "cells": int(cells), "phases": rows,
+    "total_cpu_pct": round(100.0 * (last_c - c0) / 1e9 / total_s, 2),
+    "stat_cpu_pct": round(100.0 * (s1 - s0) / os.sysconf("SC_CLK_TCK") / total_s, 2),
+    "skin_sim": json.loads(out[-1]) if out else None,
+    "status": json.loads(status) if status.strip() else None}))
+PY
+    stop_daemon
+done
