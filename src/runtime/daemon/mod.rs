@@ -207,16 +207,36 @@ impl Daemon {
             tasks.push(tokio::spawn(ing.run()));
         }
         // Command the boxes into the mode (acknowledged; not fatal when a box does not answer).
+        // A box that is not up yet (it boots after the daemon) is asked again every second until
+        // it acknowledges, so it does not stream in the wrong mode forever.
         for b in &shared.boxes {
             let (c, id) = (b.commander.clone(), b.id);
             tasks.push(tokio::spawn(async move {
-                match c.set_mode(mode).await {
-                    Ok(true) => tracing::info!(box_id = id, ?mode, "interface box acknowledged the mode"),
-                    Ok(false) if c.has_link() => {
-                        tracing::warn!(box_id = id, ?mode, "interface box did not acknowledge the mode")
+                let mut warned = false;
+                loop {
+                    match c.set_mode(mode).await {
+                        Ok(true) => {
+                            tracing::info!(box_id = id, ?mode, "interface box acknowledged the mode");
+                            return;
+                        }
+                        Ok(false) if c.has_link() => {
+                            if !warned {
+                                tracing::warn!(
+                                    box_id = id,
+                                    ?mode,
+                                    "interface box did not acknowledge the mode; retrying every second"
+                                );
+                                warned = true;
+                            }
+                        }
+                        Ok(false) => return,
+                        Err(e) if !warned => {
+                            tracing::warn!(box_id = id, "cannot command the interface box: {e}; retrying every second");
+                            warned = true;
+                        }
+                        Err(_) => {}
                     }
-                    Ok(false) => {}
-                    Err(e) => tracing::warn!(box_id = id, "cannot command the interface box: {e}"),
+                    tokio::time::sleep(Duration::from_secs(1)).await;
                 }
             }));
         }

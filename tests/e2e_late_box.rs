@@ -1,0 +1,43 @@
+//! A box that comes up after the daemon still gets the daemon's skin mode: SET_MODE is repeated
+//! every second until it is acknowledged (src/runtime/daemon/mod.rs).
+
+use std::net::UdpSocket;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use skind::config::{SkinMode, load};
+use skind::runtime::daemon::{Daemon, Options};
+use skind::sim::skinsim::runner::{RunOptions, run_realtime};
+use skind::sim::skinsim::transport::Transport;
+use skind::sim::skinsim::{Scenario, SimOptions, SkinSim};
+
+#[test]
+fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let free = || UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let listen = format!("127.0.0.1:{}", free());
+    config.skin.boxes[0].listen = Some(listen.clone());
+    config.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free()));
+    config.rtde.port = 9; // no robot needed for the mode hand-shake
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    rt.block_on(async {
+        let opts = Options { mode: Some(SkinMode::Event), ..Options::default() };
+        let daemon = Daemon::start(&config, &opts).await.expect("daemon");
+        // The first SET_MODE attempts (300 ms) find nobody.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let cfg = config.clone();
+        let stats = tokio::task::spawn_blocking(move || {
+            let mut t = Transport::udp(&cfg.skin.boxes, Some(listen.parse().unwrap())).unwrap();
+            let mut sim = SkinSim::new(&cfg, Scenario::idle(), SimOptions::default()).unwrap();
+            let ro = RunOptions { duration: Some(Duration::from_millis(2500)), ..RunOptions::default() };
+            run_realtime(&mut sim, &mut t, &ro, &AtomicBool::new(false));
+            sim.stats()
+        })
+        .await
+        .unwrap();
+        assert!(stats.ack_records >= 1, "the late box was never commanded: {stats:?}");
+        // After the switch the samples go out as events (none on an idle skin), not as DATA.
+        assert!(stats.data_records < stats.samples / 2, "{stats:?}");
+        let _ = daemon.stop(Duration::from_millis(200)).await;
+    });
+}
