@@ -82,13 +82,14 @@ fn the_closed_loop_moves_the_touched_cell_away_and_both_modes_agree() {
         let (end, min) = normal_displacement(g, cell);
         assert!(min < -0.01 && end < -0.01, "{name}: displacement along the normal {end} m (min {min})");
     }
-    // Fig. 7: the same joint-velocity response in both modes, within 25 % on the peak |qd| and
-    // the cell's displacement, and the motion starting within 40 ms (docs/replay.md).
+    // Fig. 7: the same joint-velocity response in both modes, within 5 % on the peak |qd| and
+    // the cell's displacement, and the motion starting within 40 ms (docs/replay.md; measured:
+    // 0.5 % and the same tick, on virtual time nothing but the encoding differs).
     let (pd, pe) = (data.commands.peak_qd(), event.commands.peak_qd());
     assert!(pd > 0.02, "data mode peak |qd| {pd}");
-    assert!((pd - pe).abs() <= 0.25 * pd, "peak |qd| data {pd} vs event {pe}");
+    assert!((pd - pe).abs() <= 0.05 * pd, "peak |qd| data {pd} vs event {pe}");
     let (dd, de) = (normal_displacement(&data, cell).0, normal_displacement(&event, cell).0);
-    assert!((dd - de).abs() <= 0.25 * dd.abs(), "displacement data {dd} vs event {de}");
+    assert!((dd - de).abs() <= 0.05 * dd.abs(), "displacement data {dd} vs event {de}");
     let (td, te) = (data.commands.first_motion_ns().unwrap(), event.commands.first_motion_ns().unwrap());
     assert!(td.abs_diff(te) <= 40_000_000, "first motion data {td} ns vs event {te} ns");
     eprintln!(
