@@ -5,7 +5,8 @@
 //!
 //! ur-sim (port 0) and the daemon run in this process; a skin sender steps skin-sim's core on a
 //! 1 ms real-time grid with the arm fixed at paper-push's q and a sphere that touches the forearm
-//! every 0.4 s (a 1 ms step into 10 mm of contact, 50 ms held). For each touch:
+//! every 0.4 s (a 1 ms step into 10 mm of contact, 50 ms held); the sender's grid slides by
+//! 0.173 ms per touch (mod 2 ms) so that the touches sample every phase. For each touch:
 //! - t_touch: just before the first frame whose sample of the pressed cell carries the force is
 //!   sent (CLOCK_MONOTONIC, the daemon's clock);
 //! - t_tick: the first control tick after t_touch whose trace has an active cell;
@@ -98,7 +99,10 @@ fn main() {
             let start = Instant::now();
             let steps = ((0.5 + touches as f64 * PERIOD_S + 0.3) * 1000.0) as u64;
             for k in 0..steps {
-                let due = start + Duration::from_millis(k);
+                // The grid slides by 0.173 ms per touch period (mod 2 ms), so the touches sample
+                // every phase against the control tick and the RTDE cycle.
+                let slide = (k / (PERIOD_S * 1000.0) as u64 * 173_000) % 2_000_000;
+                let due = start + Duration::from_millis(k) + Duration::from_nanos(slide);
                 if let Some(d) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(d);
                 }

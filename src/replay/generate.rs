@@ -84,7 +84,7 @@ pub struct Generated {
     pub active_cells: Vec<usize>,
 }
 
-/// A closed loop in progress (for callers that want to look between ticks).
+/// The closed-loop generator (see the module documentation).
 pub struct ClosedLoop;
 
 impl ClosedLoop {

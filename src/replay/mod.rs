@@ -25,7 +25,7 @@ use crate::pipeline::RobotInput;
 /// One input with its arrival time on the PC's monotonic clock [ns].
 #[derive(Debug, Clone, PartialEq)]
 pub enum Timed {
-    /// A skin-protocol frame (UDP payload) from box `box_id`'s configured source.
+    /// A skin-protocol frame (UDP payload) from a configured source (the header names the box).
     Skin { arrival_ns: u64, bytes: Vec<u8> },
     /// A robot state (RTDE output package).
     Robot(RobotInput),
