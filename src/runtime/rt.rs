@@ -58,6 +58,9 @@ pub struct TickContext {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LoopControl {
     Continue,
+    /// Continue, and move every following deadline by this many ns (phase adjustment, e.g. to
+    /// lock the tick to the robot's packet clock). The loop clamps it to a quarter period.
+    Shift(i64),
     Stop,
 }
 
@@ -237,6 +240,14 @@ impl Pacer {
 
     pub fn period(&self) -> u64 {
         self.period_ns
+    }
+
+    /// Moves the next deadline by `delta_ns`, clamped to +- a quarter period (phase adjustment;
+    /// the period itself is unchanged).
+    pub fn shift(&mut self, delta_ns: i64) {
+        let q = (self.period_ns / 4) as i64;
+        let d = delta_ns.clamp(-q, q);
+        self.deadline_ns = self.deadline_ns.saturating_add_signed(d);
     }
 
     /// After the tick for [`Self::deadline`] ended at `end_ns`: moves to the next deadline that is
@@ -535,9 +546,13 @@ where
             stats.overruns.store(stats.overruns.load(Ordering::Relaxed) + 1, Ordering::Relaxed);
             stats.missed.store(stats.missed.load(Ordering::Relaxed) + missed, Ordering::Relaxed);
         }
-        if control == LoopControl::Stop {
-            stopped_by_step = true;
-            break;
+        match control {
+            LoopControl::Stop => {
+                stopped_by_step = true;
+                break;
+            }
+            LoopControl::Shift(d) => pacer.shift(d),
+            LoopControl::Continue => {}
         }
     }
     LoopExit { ticks: tick_index, stopped_by_step }
@@ -546,6 +561,17 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pacer_shift_moves_the_phase_by_at_most_a_quarter_period() {
+        let mut p = Pacer::new(0, 2_000);
+        p.shift(300);
+        assert_eq!(p.deadline(), 2_300);
+        p.shift(-10_000);
+        assert_eq!(p.deadline(), 1_800);
+        assert_eq!(p.advance(1_900), 0);
+        assert_eq!(p.deadline(), 3_800, "the period is unchanged");
+    }
 
     #[test]
     fn pacer_in_time_advances_one_period() {

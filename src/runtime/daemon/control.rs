@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use crossbeam_channel::Receiver;
 
+use super::phase::PhaseLock;
 use super::robot_link::{LinkFlags, OutputCommand};
 use crate::config::SkinMode;
 use crate::control::behaviour::Preset;
@@ -58,6 +59,8 @@ pub struct ControlLoop {
     pub trace: Option<RecordProducer<TraceSample>>,
     /// Set once the controlled stop has finished and the stop command went out.
     pub finished: Arc<AtomicBool>,
+    /// Keeps the tick just before the robot state arrives (see [`PhaseLock`]).
+    pub phase: PhaseLock,
     stopped_ticks: u32,
 }
 
@@ -89,6 +92,7 @@ impl ControlLoop {
             stats,
             trace,
             finished: Arc::new(AtomicBool::new(false)),
+            phase: PhaseLock::default(),
             stopped_ticks: 0,
         }
     }
@@ -116,7 +120,10 @@ impl ControlLoop {
         for q in &mut self.queues {
             q.drain(DRAIN_PER_TICK, |item| pipeline.on_skin(&item));
         }
-        let robot = self.robot.read().ok().map(|s| RobotInput {
+        let stamped = self.robot.read().ok();
+        let shift = stamped
+            .map_or(0, |s| self.phase.update(ctx.deadline_ns + ctx.period_ns, ctx.period_ns, s.stamp_ns, s.version));
+        let robot = stamped.map(|s| RobotInput {
             stamp_ns: s.stamp_ns,
             q: s.value.actual_q,
             qd: s.value.actual_qd,
@@ -155,6 +162,6 @@ impl ControlLoop {
                 return LoopControl::Stop;
             }
         }
-        LoopControl::Continue
+        if shift != 0 { LoopControl::Shift(shift) } else { LoopControl::Continue }
     }
 }

@@ -17,6 +17,7 @@ pub mod control;
 pub mod cpu;
 pub mod handler;
 pub mod ingress;
+pub mod phase;
 pub mod robot_link;
 
 use std::sync::Arc;
