@@ -151,9 +151,21 @@ fn main() {
                 to_cmd.push((c - t) as f64 * 1e-3);
             }
         }
+        // Phase of the tick against the robot clock: from every tick to the next state arrival
+        // (the phase lock aims at its 400 us lead).
+        let mut lead: Vec<f64> = Vec::new();
+        let mut j = 0;
+        for s in &trace {
+            while j < states.len() && states[j] <= s.t_ns {
+                j += 1;
+            }
+            if let Some(&c) = states.get(j) {
+                lead.push((c - s.t_ns) as f64 * 1e-3);
+            }
+        }
         let summary = daemon.stop(Duration::from_secs(2)).await;
         println!(
-            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{}}}",
+            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{},\"tick_to_next_state_us\":{{\"p10\":{:.0},\"p50\":{:.0},\"p90\":{:.0}}}}}",
             if mode == SkinMode::Event { "event" } else { "data" },
             touches_ns.len(),
             to_cmd.len(),
@@ -165,6 +177,9 @@ fn main() {
             pct(&mut to_cmd, 1.0),
             states.len(),
             summary.boxes[0].frames,
+            pct(&mut lead.clone(), 0.1),
+            pct(&mut lead.clone(), 0.5),
+            pct(&mut lead, 0.9),
         );
         drop(ur);
     });
