@@ -268,3 +268,26 @@ fn unknown_cells_are_counted_not_applied() {
     assert_eq!(s.skin.unknown_cells, 1);
     assert_eq!(s.torque.active_cells, 0);
 }
+
+#[test]
+fn switching_to_event_mode_does_not_fault_on_missing_heartbeats() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..50 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+    rig.p.set_mode(SkinMode::Event);
+    // Heartbeats start with the box's switch; within the timeout nothing faults.
+    for _ in 0..20 {
+        rig.tick();
+    }
+    rig.frame(&[Record::Status(Status::default())]);
+    for _ in 0..50 {
+        rig.frame(&[Record::Status(Status::default())]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+    assert_eq!(rig.p.status().mode, SkinMode::Event);
+}

@@ -227,7 +227,11 @@ impl Pipeline {
     }
 
     pub fn set_mode(&mut self, mode: SkinMode) {
-        // The other mode's freshness signal starts now, not at some old heartbeat.
+        // Event mode's freshness signal (heartbeats) counts from the newest frame, so a switch
+        // does not fault on a heartbeat that data mode never needed.
+        if mode == SkinMode::Event && mode != self.skin.mode() {
+            self.last_heartbeat_ns = self.last_heartbeat_ns.max(self.last_frame_ns);
+        }
         self.skin.set_mode(mode);
     }
 
