@@ -74,19 +74,7 @@ fn fusion_is_the_weighted_sum_of_eq_16() {
 }
 
 fn gains() -> skind::control::behaviour::JointGains {
-    let g = skind::config::ControlGains::default();
-    skind::control::behaviour::JointGains {
-        k_d: g.k_d,
-        k_i1: g.k_i1,
-        k_i2: g.k_i2,
-        mu: g.mu,
-        epsilon: g.epsilon,
-        delta: g.delta,
-        kappa: g.kappa,
-        t_b: g.t_b,
-        kp_min: g.kp_min,
-        touch_threshold: g.touch_threshold,
-    }
+    (&skind::config::ControlGains::default()).into()
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! Behaviour presets and the resolved parameters of every controller (from `[control]`).
 
-use crate::config::{Config, ControlSection, ControlWeights};
+use crate::config::{Config, ControlGains, ControlSection, ControlWeights};
 use crate::model::{DOF, RobotModel};
 
 /// A behaviour of the second paper (Sec. IV, Fig. 5), as a named preset.
@@ -105,6 +105,24 @@ pub struct JointGains {
     pub touch_threshold: f64,
 }
 
+impl From<&ControlGains> for JointGains {
+    /// The joint controller's gains from the `[control.gains]` table.
+    fn from(g: &ControlGains) -> Self {
+        Self {
+            k_d: g.k_d,
+            k_i1: g.k_i1,
+            k_i2: g.k_i2,
+            mu: g.mu,
+            epsilon: g.epsilon,
+            delta: g.delta,
+            kappa: g.kappa,
+            t_b: g.t_b,
+            kp_min: g.kp_min,
+            touch_threshold: g.touch_threshold,
+        }
+    }
+}
+
 /// The virtual robot and inner velocity loop (Fig. 4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResolverParams {
@@ -163,18 +181,7 @@ impl BehaviourParams {
             preset,
             weights: preset.weights().merged(&c.weights),
             damping: g.damping.unwrap_or(preset.damping()),
-            gains: JointGains {
-                k_d: g.k_d,
-                k_i1: g.k_i1,
-                k_i2: g.k_i2,
-                mu: g.mu,
-                epsilon: g.epsilon,
-                delta: g.delta,
-                kappa: g.kappa,
-                t_b: g.t_b,
-                kp_min: g.kp_min,
-                touch_threshold: g.touch_threshold,
-            },
+            gains: JointGains::from(g),
             q_d: c.q_d,
             q_g: c.q_g,
             t_f: c.t_f,
