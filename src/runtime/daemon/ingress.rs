@@ -139,8 +139,8 @@ impl FrameHandler {
         }
         BoxCounters::add(&self.counters.records, n as u64);
         if self.queue.free() < queued + 1 {
+            // The whole frame (its marker and its records) is dropped and counted.
             BoxCounters::add(&self.counters.queue_drops, queued as u64 + 1);
-            let _ = self.queue.push(SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps }); // counted drop
             self.request_keyframe(arrival_ns);
             return;
         }

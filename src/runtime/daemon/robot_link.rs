@@ -105,7 +105,12 @@ impl RobotLink {
             let err = loop {
                 let state = tokio::select! {
                     s = reader.next_state() => s,
-                    _ = shutdown.changed(), if !*shutdown.borrow() => continue,
+                    // Shutdown keeps the stream running until the program has been stopped; a
+                    // dropped sender (the daemon is gone) ends the task.
+                    changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
+                        Ok(()) => continue,
+                        Err(_) => return,
+                    },
                 };
                 let state = match state {
                     Ok(s) => s,
