@@ -80,12 +80,11 @@ fn main() -> ExitCode {
         }
     };
     let opts = Options { mode, dry_run: cli.dry_run, require_rt: cli.require_rt, control_socket: true, trace: false };
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("skind-io")
-        .enable_all()
-        .build()
-    {
+    // One I/O thread (this one) for every task: the ingress, the RTDE link and the control
+    // socket each wake it only when they have work, and no second worker is woken to steal it
+    // (a multi-thread runtime woke two threads for many single wake-ups). The control thread is
+    // its own OS thread.
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("skind: cannot start the runtime: {e}");

@@ -73,7 +73,8 @@ fn a_control_loop_tick_allocates_nothing() {
             params.publish(p);
             req_tx.send(skind::runtime::daemon::ControlRequest::SetMode(SkinMode::Event)).unwrap();
         }
-        let ctx = TickContext { now_ns: now, deadline_ns: now, tick_index: k, missed: 0, period_ns: 2_000_000 };
+        let ctx =
+            TickContext { now_ns: now, deadline_ns: now, tick_index: k, missed: 0, period_ns: 2_000_000, woken: false };
         if k < 10 {
             lp.step(ctx); // warm-up (first-use paths)
         } else {

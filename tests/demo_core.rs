@@ -53,7 +53,10 @@ fn paper_push_phases_one_to_three_in_both_modes() {
         assert_eq!(c.frames, r.sim.frames_sent, "{m:?}");
         assert_eq!((c.queue_drops, c.sequence_gaps, c.malformed_frames, c.unknown_cells), (0, 0, 0, 0), "{m:?}");
         assert!(c.records > 0);
-        assert!(r.ticks > 2000 && r.lateness.count > 0, "{m:?}: {} ticks", r.ticks);
+        // 6.4 s at 500 Hz is 3200 ticks; event mode rests (a tick per rest_period_ms) while
+        // nothing touches the skin, and runs at 500 Hz through the push (2.3 s of phase III).
+        let min_ticks = if m == SkinMode::Data { 2000 } else { 500 };
+        assert!(r.ticks > min_ticks && r.lateness.count > 0, "{m:?}: {} ticks", r.ticks);
         assert!(r.lateness.p50_ns <= r.lateness.p99_ns && r.lateness.p99_ns <= r.lateness.max_ns);
         assert!(r.cpu_process_pct > 0.0 && r.cpu_control_pct > 0.0, "{m:?}");
         assert!(r.stopped_cleanly, "{m:?}");
@@ -63,6 +66,7 @@ fn paper_push_phases_one_to_three_in_both_modes() {
     // push changes the response, which this test does not try to exclude.)
     let (d, e) = (&demo.runs[0], &demo.runs[1]);
     assert!(e.counters.frames * 2 < d.counters.frames, "{} vs {}", e.counters.frames, d.counters.frames);
+    assert!(e.ticks < d.ticks, "event mode rests while nothing touches: {} vs {} ticks", e.ticks, d.ticks);
     assert_eq!(png_size(&out).unwrap(), (1600, 1140));
     assert!(text.contains("plot (Fig. 7)"));
     std::fs::remove_file(&out).ok();

@@ -140,10 +140,20 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
             SkinMode::Event => assert!(r.sim.event_records > 0 && r.sim.keyframe_records > 0, "{name}: {:?}", r.sim),
             SkinMode::Data => assert_eq!(r.sim.event_records, 0, "{name}"),
         }
+        // Event mode rests before the push and after it, and the skin's events woke it; data mode
+        // never rests.
+        let l = r.summary.loop_stats;
+        match mode {
+            SkinMode::Event => assert!(p.rests >= 2 && l.rest_sleeps > 0 && l.woken > 0, "{name}: {p:?} {l:?}"),
+            SkinMode::Data => assert!(p.rests == 0 && l.rest_sleeps == 0, "{name}: {p:?} {l:?}"),
+        }
         assert!(r.summary.trace.iter().any(|s| s.active_cells > 0), "{name}: no active cell");
-        // The contact ends: the last second of the trace has no active cell.
-        let last = r.summary.trace.len().saturating_sub(500);
-        assert!(r.summary.trace[last..].iter().all(|s| s.active_cells == 0), "{name}: contact did not end");
+        // The contact ends: the last second of the trace has no active cell (by time: a resting
+        // event-mode loop ticks every rest_period_ms).
+        let end = r.summary.trace.last().map_or(0, |s| s.t_ns);
+        let last_second = r.summary.trace.iter().filter(|s| s.t_ns + 1_000_000_000 > end);
+        assert!(last_second.clone().count() > 5, "{name}: ticks in the last second");
+        assert!(last_second.clone().all(|s| s.active_cells == 0), "{name}: contact did not end");
     }
     for (name, r) in [("data", &data), ("event", &event)] {
         let t = &r.summary.trace;

@@ -45,7 +45,12 @@ impl Rig {
 
     /// One tick with a fresh robot state; returns the command.
     fn tick(&mut self) -> [f64; 6] {
-        self.now += PERIOD_NS;
+        self.tick_after(PERIOD_NS).qd_cmd
+    }
+
+    /// One tick `dt_ns` after the previous one (the real robot follows the command meanwhile).
+    fn tick_after(&mut self, dt_ns: u64) -> skind::pipeline::TickOutput {
+        self.now += dt_ns;
         let input = TickInput {
             now_ns: self.now,
             robot: Some(RobotInput { qd: self.qd, ..robot(self.now, self.q) }),
@@ -57,7 +62,7 @@ impl Rig {
             self.qd[l] = out.qd_cmd[l];
             self.q[l] += out.qd_cmd[l] * PERIOD_NS as f64 * 1e-9;
         }
-        out.qd_cmd
+        out
     }
 
     fn state(&self) -> SupervisorState {
@@ -290,4 +295,140 @@ fn switching_to_event_mode_does_not_fault_on_missing_heartbeats() {
     }
     assert_eq!(rig.state(), SupervisorState::Active);
     assert_eq!(rig.p.status().mode, SkinMode::Event);
+}
+
+fn force_events(value: u16) -> Vec<Record> {
+    (0..3)
+        .map(|ch| Record::Event(Event { cell: 1, modality: Modality::Force, channel: ch, value, time_offset_us: 0 }))
+        .collect()
+}
+
+/// Event mode: a quiet arm rests (command exactly zero, the caller may tick every rest period,
+/// heartbeats keep it healthy), and a touch ends the rest with the same response, tick for tick,
+/// as a pipeline that never rests.
+#[test]
+fn event_mode_rests_when_quiet_and_a_touch_gets_the_same_response_as_without_rest() {
+    let cfg = config();
+    let mut never = cfg.clone();
+    never.runtime.rest_period_ms = 0;
+    let rest_ns = cfg.runtime.rest_period_ms * 1_000_000;
+    let mut resting = Rig::new(&cfg, SkinMode::Event, false);
+    let mut awake = Rig::new(&never, SkinMode::Event, false);
+    // Quiet: heartbeats only, 2 ms ticks until the rest begins.
+    let mut rested_at = None;
+    for k in 0..200 {
+        for rig in [&mut resting, &mut awake] {
+            rig.frame(&[Record::Status(Status::default())]);
+        }
+        let a = resting.tick_after(PERIOD_NS);
+        let b = awake.tick_after(PERIOD_NS);
+        assert!(!b.resting, "rest_period_ms = 0 never rests");
+        if a.resting && rested_at.is_none() {
+            rested_at = Some(k);
+        }
+    }
+    let k = rested_at.expect("the quiet arm rests");
+    let quiet_ticks = (cfg.runtime.rest_after_ms * 1_000_000 / PERIOD_NS) as usize;
+    assert!((quiet_ticks..quiet_ticks + 5).contains(&k), "rested after {k} ticks");
+    assert_eq!(resting.state(), SupervisorState::Active);
+    // Resting: one tick per rest period for 2 s; heartbeats still arrive; nothing moves.
+    for _ in 0..(2_000_000_000 / rest_ns) {
+        resting.frame(&[Record::Status(Status::default())]);
+        let out = resting.tick_after(rest_ns);
+        assert!(out.resting);
+        assert_eq!(out.qd_cmd, [0.0; 6], "resting commands exactly zero");
+        for _ in 0..(rest_ns / PERIOD_NS) {
+            awake.frame(&[Record::Status(Status::default())]);
+            awake.tick_after(PERIOD_NS);
+        }
+    }
+    assert_eq!(resting.state(), SupervisorState::Active, "heartbeats keep a resting loop healthy");
+    assert!(resting.p.status().resting && resting.p.status().rests == 1);
+    // A touch: the resting rig is woken and ticks at once, then every period, like the other.
+    let mut peak = 0.0f64;
+    let mut max_diff = 0.0f64;
+    for k in 0..600 {
+        let mut recs = vec![Record::Status(Status::default())];
+        if k == 0 {
+            recs.extend(force_events(150));
+        }
+        if k == 300 {
+            recs.extend(force_events(4));
+        }
+        resting.frame(&recs);
+        awake.frame(&recs);
+        let a = resting.tick_after(PERIOD_NS);
+        let b = awake.tick_after(PERIOD_NS);
+        if k < 300 {
+            assert!(!a.resting, "a touched arm does not rest (tick {k})");
+        }
+        peak = peak.max(norm(&b.qd_cmd));
+        let d = a.qd_cmd.iter().zip(&b.qd_cmd).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        max_diff = max_diff.max(d);
+    }
+    assert!(peak > 0.01, "the touch moves the arm: peak {peak}");
+    assert!(max_diff <= 1e-6 * peak, "rest changes the response by {max_diff} (peak {peak})");
+}
+
+#[test]
+fn data_mode_never_rests() {
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..500 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        assert!(!rig.tick_after(PERIOD_NS).resting);
+    }
+    assert_eq!(rig.p.status().rests, 0);
+}
+
+/// A request that changes the behaviour (a preset) or the mode ends a rest at the next tick.
+#[test]
+fn a_preset_or_mode_change_ends_the_rest() {
+    use skind::control::behaviour::Preset;
+    let cfg = config();
+    let mut rig = Rig::new(&cfg, SkinMode::Event, false);
+    let settle = |rig: &mut Rig| {
+        for _ in 0..200 {
+            rig.frame(&[Record::Status(Status::default())]);
+            rig.tick_after(PERIOD_NS);
+        }
+        assert!(rig.p.status().resting);
+    };
+    settle(&mut rig);
+    rig.p.set_preset(Preset::Kinesthetic);
+    rig.frame(&[Record::Status(Status::default())]);
+    assert!(!rig.tick_after(PERIOD_NS).resting, "a preset change wakes the behaviour");
+    settle(&mut rig);
+    rig.p.set_mode(SkinMode::Data);
+    rig.frame(&[Record::Data(pressed(1, 4))]);
+    assert!(!rig.tick_after(PERIOD_NS).resting, "data mode does not rest");
+}
+
+/// The tick that ends a rest integrates one nominal period, however long the rest tick was ago:
+/// woken 7 ms after the last rest tick, its command equals the first reaction of a pipeline that
+/// ticked every period.
+#[test]
+fn the_tick_that_ends_a_rest_integrates_one_nominal_period() {
+    let cfg = config();
+    let mut never = cfg.clone();
+    never.runtime.rest_period_ms = 0;
+    let mut resting = Rig::new(&cfg, SkinMode::Event, false);
+    let mut awake = Rig::new(&never, SkinMode::Event, false);
+    for _ in 0..200 {
+        for rig in [&mut resting, &mut awake] {
+            rig.frame(&[Record::Status(Status::default())]);
+            rig.tick_after(PERIOD_NS);
+        }
+    }
+    assert!(resting.p.status().resting);
+    let mut touch = vec![Record::Status(Status::default())];
+    touch.extend(force_events(150));
+    resting.frame(&touch);
+    let woken = resting.tick_after(7 * PERIOD_NS / 2);
+    awake.frame(&touch);
+    let first = awake.tick_after(PERIOD_NS);
+    assert!(!woken.resting);
+    assert!(norm(&first.qd_cmd) > 0.0, "the first touched tick already commands");
+    let d = woken.qd_cmd.iter().zip(&first.qd_cmd).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(d <= 1e-9 * norm(&first.qd_cmd), "woken {:?} vs awake {:?}", woken.qd_cmd, first.qd_cmd);
 }

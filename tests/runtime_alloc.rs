@@ -59,6 +59,7 @@ fn control_tick_allocates_nothing() {
         skin_silence_ns: 100 * MS,
         heartbeat_timeout_ns: 500 * MS,
         stale_robot_ns: 50 * MS,
+        rest_stale_slack_ns: 25 * MS,
         gap_storm_limit: 50,
         gap_storm_window_ns: 1000 * MS,
         overrun_burst_limit: 1_000_000,

@@ -201,3 +201,51 @@ fn panic_in_step_ends_the_thread_and_clears_running() {
     assert!(!stats.running());
     assert!(!stats.is_healthy(stats.last_tick_end_ns(), u64::MAX));
 }
+
+/// Resting: a step that answers `Rest(10)` sleeps ten periods on the same grid; a doorbell ring
+/// cuts the rest short and the woken tick runs at once, after which the loop is back on the grid.
+#[test]
+fn rest_sleeps_on_the_grid_and_a_ring_wakes_it_early() {
+    use skind::runtime::doorbell::Doorbell;
+    let stats = Arc::new(LoopStats::new());
+    let bell = Arc::new(Doorbell::new());
+    let log = Arc::new(Mutex::new(Vec::with_capacity(8)));
+    let (thread_log, thread_bell) = (log.clone(), bell.clone());
+    let mut local: Vec<TickContext> = Vec::with_capacity(8);
+    let t = rt::spawn_with_doorbell(cfg(), stats.clone(), Some(bell.clone()), move |ctx| {
+        local.push(ctx);
+        match local.len() {
+            // Ticks 1 and 2 rest (the second is cut short by the ring below).
+            1 | 2 => {
+                thread_bell.arm();
+                LoopControl::Rest(10)
+            }
+            3 => LoopControl::Continue,
+            _ => {
+                *thread_log.lock().unwrap() = std::mem::take(&mut local);
+                LoopControl::Stop
+            }
+        }
+    })
+    .unwrap();
+    // The first rest ends on its deadline (about 20 ms); ring well inside the second one.
+    while stats.ticks() < 2 {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    std::thread::sleep(Duration::from_millis(5));
+    bell.ring();
+    t.join().unwrap();
+    let ticks = std::mem::take(&mut *log.lock().unwrap());
+    assert_eq!(ticks.len(), 4);
+    let grid = |c: &TickContext| (c.deadline_ns - ticks[0].deadline_ns) % PERIOD;
+    assert!(ticks.iter().all(|c| grid(c) == 0), "every deadline on the grid");
+    assert_eq!(ticks[1].deadline_ns - ticks[0].deadline_ns, 10 * PERIOD, "a rest of ten periods");
+    assert!(!ticks[1].woken);
+    assert!(ticks[2].woken, "the ring woke the loop");
+    let early = ticks[1].deadline_ns + 10 * PERIOD - ticks[2].now_ns;
+    assert!(early > 2 * PERIOD, "woken well before the rest deadline ({early} ns early)");
+    assert!(ticks[2].now_ns >= ticks[2].deadline_ns && ticks[2].now_ns - ticks[2].deadline_ns < PERIOD);
+    assert_eq!(ticks[3].deadline_ns, ticks[2].deadline_ns + (1 + ticks[3].missed) * PERIOD, "back on the grid");
+    assert_eq!(stats.woken(), 1);
+    assert_eq!(stats.rest_sleeps(), 2);
+}

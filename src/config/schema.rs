@@ -259,6 +259,16 @@ pub struct RuntimeSection {
     /// Deceleration of the ramp to zero on a fault [rad/s^2].
     pub fault_deceleration: f64,
     pub recovery: Recovery,
+    /// Event mode: while no cell is active and the arm is at rest, the control loop ticks only
+    /// every this many ms (supervision), and skin events wake it at once; 0 never rests [ms].
+    /// The RTDE link then exchanges every half `[rtde] stale_after_ms`, which keeps the robot
+    /// program's watchdog fed.
+    pub rest_period_ms: u64,
+    /// Quiet time before resting: no active cell and |qd_cmd|, |qd_v| <= `rest_velocity` for
+    /// this long [ms].
+    pub rest_after_ms: u64,
+    /// Largest joint velocity (commanded and virtual) counted as "at rest" [rad/s].
+    pub rest_velocity: f64,
     /// Control socket path; default `$RUNTIME_DIRECTORY/skind.sock`.
     pub control_socket: Option<String>,
 }
@@ -274,6 +284,9 @@ impl Default for RuntimeSection {
             heartbeat_timeout_ms: 500,
             fault_deceleration: 3.0,
             recovery: Recovery::Auto,
+            rest_period_ms: 100,
+            rest_after_ms: 50,
+            rest_velocity: 5e-4,
             control_socket: None,
         }
     }

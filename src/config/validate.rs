@@ -122,6 +122,25 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
     if rt.heartbeat_timeout_ms == 0 {
         problems.push(p(&[Key("runtime"), Key("heartbeat_timeout_ms")]), "must be > 0 ms");
     }
+    if rt.rest_period_ms != 0 {
+        let half = rt.heartbeat_timeout_ms / 2;
+        if rt.rest_period_ms * 1000 < rt.period_us || rt.rest_period_ms > half {
+            problems.push(
+                p(&[Key("runtime"), Key("rest_period_ms")]),
+                format!(
+                    "must be 0 (never rest) or between the control period and half of heartbeat_timeout_ms \
+                     ({half} ms), so that a resting loop still notices missed heartbeats in time; got {}",
+                    rt.rest_period_ms
+                ),
+            );
+        }
+    }
+    if !(rt.rest_velocity.is_finite() && rt.rest_velocity > 0.0 && rt.rest_velocity <= 0.01) {
+        problems.push(
+            p(&[Key("runtime"), Key("rest_velocity")]),
+            format!("must be in (0, 0.01] rad/s, got {}", rt.rest_velocity),
+        );
+    }
     check_control(file, problems);
 }
 

@@ -62,4 +62,7 @@ pub struct TickOutput {
     pub tau_skin: [f64; DOF],
     /// Fused torque of eq. 16 (diagnostics).
     pub tau_sum: [f64; DOF],
+    /// The pipeline rests (event mode, no active cell, arm at rest): the command is exactly zero
+    /// and the caller may tick only every `rest_period_ms`, waking at once on new skin records.
+    pub resting: bool,
 }

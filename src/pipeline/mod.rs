@@ -11,6 +11,16 @@
 //! 4. Active: the behaviour (eq. 16 fusion, torque resolver, conditioning) gives qd_cmd;
 //!    otherwise the fault ramp takes the last command to zero and holds it;
 //! 5. a requested stop ramps to zero too, then asks the robot program to end.
+//!
+//! Rest (event mode only; `[runtime] rest_*`): when no cell is active, the behaviour's reference
+//! has settled and both the command and the virtual robot have stayed below `rest_velocity` for
+//! `rest_after_ms`, the pipeline rests: the command is exactly zero, the behaviour is not ticked
+//! (its state is frozen where it settled) and [`TickOutput::resting`] tells the caller that the
+//! next tick may come `rest_period_ms` later. Supervision and the skin state (Alg. 5 / Alg. 6)
+//! still run on every tick. An active cell, a preset or mode change, or the real arm leaving the
+//! rest pose ends the rest; that tick runs the behaviour with the nominal period, as if the rest
+//! had been ordinary ticks of a still arm. Data mode never rests: every frame carries samples
+//! that Alg. 3 must process, there is no idle to skip.
 
 mod input;
 mod skin_state;
@@ -27,6 +37,10 @@ use crate::runtime::supervisor::{FaultReason, Inputs, Ramp, Supervisor, Supervis
 /// A controlled stop reaches zero within this time (ramp duration; the robot program's stopj
 /// follows at once) [s].
 pub const STOP_TIME_S: f64 = 0.09;
+
+/// While resting, the real arm moving further than this from where the rest began ends the
+/// rest (the behaviour would start correcting it) [rad].
+pub const REST_DRIFT: f64 = 1e-3;
 
 /// speedj's acceleration limit, the fastest a controlled stop may decelerate [rad/s^2].
 pub const MAX_STOP_DECELERATION: f64 = 40.0;
@@ -51,6 +65,19 @@ pub struct PipelineStatus {
     pub tau_skin: [f64; DOF],
     pub stopping: bool,
     pub stopped: bool,
+    /// Resting (see the module documentation).
+    pub resting: bool,
+    /// Rests entered so far.
+    pub rests: u64,
+}
+
+/// When the pipeline may rest (from `[runtime]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RestPolicy {
+    enabled: bool,
+    /// Quiet ticks before resting.
+    after_ticks: u32,
+    velocity: f64,
 }
 
 pub struct Pipeline {
@@ -76,6 +103,13 @@ pub struct Pipeline {
     untrusted_command: bool,
     stopping: bool,
     stopped: bool,
+    rest: RestPolicy,
+    quiet_ticks: u32,
+    resting: bool,
+    rest_q: [f64; DOF],
+    /// End the rest at the next tick (a request changed the behaviour).
+    leave_rest: bool,
+    rests: u64,
 }
 
 impl Pipeline {
@@ -103,6 +137,16 @@ impl Pipeline {
             untrusted_command: false,
             stopping: false,
             stopped: false,
+            rest: RestPolicy {
+                enabled: config.runtime.rest_period_ms > 0,
+                after_ticks: (config.runtime.rest_after_ms * 1000 / config.runtime.period_us.max(1)) as u32,
+                velocity: config.runtime.rest_velocity,
+            },
+            quiet_ticks: 0,
+            resting: false,
+            rest_q: [0.0; DOF],
+            leave_rest: false,
+            rests: 0,
         }
     }
 
@@ -152,6 +196,7 @@ impl Pipeline {
             non_finite,
             overruns: input.overruns,
             command_stopped: self.last_cmd.iter().all(|v| *v == 0.0),
+            resting: self.resting,
         };
         let mut entered_active = false;
         if let Some(t) = self.supervisor.step(&inputs) {
@@ -177,16 +222,48 @@ impl Pipeline {
                 if entered_active {
                     // The virtual robot starts from the real one (on start and after every fault).
                     self.behaviour.reset(&r.q, &r.qd);
+                    self.end_rest();
                 }
                 let t = now.saturating_sub(start) as f64 * 1e-9;
-                let cmd = self.behaviour.tick(t, dt, &r.q, &r.qd, &tau_skin);
-                tau_sum = cmd.tau_sum;
-                if cmd.flags.0 & UNTRUSTED.0 != 0 {
-                    self.untrusted_command = true;
+                let touched = self.skin.torque_stats().active_cells > 0;
+                let mut dt = dt;
+                if self.resting {
+                    let drift = r.q.iter().zip(&self.rest_q).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                    if touched
+                        || self.leave_rest
+                        || drift > REST_DRIFT
+                        || !self.may_rest()
+                        || !self.behaviour.reference_settled(t)
+                    {
+                        // The rest ends: the behaviour goes on as if it had ticked a still arm.
+                        self.end_rest();
+                        dt = self.period_s;
+                    }
                 }
-                cmd.qd_cmd
+                if self.resting {
+                    [0.0; DOF]
+                } else {
+                    let cmd = self.behaviour.tick(t, dt, &r.q, &r.qd, &tau_skin);
+                    tau_sum = cmd.tau_sum;
+                    if cmd.flags.0 & UNTRUSTED.0 != 0 {
+                        self.untrusted_command = true;
+                    }
+                    let v = self.rest.velocity;
+                    let still = cmd.qd_cmd.iter().chain(&cmd.qd_v).all(|x| x.abs() <= v);
+                    let quiet = still && !touched && self.may_rest() && self.behaviour.reference_settled(t);
+                    self.quiet_ticks = if quiet { self.quiet_ticks.saturating_add(1) } else { 0 };
+                    if quiet && self.quiet_ticks > self.rest.after_ticks {
+                        self.resting = true;
+                        self.rests += 1;
+                        self.rest_q = r.q;
+                        [0.0; DOF]
+                    } else {
+                        cmd.qd_cmd
+                    }
+                }
             }
             _ => {
+                self.end_rest();
                 if self.last_cmd.iter().any(|v| *v != 0.0) && self.ramp.is_holding() {
                     // Leaving Active without a fault transition (a stop request): ramp from here.
                     self.ramp.start(self.last_cmd);
@@ -204,7 +281,19 @@ impl Pipeline {
             stop_program: self.stopped,
             tau_skin,
             tau_sum,
+            resting: self.resting,
         }
+    }
+
+    /// Rest is allowed at all (the behaviour decides the rest of it).
+    fn may_rest(&self) -> bool {
+        self.rest.enabled && self.skin.mode() == SkinMode::Event
+    }
+
+    fn end_rest(&mut self) {
+        self.resting = false;
+        self.leave_rest = false;
+        self.quiet_ticks = 0;
     }
 
     /// Controlled stop (SIGTERM, shutdown): ramp the command to zero within [`STOP_TIME_S`],
@@ -233,6 +322,7 @@ impl Pipeline {
             self.last_heartbeat_ns = self.last_heartbeat_ns.max(self.last_frame_ns);
         }
         self.skin.set_mode(mode);
+        self.quiet_ticks = 0;
     }
 
     pub fn set_params(&mut self, thresholds: &Thresholds, gains: &Gains) {
@@ -245,6 +335,9 @@ impl Pipeline {
 
     pub fn set_preset(&mut self, preset: Preset) {
         self.behaviour.set_preset(preset);
+        // A new preset may move the arm by itself (a spline): end a rest at the next tick.
+        self.leave_rest = self.resting;
+        self.quiet_ticks = 0;
     }
 
     pub fn skin(&self) -> &SkinState {
@@ -270,6 +363,8 @@ impl Pipeline {
             tau_skin: self.last_tau_skin,
             stopping: self.stopping,
             stopped: self.stopped,
+            resting: self.resting,
+            rests: self.rests,
         }
     }
 }

@@ -82,6 +82,8 @@ pub struct StateReader {
     stale_after: Duration,
     received: u64,
     ignored: u64,
+    /// Bytes of the newest data package, header included (0 before the first).
+    package_len: usize,
 }
 
 /// The write side: commands.
@@ -280,6 +282,7 @@ impl RtdeSession {
                 stale_after: cfg.stale_after,
                 received: 0,
                 ignored: 0,
+                package_len: 0,
             },
             writer: CommandWriter { wr, buf: Vec::with_capacity(COMMAND_LEN + 8), recipe_id: input_recipe_id, sent: 0 },
             info,
@@ -327,26 +330,37 @@ impl RtdeSession {
 }
 
 impl StateReader {
+    /// The next data package already in the buffer, if any (other packages are counted or
+    /// logged on the way).
+    fn next_buffered(&mut self) -> Result<Option<RobotState>, RtdeError> {
+        while let Some(fr) = self.fb.next_frame()? {
+            match fr.ptype {
+                ptype::DATA_PACKAGE => match ServerMsg::decode(self.version, fr)? {
+                    ServerMsg::Data { recipe_id, fields } if recipe_id == self.recipe_id => {
+                        self.received += 1;
+                        self.package_len =
+                            super::wire::HEADER_LEN + usize::from(self.recipe_id.is_some()) + fields.len();
+                        return Ok(Some(decode_state(fields)?));
+                    }
+                    _ => self.ignored += 1,
+                },
+                ptype::TEXT_MESSAGE => {
+                    if let Ok(ServerMsg::Text(t)) = ServerMsg::decode(self.version, fr) {
+                        log_text(&t);
+                    }
+                }
+                _ => self.ignored += 1,
+            }
+        }
+        Ok(None)
+    }
+
     /// The next data package in order. `Stalled` after `stale_after` without one, `Closed` when
     /// the controller closes the socket.
     pub async fn next_state(&mut self) -> Result<RobotState, RtdeError> {
         loop {
-            while let Some(fr) = self.fb.next_frame()? {
-                match fr.ptype {
-                    ptype::DATA_PACKAGE => match ServerMsg::decode(self.version, fr)? {
-                        ServerMsg::Data { recipe_id, fields } if recipe_id == self.recipe_id => {
-                            self.received += 1;
-                            return Ok(decode_state(fields)?);
-                        }
-                        _ => self.ignored += 1,
-                    },
-                    ptype::TEXT_MESSAGE => {
-                        if let Ok(ServerMsg::Text(t)) = ServerMsg::decode(self.version, fr) {
-                            log_text(&t);
-                        }
-                    }
-                    _ => self.ignored += 1,
-                }
+            if let Some(s) = self.next_buffered()? {
+                return Ok(s);
             }
             let buf = self.fb.spare(4096);
             let n = match tokio::time::timeout(self.stale_after, self.rd.read(buf)).await {
@@ -358,6 +372,56 @@ impl StateReader {
             }
             self.fb.commit(n);
         }
+    }
+
+    /// Without waiting: reads everything the socket holds and returns the newest data package
+    /// (`None` when none arrived since the last read); the older ones are decoded, counted and
+    /// passed over. For a reader that wakes less often than the controller sends (the resting
+    /// daemon).
+    pub fn newest_available(&mut self) -> Result<Option<RobotState>, RtdeError> {
+        let mut newest = None;
+        loop {
+            while let Some(s) = self.next_buffered()? {
+                newest = Some(s);
+            }
+            let buf = self.fb.spare(4096);
+            match self.rd.try_read(buf) {
+                Ok(0) => return Err(RtdeError::Closed),
+                Ok(n) => self.fb.commit(n),
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(newest),
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+
+    /// Waits until the socket is readable (as the kernel's low-water mark decides, see
+    /// [`Self::set_low_water`]).
+    pub async fn readable(&self) -> Result<(), RtdeError> {
+        Ok(self.rd.readable().await?)
+    }
+
+    /// SO_RCVLOWAT: the kernel reports the socket readable (and wakes the reader) only once this
+    /// many bytes are queued. A resting reader sets it to a rest period's worth of packages, so
+    /// that 500 packages a second do not wake it 500 times; 1 restores the default.
+    pub fn set_low_water(&self, bytes: usize) -> Result<(), RtdeError> {
+        use std::os::fd::AsRawFd;
+        let v = libc::c_int::try_from(bytes.max(1)).unwrap_or(libc::c_int::MAX);
+        // SAFETY: setsockopt on our own socket with a valid c_int.
+        let r = unsafe {
+            libc::setsockopt(
+                self.rd.as_ref().as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_RCVLOWAT,
+                (&v as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if r == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().into()) }
+    }
+
+    /// Bytes of one data package of this session (header included; 0 before the first).
+    pub fn package_len(&self) -> usize {
+        self.package_len
     }
 
     /// Data packages decoded so far.

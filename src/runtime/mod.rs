@@ -5,6 +5,8 @@
 //! - [`slot`]: lock-free latest-value slot (robot state RTDE -> control, command control -> RTDE).
 //! - [`queue`]: bounded wait-free SPSC record queue (ingress -> control) with counted drops.
 //! - [`histogram`]: preallocated log-linear nanosecond histogram (wake-up lateness, compute time).
+//! - [`doorbell`]: lock-free wake-ups: a futex for the resting control thread, an eventfd for a
+//!   tokio task.
 //! - [`rt`]: the control thread: pinning, SCHED_FIFO, mlockall, stack pre-fault, absolute deadlines.
 //! - [`alloc_guard`]: counting allocator for tests that prove a tick allocates nothing.
 //! - [`supervisor`]: sans-IO supervisor state machine and the fault ramp to zero.
@@ -16,6 +18,7 @@
 pub mod alloc_guard;
 pub mod control_socket;
 pub mod daemon;
+pub mod doorbell;
 pub mod histogram;
 pub mod net;
 pub mod notify;

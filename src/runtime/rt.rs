@@ -13,11 +13,18 @@
 //!   RtConfig::require_rt, spawn() returns RtError::Refused and the thread ends.
 //! loop (no allocation, no lock, no log):
 //!   clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, deadline)
-//!   record lateness = wake - deadline
-//!   control = step(TickContext { now_ns, deadline_ns, tick_index, missed, period_ns })
+//!     (or, resting, a futex wait to the same absolute deadline that a Doorbell ring cuts short)
+//!   record lateness = wake - deadline (timer wake-ups only)
+//!   control = step(TickContext { now_ns, deadline_ns, tick_index, missed, period_ns, woken })
 //!   record compute = end - wake
 //!   deadline = next deadline in the future (Pacer::advance: skip ahead, count, never burst)
 //! ```
+//!
+//! Resting: a step may answer [`LoopControl::Rest`]`(n)`: the next deadline is then n periods
+//! away on the same grid, and with a [`Doorbell`] (see [`spawn_with_doorbell`]) a ring wakes
+//! the loop at once; the woken tick runs immediately and the loop then continues on the grid
+//! (the next deadline is the first grid point after the woken tick). This is how the event-mode
+//! control thread sleeps while nothing touches the skin and the arm is at rest.
 //!
 //! Deadlines are absolute multiples of the period from the loop's start: sleeping to an absolute
 //! time does not accumulate the drift that "sleep(period - compute)" does. When a tick ends after
@@ -35,6 +42,7 @@ use std::thread::JoinHandle;
 
 use serde::{Deserialize, Serialize};
 
+use super::doorbell::{Doorbell, Wake};
 use super::histogram::{Histogram, LatencySummary};
 use crate::config::RuntimeSection;
 
@@ -52,6 +60,9 @@ pub struct TickContext {
     pub missed: u64,
     /// The loop period [ns].
     pub period_ns: u64,
+    /// The tick was started early by a doorbell ring while resting (then `deadline_ns` is the
+    /// grid point just before `now_ns`).
+    pub woken: bool,
 }
 
 /// The step function's answer.
@@ -61,6 +72,9 @@ pub enum LoopControl {
     /// Continue, and move every following deadline by this many ns (phase adjustment, e.g. to
     /// lock the tick to the robot's packet clock). The loop clamps it to a quarter period.
     Shift(i64),
+    /// Nothing to do for a while: the next deadline is this many periods away (at least 1),
+    /// unless the loop's doorbell rings first.
+    Rest(u32),
     Stop,
 }
 
@@ -156,6 +170,9 @@ pub struct LoopStats {
     missed: AtomicU64,
     last_tick_end_ns: AtomicU64,
     running: AtomicBool,
+    rest_sleeps: AtomicU64,
+    woken: AtomicU64,
+    resting: AtomicBool,
     /// Wake-up lateness: wake - deadline [ns].
     pub lateness: Histogram,
     /// Step function time: end - wake [ns].
@@ -177,6 +194,18 @@ impl LoopStats {
     /// Deadlines skipped in total.
     pub fn missed(&self) -> u64 {
         self.missed.load(Ordering::Relaxed)
+    }
+    /// Sleeps longer than one period (each [`LoopControl::Rest`]).
+    pub fn rest_sleeps(&self) -> u64 {
+        self.rest_sleeps.load(Ordering::Relaxed)
+    }
+    /// Rests cut short by a doorbell ring.
+    pub fn woken(&self) -> u64 {
+        self.woken.load(Ordering::Relaxed)
+    }
+    /// The loop is resting now.
+    pub fn resting(&self) -> bool {
+        self.resting.load(Ordering::Relaxed)
     }
     /// CLOCK_MONOTONIC at the end of the newest tick (0 before the first); the watchdog compares
     /// it with the time to tell a healthy loop.
@@ -201,6 +230,9 @@ impl LoopStats {
             missed: self.missed(),
             last_tick_end_ns: self.last_tick_end_ns(),
             running: self.running(),
+            rest_sleeps: self.rest_sleeps(),
+            woken: self.woken(),
+            resting: self.resting(),
             lateness: self.lateness.snapshot().summary(),
             compute: self.compute.snapshot().summary(),
         }
@@ -215,6 +247,14 @@ pub struct LoopSnapshot {
     pub missed: u64,
     pub last_tick_end_ns: u64,
     pub running: bool,
+    /// Sleeps of more than one period while nothing happened (event mode, arm at rest).
+    #[serde(default)]
+    pub rest_sleeps: u64,
+    /// Rests cut short because skin records or a request arrived.
+    #[serde(default)]
+    pub woken: u64,
+    #[serde(default)]
+    pub resting: bool,
     pub lateness: LatencySummary,
     pub compute: LatencySummary,
 }
@@ -248,6 +288,21 @@ impl Pacer {
         let q = (self.period_ns / 4) as i64;
         let d = delta_ns.clamp(-q, q);
         self.deadline_ns = self.deadline_ns.saturating_add_signed(d);
+    }
+
+    /// Moves the next deadline `periods` further along the grid (resting).
+    pub fn skip(&mut self, periods: u64) {
+        self.deadline_ns = self.deadline_ns.saturating_add(periods.saturating_mul(self.period_ns));
+    }
+
+    /// Woken at `now_ns` before the deadline: the deadline becomes the grid point at or just
+    /// before `now_ns`, so that [`Self::advance`] after the woken tick goes to the first grid
+    /// point after it.
+    pub fn realign(&mut self, now_ns: u64) {
+        if now_ns < self.deadline_ns {
+            let k = (self.deadline_ns - now_ns).div_ceil(self.period_ns);
+            self.deadline_ns -= k * self.period_ns;
+        }
     }
 
     /// After the tick for [`Self::deadline`] ended at `end_ns`: moves to the next deadline that is
@@ -338,6 +393,21 @@ pub fn spawn<F>(cfg: RtConfig, stats: Arc<LoopStats>, step: F) -> Result<Control
 where
     F: FnMut(TickContext) -> LoopControl + Send + 'static,
 {
+    spawn_with_doorbell(cfg, stats, None, step)
+}
+
+/// [`spawn`], with a doorbell that cuts a [`LoopControl::Rest`] short when rung. The step arms
+/// the doorbell (and checks for pending work after arming) before it answers `Rest`; the loop
+/// disarms it on waking.
+pub fn spawn_with_doorbell<F>(
+    cfg: RtConfig,
+    stats: Arc<LoopStats>,
+    doorbell: Option<Arc<Doorbell>>,
+    step: F,
+) -> Result<ControlThread, RtError>
+where
+    F: FnMut(TickContext) -> LoopControl + Send + 'static,
+{
     if cfg.period_ns == 0 {
         return Err(RtError::InvalidConfig("period_ns must be > 0".into()));
     }
@@ -369,7 +439,7 @@ where
             }
             let _ = tx.send(Ok(applied));
             drop(tx);
-            run_loop(cfg.period_ns, &thread_stop, &thread_stats, step)
+            run_loop(cfg.period_ns, &thread_stop, &thread_stats, doorbell.as_deref(), step)
         })
         .map_err(RtError::Spawn)?;
     match rx.recv() {
@@ -513,7 +583,13 @@ fn prefault_stack(bytes: usize) {
     std::hint::black_box(&page);
 }
 
-fn run_loop<F>(period_ns: u64, stop: &AtomicBool, stats: &LoopStats, mut step: F) -> LoopExit
+fn run_loop<F>(
+    period_ns: u64,
+    stop: &AtomicBool,
+    stats: &LoopStats,
+    doorbell: Option<&Doorbell>,
+    mut step: F,
+) -> LoopExit
 where
     F: FnMut(TickContext) -> LoopControl,
 {
@@ -530,12 +606,28 @@ where
     let mut tick_index = 0u64;
     let mut missed = 0u64;
     let mut stopped_by_step = false;
+    let mut resting = false;
     while !stop.load(Ordering::Acquire) {
-        let deadline_ns = pacer.deadline();
-        sleep_until_ns(deadline_ns);
+        let woken = match doorbell {
+            Some(bell) if resting => {
+                let w = bell.wait_until(pacer.deadline()) == Wake::Rung;
+                bell.disarm();
+                w
+            }
+            _ => {
+                sleep_until_ns(pacer.deadline());
+                false
+            }
+        };
         let now_ns = monotonic_ns();
-        stats.lateness.record(now_ns.saturating_sub(deadline_ns));
-        let control = step(TickContext { now_ns, deadline_ns, tick_index, missed, period_ns: pacer.period() });
+        if woken {
+            pacer.realign(now_ns);
+            stats.woken.store(stats.woken.load(Ordering::Relaxed) + 1, Ordering::Relaxed);
+        } else {
+            stats.lateness.record(now_ns.saturating_sub(pacer.deadline()));
+        }
+        let deadline_ns = pacer.deadline();
+        let control = step(TickContext { now_ns, deadline_ns, tick_index, missed, period_ns: pacer.period(), woken });
         let end_ns = monotonic_ns();
         stats.compute.record(end_ns.saturating_sub(now_ns));
         stats.ticks.store(tick_index + 1, Ordering::Relaxed);
@@ -546,13 +638,28 @@ where
             stats.overruns.store(stats.overruns.load(Ordering::Relaxed) + 1, Ordering::Relaxed);
             stats.missed.store(stats.missed.load(Ordering::Relaxed) + missed, Ordering::Relaxed);
         }
+        resting = false;
         match control {
             LoopControl::Stop => {
                 stopped_by_step = true;
                 break;
             }
             LoopControl::Shift(d) => pacer.shift(d),
+            LoopControl::Rest(n) => {
+                if n > 1 && missed == 0 {
+                    pacer.skip(u64::from(n) - 1);
+                    stats.rest_sleeps.store(stats.rest_sleeps.load(Ordering::Relaxed) + 1, Ordering::Relaxed);
+                }
+                resting = true;
+            }
             LoopControl::Continue => {}
+        }
+        stats.resting.store(resting, Ordering::Relaxed);
+        if !resting {
+            if let Some(bell) = doorbell {
+                // The step may have armed the bell and then found work: nothing waits on it.
+                bell.disarm();
+            }
         }
     }
     LoopExit { ticks: tick_index, stopped_by_step }
@@ -598,6 +705,26 @@ mod tests {
         assert_eq!(p.deadline(), 1_014_000);
         // Deadlines stay on the grid of the start.
         assert_eq!(p.deadline() % 2_000, 0);
+    }
+
+    #[test]
+    fn pacer_rest_and_wake_keep_the_grid() {
+        let mut p = Pacer::new(0, 2_000);
+        assert_eq!(p.advance(2_100), 0);
+        p.skip(9); // resting: ten periods from the tick at 2_000
+        assert_eq!(p.deadline(), 22_000);
+        // Woken at 9_300: the woken tick counts as the grid point 8_000, the next one is 10_000.
+        p.realign(9_300);
+        assert_eq!(p.deadline(), 8_000);
+        assert_eq!(p.advance(9_350), 0);
+        assert_eq!(p.deadline(), 10_000);
+        // Woken exactly on a grid point.
+        p.skip(5);
+        p.realign(14_000);
+        assert_eq!(p.deadline(), 14_000);
+        // Not early: nothing moves.
+        p.realign(15_000);
+        assert_eq!(p.deadline(), 14_000);
     }
 
     #[test]

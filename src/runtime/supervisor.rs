@@ -22,7 +22,7 @@
 //! |---|---|
 //! | [`FaultReason::NonFinite`] | a NaN/Inf was seen in robot state or command this tick |
 //! | [`FaultReason::RtdeLost`] | the RTDE connection is down |
-//! | [`FaultReason::StaleRobotState`] | no robot state, or older than `stale_robot_ns` |
+//! | [`FaultReason::StaleRobotState`] | no robot state, or older than `stale_robot_ns` (+ `rest_stale_slack_ns` while resting) |
 //! | [`FaultReason::SafetyModeNotNormal`] | the robot's safety mode is not NORMAL |
 //! | [`FaultReason::ProgramNotPlaying`] | the robot program is not playing |
 //! | [`FaultReason::SkinSilence`] | data mode: no skin frame for `skin_silence_ns` |
@@ -139,6 +139,9 @@ pub struct SupervisorConfig {
     pub skin_silence_ns: u64,
     pub heartbeat_timeout_ns: u64,
     pub stale_robot_ns: u64,
+    /// Added to `stale_robot_ns` while the pipeline rests: the resting RTDE link publishes a
+    /// state only every half `stale_after_ms` (src/runtime/daemon/robot_link.rs).
+    pub rest_stale_slack_ns: u64,
     /// Gaps within one window that make a storm.
     pub gap_storm_limit: u64,
     pub gap_storm_window_ns: u64,
@@ -159,6 +162,7 @@ impl SupervisorConfig {
             skin_silence_ns: rt.skin_silence_ms.saturating_mul(MS),
             heartbeat_timeout_ns: rt.heartbeat_timeout_ms.saturating_mul(MS),
             stale_robot_ns: rtde.stale_after_ms.saturating_mul(MS),
+            rest_stale_slack_ns: rtde.stale_after_ms.saturating_mul(MS) / 2,
             gap_storm_limit: 50,
             gap_storm_window_ns: 1_000 * MS,
             overrun_burst_limit: 10,
@@ -192,6 +196,9 @@ pub struct Inputs {
     /// The command being sent is zero (the fault [`Ramp`] holds). `Recovering` only hands back
     /// to the controller once it is, so a recovery never cuts a ramp short.
     pub command_stopped: bool,
+    /// The pipeline rests (zero command, robot states arrive in batches): the stale-state limit
+    /// grows by `rest_stale_slack_ns`.
+    pub resting: bool,
 }
 
 impl Inputs {
@@ -210,6 +217,7 @@ impl Inputs {
             non_finite: false,
             overruns: 0,
             command_stopped: true,
+            resting: false,
         }
     }
 }
@@ -386,7 +394,8 @@ impl Supervisor {
         if !i.rtde_connected {
             return Some(FaultReason::RtdeLost);
         }
-        if i.robot_state_ns.is_none() || age(i.robot_state_ns, now) > c.stale_robot_ns {
+        let stale_limit = c.stale_robot_ns + if i.resting { c.rest_stale_slack_ns } else { 0 };
+        if i.robot_state_ns.is_none() || age(i.robot_state_ns, now) > stale_limit {
             return Some(FaultReason::StaleRobotState);
         }
         if !i.safety_normal {
@@ -523,6 +532,7 @@ mod tests {
             skin_silence_ns: 100 * MS,
             heartbeat_timeout_ns: 500 * MS,
             stale_robot_ns: 50 * MS,
+            rest_stale_slack_ns: 25 * MS,
             gap_storm_limit: 5,
             gap_storm_window_ns: 1000 * MS,
             overrun_burst_limit: 3,
@@ -661,6 +671,22 @@ mod tests {
         i.command_stopped = true;
         assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Active));
         assert!(s.may_command());
+    }
+
+    /// Resting, robot states come in batches every half stale_after_ms: the limit grows by that.
+    #[test]
+    fn a_resting_pipeline_allows_the_rest_exchange_period_on_top_of_stale_after() {
+        let mut s = active(Recovery::Manual, SkinMode::Event);
+        let mut i = Inputs::healthy(1000 * MS, SkinMode::Event);
+        i.resting = true;
+        i.robot_state_ns = Some(i.now_ns - 70 * MS);
+        assert_eq!(s.step(&i), None, "70 ms old while resting: within 50 + 25 ms");
+        i.robot_state_ns = Some(i.now_ns - 76 * MS);
+        assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Faulted(FaultReason::StaleRobotState)));
+        let mut s = active(Recovery::Manual, SkinMode::Event);
+        i.resting = false;
+        i.robot_state_ns = Some(i.now_ns - 70 * MS);
+        assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Faulted(FaultReason::StaleRobotState)));
     }
 
     #[test]

@@ -212,6 +212,14 @@ impl Behaviour {
         (self.resolver.q_v, self.resolver.qd_v)
     }
 
+    /// The behaviour's own reference no longer moves at time `t`: no joint controller, or a fixed
+    /// q_d, or a spline that has reached its goal (eq. 17-18 at t >= t_f). Only then can a quiet
+    /// arm rest (the pipeline's rest, docs/runtime.md).
+    pub fn reference_settled(&self, t: f64) -> bool {
+        let p = &self.params;
+        p.weights.joint == 0.0 || !p.preset.uses_spline() || (self.anchored && self.joint.elapsed(t) >= p.t_f)
+    }
+
     /// The active q_d (after the first tick of a (re)start), for joint-compliant.
     pub fn q_d(&self) -> [f64; DOF] {
         self.q_d

@@ -6,7 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use super::params::{Params, ParamsSlot};
-use super::proto::{Behaviour, BoxCounters, CellBaseline, Percentiles, RtdeStatus, StatusReport, ThreadCpu};
+use super::proto::{
+    Behaviour, BoxCounters, CellBaseline, Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+};
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
@@ -89,6 +91,7 @@ impl ControlHandler for MockHandler {
                 state_age_ms: 1.2,
                 frequency_hz: 500.0,
             },
+            rest: RestStatus { resting: false, rests: 4, woken: 3, link_exchanges: 120, period_ms: 20 },
             params_version: self.slot.version(),
         }
     }

@@ -35,6 +35,6 @@ pub use noise::SharedNoise;
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
 pub use proto::{
     Behaviour, BoxCounters, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, Reply, Request,
-    RtdeStatus, StatusReport, ThreadCpu,
+    RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 pub use server::{ControlHandler, Dispatcher, MAX_CONNECTIONS, bind, serve, socket_path};

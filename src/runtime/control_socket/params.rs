@@ -236,7 +236,9 @@ mod tests {
                 std::thread::spawn(move || {
                     let mut r = ParamsReader::new(slot.clone());
                     let (mut seen, mut last) = (0u64, 0u64);
-                    while !stop.load(Ordering::Relaxed) {
+                    // Until stopped, and at least until one set was seen (a reader the scheduler
+                    // starts only after the writers finished still checks the final set).
+                    while !stop.load(Ordering::Relaxed) || seen == 0 {
                         if let Some((v, p)) = slot.try_load() {
                             let w = p.to_words();
                             assert!(w.iter().all(|&x| x == w[0]), "torn set {w:?}");

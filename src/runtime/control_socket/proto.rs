@@ -157,6 +157,22 @@ pub struct ThreadCpu {
     pub cpu_percent: f64,
 }
 
+/// Event-mode rest: the control loop and the RTDE link slow down while nothing touches the skin
+/// and the arm is at rest.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct RestStatus {
+    /// Resting now.
+    pub resting: bool,
+    /// Rests entered since start.
+    pub rests: u64,
+    /// Rests cut short by skin records or a request.
+    pub woken: u64,
+    /// RTDE exchanges made while resting.
+    pub link_exchanges: u64,
+    /// Rest period [ms] (0: never rests).
+    pub period_ms: u64,
+}
+
 /// The RTDE link.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct RtdeStatus {
@@ -189,6 +205,8 @@ pub struct StatusReport {
     pub boxes: Vec<BoxCounters>,
     pub threads: Vec<ThreadCpu>,
     pub rtde: RtdeStatus,
+    #[serde(default)]
+    pub rest: RestStatus,
     /// Version of the parameter set the control thread runs with.
     pub params_version: u64,
 }

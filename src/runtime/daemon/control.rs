@@ -1,6 +1,12 @@
 //! The control thread's tick: what runs every 2 ms on the pinned SCHED_FIFO thread. It only
 //! drains queues, reads latest-value slots, runs the sans-IO pipeline and writes slots: no
 //! allocation, no lock, no blocking call.
+//!
+//! Rest (event mode, nothing touched, arm at rest; see [`crate::pipeline`]): the tick answers
+//! [`LoopControl::Rest`] so the loop sleeps `rest_period_ms`, after arming the doorbell the
+//! ingress rings when records arrive (and checking, after arming, that none are pending). The
+//! RTDE link slows down too ([`LinkFlags::resting`]). The tick that ends a rest rings the link's
+//! bell, so the first reaction leaves at once instead of at the link's next rest exchange.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,6 +20,7 @@ use crate::control::behaviour::Preset;
 use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput};
 use crate::rtde::RobotState;
 use crate::runtime::control_socket::{BaselineReader, ParamsReader};
+use crate::runtime::doorbell::{Doorbell, TaskBell};
 use crate::runtime::queue::{RecordConsumer, RecordProducer};
 use crate::runtime::rt::{LoopControl, LoopStats, TickContext};
 use crate::runtime::slot::{SlotReader, SlotWriter};
@@ -61,7 +68,18 @@ pub struct ControlLoop {
     pub finished: Arc<AtomicBool>,
     /// Keeps the tick just before the robot state arrives (see [`PhaseLock`]).
     pub phase: PhaseLock,
+    /// Rung by the ingress (and the request senders) to end a rest early.
+    pub doorbell: Arc<Doorbell>,
+    /// Rung by this loop when a rest ends, to wake the RTDE link.
+    pub link_bell: Option<Arc<TaskBell>>,
+    /// Rung by this loop when the supervisor state changes (wakes the daemon's logging and
+    /// systemd notification loop, which otherwise sleeps).
+    pub status_bell: Option<Arc<TaskBell>>,
+    /// Control periods per resting tick (`rest_period_ms`).
+    pub rest_periods: u32,
     stopped_ticks: u32,
+    was_resting: bool,
+    last_state: crate::runtime::supervisor::SupervisorState,
 }
 
 impl ControlLoop {
@@ -93,7 +111,13 @@ impl ControlLoop {
             trace,
             finished: Arc::new(AtomicBool::new(false)),
             phase: PhaseLock::default(),
+            doorbell: Arc::new(Doorbell::new()),
+            link_bell: None,
+            status_bell: None,
+            rest_periods: 1,
             stopped_ticks: 0,
+            was_resting: false,
+            last_state: crate::runtime::supervisor::SupervisorState::Starting,
         }
     }
 
@@ -121,8 +145,14 @@ impl ControlLoop {
             q.drain(DRAIN_PER_TICK, |item| pipeline.on_skin(&item));
         }
         let stamped = self.robot.read().ok();
-        let shift = stamped
-            .map_or(0, |s| self.phase.update(ctx.deadline_ns + ctx.period_ns, ctx.period_ns, s.stamp_ns, s.version));
+        // Resting, the link reads states in batches (their stamps are not arrival times), and a
+        // woken tick is off the phase: neither moves the lock.
+        let shift = match stamped {
+            Some(s) if !self.was_resting && !ctx.woken => {
+                self.phase.update(ctx.deadline_ns + ctx.period_ns, ctx.period_ns, s.stamp_ns, s.version)
+            }
+            _ => 0,
+        };
         let robot = stamped.map(|s| RobotInput {
             stamp_ns: s.stamp_ns,
             q: s.value.actual_q,
@@ -139,6 +169,12 @@ impl ControlLoop {
         self.command.write(OutputCommand { qd: out.qd_cmd, stop: out.stop_program }, now);
         let status = self.pipeline.status();
         self.status.write(status, now);
+        if status.state != self.last_state {
+            self.last_state = status.state;
+            if let Some(bell) = &self.status_bell {
+                bell.ring();
+            }
+        }
         if let Some(trace) = self.trace.as_mut() {
             let fz = self.pipeline.skin().fz_all();
             let (fz_cell, fz_max) =
@@ -160,6 +196,22 @@ impl ControlLoop {
             if self.stopped_ticks > 25 || !self.link.connected.load(Ordering::Relaxed) {
                 self.finished.store(true, Ordering::Relaxed);
                 return LoopControl::Stop;
+            }
+        }
+        if out.resting != self.was_resting {
+            self.was_resting = out.resting;
+            self.link.resting.store(out.resting, Ordering::Relaxed);
+            if !out.resting {
+                if let Some(bell) = &self.link_bell {
+                    bell.ring();
+                }
+            }
+        }
+        if out.resting && self.rest_periods > 1 {
+            self.doorbell.arm();
+            let pending = self.queues.iter().any(|q| !q.is_empty()) || !self.requests.is_empty();
+            if !pending {
+                return LoopControl::Rest(self.rest_periods);
             }
         }
         if shift != 0 { LoopControl::Shift(shift) } else { LoopControl::Continue }

@@ -14,8 +14,8 @@ use crate::config::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
-    Behaviour, BoxCounters as WireBoxCounters, CellBaseline, ControlHandler, Params, Percentiles, RtdeStatus,
-    StatusReport, ThreadCpu,
+    Behaviour, BoxCounters as WireBoxCounters, CellBaseline, ControlHandler, Params, Percentiles, RestStatus,
+    RtdeStatus, StatusReport, ThreadCpu,
 };
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
@@ -25,6 +25,8 @@ pub struct DaemonHandler {
     pub shared: Arc<Shared>,
     pub status: Mutex<SlotReader<PipelineStatus>>,
     pub requests: Sender<ControlRequest>,
+    /// Rung after each request: a resting control loop takes it at once.
+    pub doorbell: Arc<crate::runtime::doorbell::Doorbell>,
     pub cpu: Mutex<cpu::CpuSampler>,
 }
 
@@ -59,7 +61,9 @@ fn safety_name(mode: u64) -> &'static str {
 
 impl DaemonHandler {
     fn request(&self, r: ControlRequest) -> Result<(), String> {
-        self.requests.try_send(r).map_err(|e| format!("the control thread does not take requests: {e}"))
+        self.requests.try_send(r).map_err(|e| format!("the control thread does not take requests: {e}"))?;
+        self.doorbell.ring();
+        Ok(())
     }
 
     /// The newest published pipeline snapshot.
@@ -112,6 +116,13 @@ impl ControlHandler for DaemonHandler {
                 safety_mode: safety_name(sh.link.safety_mode.load(Ordering::Relaxed)).to_string(),
                 state_age_ms: sh.robot_age_ms(now),
                 frequency_hz: sh.link.frequency_mhz.load(Ordering::Relaxed) as f64 / 1000.0,
+            },
+            rest: RestStatus {
+                resting: p.is_some_and(|p| p.resting),
+                rests: p.map_or(0, |p| p.rests),
+                woken: loop_snap.woken,
+                link_exchanges: sh.link.rest_exchanges.load(Ordering::Relaxed),
+                period_ms: sh.rest_period_ms,
             },
             params_version: sh.params.version(),
         }

@@ -15,6 +15,7 @@ use skin_protocol::Record;
 use super::commands::BoxCommander;
 use crate::pipeline::SkinInput;
 use crate::runtime::control_socket::SharedNoise;
+use crate::runtime::doorbell::Doorbell;
 use crate::runtime::net::{AsyncIngress, Source};
 use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
@@ -64,6 +65,8 @@ pub struct FrameHandler {
     pub commander: Arc<BoxCommander>,
     /// Newest ACKed command sequence of this box.
     pub acked: Arc<AtomicU64>,
+    /// Rung after records that can change the skin state were queued (ends a rest at once).
+    pub doorbell: Arc<Doorbell>,
     last_keyframe_request_ns: u64,
     records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
@@ -79,6 +82,7 @@ impl FrameHandler {
         noise: Arc<SharedNoise>,
         commander: Arc<BoxCommander>,
         acked: Arc<AtomicU64>,
+        doorbell: Arc<Doorbell>,
     ) -> Self {
         Self {
             box_id,
@@ -89,6 +93,7 @@ impl FrameHandler {
             noise,
             commander,
             acked,
+            doorbell,
             last_keyframe_request_ns: 0,
             records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
@@ -147,6 +152,7 @@ impl FrameHandler {
         self.queue.push(SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps });
         let collecting = self.noise.is_collecting();
         self.noise_batch.clear();
+        let mut news = false;
         for r in &self.records[..n] {
             match r {
                 Record::Data(s) => {
@@ -167,6 +173,12 @@ impl FrameHandler {
             if matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_)) {
                 self.queue.push(SkinInput::Record(*r));
             }
+            // Heartbeats (STATUS) alone wait for the next tick; anything that may move the
+            // skin state wakes a resting control loop.
+            news |= matches!(r, Record::Data(_) | Record::Event(_) | Record::Keyframe(_));
+        }
+        if news {
+            self.doorbell.ring();
         }
         if collecting && !self.noise_batch.is_empty() {
             self.noise.push_batch(arrival_ns, self.noise_batch.iter().copied());

@@ -29,6 +29,7 @@ use crate::control::behaviour::Preset;
 use crate::pipeline::{Pipeline, PipelineStatus, SkinInput};
 use crate::rtde::RobotState;
 use crate::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot, SharedNoise};
+use crate::runtime::doorbell::{Doorbell, TaskBell};
 use crate::runtime::net::{AsyncIngress, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM, IngressSocket, SocketConfig};
 use crate::runtime::notify::Notifier;
 use crate::runtime::queue::{RecordConsumer, record_queue};
@@ -78,6 +79,8 @@ pub struct Shared {
     pub cells: usize,
     pub initial_mode: SkinMode,
     pub initial_preset: Preset,
+    /// `[runtime] rest_period_ms`.
+    pub rest_period_ms: u64,
 }
 
 impl Shared {
@@ -95,6 +98,10 @@ pub struct Daemon {
     pub shared: Arc<Shared>,
     pub handler: Arc<handler::DaemonHandler>,
     pub requests: crossbeam_channel::Sender<ControlRequest>,
+    /// Rung by the control loop when the supervisor state changes.
+    pub status_bell: Arc<TaskBell>,
+    /// Rung after every request so that a resting control loop takes it at once.
+    pub doorbell: Arc<Doorbell>,
     control: Option<rt::ControlThread>,
     finished: Arc<AtomicBool>,
     shutdown: tokio::sync::watch::Sender<bool>,
@@ -150,6 +157,8 @@ impl Daemon {
         let baseline_rows: Vec<[f64; 4]> = cells.iter().map(|c| c.baseline).collect();
         let baselines = Arc::new(BaselineSlot::new(&ids, &baseline_rows));
 
+        // Rung by the ingress when records arrive, to end a rest of the control loop early.
+        let doorbell = Arc::new(Doorbell::new());
         // Ingress: one socket, queue and task per box.
         let mut boxes = Vec::new();
         let mut consumers = Vec::new();
@@ -177,6 +186,7 @@ impl Daemon {
                 noise.clone(),
                 commander.clone(),
                 commander.acked.clone(),
+                doorbell.clone(),
             );
             ingresses.push(Ingress { socket, frames });
             consumers.push(consumer);
@@ -201,6 +211,7 @@ impl Daemon {
             cells: cells.len(),
             initial_mode: mode,
             initial_preset: Preset::from_name(&config.control.behaviour).unwrap_or(Preset::Reactive),
+            rest_period_ms: config.runtime.rest_period_ms,
         });
 
         let mut tasks = Vec::new();
@@ -263,22 +274,37 @@ impl Daemon {
             trace_tx,
         );
         let finished = control.finished.clone();
+        let link_bell = Arc::new(TaskBell::new().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?);
+        control.doorbell = doorbell.clone();
+        control.link_bell = Some(link_bell.clone());
+        let status_bell = Arc::new(TaskBell::new().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?);
+        control.status_bell = Some(status_bell.clone());
+        control.rest_periods = rest_periods(&config.runtime);
         let rt_cfg = RtConfig::from_runtime(&config.runtime, opts.require_rt);
         let control_thread =
-            rt::spawn(rt_cfg, loop_stats.clone(), move |ctx| control.step(ctx)).map_err(DaemonError::Control)?;
+            rt::spawn_with_doorbell(rt_cfg, loop_stats.clone(), Some(doorbell.clone()), move |ctx| control.step(ctx))
+                .map_err(DaemonError::Control)?;
         let rt_applied = control_thread.applied().clone();
         for w in &rt_applied.warnings {
             tracing::warn!("control thread: {w}");
         }
 
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
-        let robot = RobotLink { rtde: config.rtde.clone(), state: state_writer, command: command_reader, flags: link };
+        let robot = RobotLink {
+            rtde: config.rtde.clone(),
+            state: state_writer,
+            command: command_reader,
+            flags: link,
+            bell: link_bell,
+            rest_period: robot_link::rest_exchange_period(&config.rtde),
+        };
         tasks.push(tokio::spawn(robot.run(shutdown_rx)));
 
         let handler = Arc::new(handler::DaemonHandler {
             shared: shared.clone(),
             status: std::sync::Mutex::new(status_reader),
             requests: req_tx.clone(),
+            doorbell: doorbell.clone(),
             cpu: std::sync::Mutex::new(cpu::CpuSampler::new(started_ns)),
         });
         if opts.control_socket {
@@ -306,6 +332,8 @@ impl Daemon {
             shared,
             handler,
             requests: req_tx,
+            status_bell,
+            doorbell,
             control: Some(control_thread),
             finished,
             shutdown: shutdown_tx,
@@ -344,6 +372,7 @@ impl Daemon {
     /// `timeout` for the ramp and the robot program.
     pub async fn stop(mut self, timeout: Duration) -> RunSummary {
         let _ = self.requests.send(ControlRequest::Stop);
+        self.doorbell.ring();
         let deadline = tokio::time::Instant::now() + timeout;
         let mut trace = Vec::new();
         while !self.finished.load(Ordering::Relaxed) && tokio::time::Instant::now() < deadline {
@@ -376,6 +405,14 @@ impl Daemon {
     }
 }
 
+/// Control periods per resting tick: `rest_period_ms` in periods (1: never rests).
+fn rest_periods(rt: &crate::config::RuntimeSection) -> u32 {
+    if rt.rest_period_ms == 0 {
+        return 1;
+    }
+    ((rt.rest_period_ms * 1000) / rt.period_us.max(1)).clamp(1, u64::from(u32::MAX)) as u32
+}
+
 /// Runs the daemon until `shutdown` resolves, with systemd notification when `$NOTIFY_SOCKET`
 /// is set: READY=1 once ready, STATUS= on every supervisor state change, WATCHDOG=1 at half of
 /// WATCHDOG_USEC while the control loop is healthy, STOPPING=1 on shutdown.
@@ -398,11 +435,15 @@ pub async fn run(
     let mut last_state = String::new();
     let mut last_ping = tokio::time::Instant::now();
     tokio::pin!(shutdown);
-    let mut poll = tokio::time::interval(Duration::from_millis(20));
+    // Woken by every supervisor state change; otherwise once a second (or twice per systemd
+    // watchdog interval), so that a resting daemon is not woken for nothing.
+    let status_changes = daemon.status_bell.waiter().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?;
+    let idle = watchdog.map_or(Duration::from_secs(1), |w| w.min(Duration::from_secs(1)));
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
-            _ = poll.tick() => {}
+            _ = status_changes.wait() => {}
+            _ = tokio::time::sleep(idle) => {}
         }
         if daemon.control.as_ref().is_some_and(|c| c.is_finished()) {
             tracing::error!("the control thread ended");

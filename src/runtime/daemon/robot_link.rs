@@ -3,6 +3,14 @@
 //! state to the control thread and sends the newest command back. Loss of the stream (closed
 //! socket, or no package for `stale_after_ms`) is reported and the whole handshake is redone;
 //! the program is uploaded again (its watchdog has stopped it meanwhile).
+//!
+//! While the control loop rests ([`LinkFlags::resting`]), the task wakes only every
+//! [`rest_exchange_period`] (half of `stale_after_ms`, 25 ms by default): the socket's low-water
+//! mark holds the packages back until a period's worth has queued; the task reads them, publishes
+//! the newest and sends one command (zero; the counter still moves, so the program's watchdog,
+//! which needs an update per `stale_after_ms`, sees two). The control loop rings
+//! [`TaskBell`] when the rest ends; the task then sends the new command at once and goes back to
+//! one exchange per package.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -13,6 +21,7 @@ use crate::rtde::{
     Backoff, CommandMode, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand, connect_with_backoff,
     render_program, upload_program,
 };
+use crate::runtime::doorbell::TaskBell;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::slot::{SlotReader, SlotWriter};
 
@@ -38,6 +47,26 @@ pub struct LinkFlags {
     pub reconnects: AtomicU64,
     pub states: AtomicU64,
     pub commands: AtomicU64,
+    /// The control loop rests (event mode, arm at rest): the link exchanges at the rest period.
+    pub resting: AtomicBool,
+    /// Exchanges made while resting (one batch read and one command each).
+    pub rest_exchanges: AtomicU64,
+}
+
+/// How often the resting link exchanges with the robot: two updates per watchdog period
+/// (`stale_after_ms`, which is also the program's `rtde_set_watchdog` period).
+pub fn rest_exchange_period(rtde: &RtdeSection) -> Duration {
+    Duration::from_micros(rtde.stale_after_ms.max(1) * 500)
+}
+
+/// The RTDE command for the control loop's newest output.
+fn command_of(out: &OutputCommand, acceleration: f64, counter: i32) -> VelocityCommand {
+    VelocityCommand {
+        qd: if out.stop { [0.0; 6] } else { out.qd },
+        acceleration,
+        counter,
+        mode: if out.stop { CommandMode::Stop } else { CommandMode::Run },
+    }
 }
 
 pub struct RobotLink {
@@ -45,6 +74,10 @@ pub struct RobotLink {
     pub state: SlotWriter<RobotState>,
     pub command: SlotReader<OutputCommand>,
     pub flags: Arc<LinkFlags>,
+    /// Rung by the control loop when a rest ends.
+    pub bell: Arc<TaskBell>,
+    /// Exchange period while resting ([`rest_exchange_period`]).
+    pub rest_period: Duration,
 }
 
 impl RobotLink {
@@ -61,6 +94,13 @@ impl RobotLink {
             Ok(p) => p,
             Err(e) => {
                 tracing::error!("robot program: {e}");
+                return;
+            }
+        };
+        let bell = match self.bell.waiter() {
+            Ok(b) => b,
+            Err(e) => {
+                tracing::error!("RTDE link: cannot watch the rest bell: {e}");
                 return;
             }
         };
@@ -102,20 +142,73 @@ impl RobotLink {
                 tokio::spawn(async move { upload_program(&host, port, &program, timeout).await })
             };
             let mut upload = Some(upload);
+            let mut last_state_at = tokio::time::Instant::now();
+            let mut was_resting = false;
+            // Packages per rest period at this session's frequency (at least one).
+            let per_rest = ((self.rest_period.as_secs_f64() * info.frequency).floor() as usize).max(1);
             let err = loop {
-                let state = tokio::select! {
-                    s = reader.next_state() => s,
-                    // Shutdown keeps the stream running until the program has been stopped; a
-                    // dropped sender (the daemon is gone) ends the task.
-                    changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
-                        Ok(()) => continue,
-                        Err(_) => return,
-                    },
+                let resting = self.flags.resting.load(Ordering::Relaxed);
+                if resting != was_resting {
+                    // Resting: the kernel wakes this task once a rest period's worth of packages
+                    // has queued (SO_RCVLOWAT), not 500 times a second.
+                    let low_water = if resting { reader.package_len() * per_rest } else { 1 };
+                    if let Err(e) = reader.set_low_water(low_water) {
+                        tracing::warn!("RTDE: cannot set the socket's low-water mark: {e}");
+                    }
+                    if resting {
+                        // A ring left over from an earlier rest's end must not cut this one short.
+                        bell.take();
+                    }
+                    was_resting = resting;
+                }
+                let state = if resting {
+                    // Whichever comes first: the batch or the end of the rest. No timer: if the
+                    // packages stop, the control loop's stale-state check ends the rest and the
+                    // per-package read below reports the stall.
+                    tokio::select! {
+                        r = reader.readable() => if let Err(e) = r { break e },
+                        _ = bell.wait() => {}
+                        changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
+                            Ok(()) => continue,
+                            Err(_) => return,
+                        },
+                    }
+                    match reader.newest_available() {
+                        Ok(Some(s)) => {
+                            self.flags.rest_exchanges.fetch_add(1, Ordering::Relaxed);
+                            s
+                        }
+                        Ok(None) if last_state_at.elapsed() >= session_cfg.stale_after => {
+                            break RtdeError::Stalled { after: session_cfg.stale_after };
+                        }
+                        Ok(None) => {
+                            // Woken by the rest's end before a new package: send the reaction now.
+                            counter = counter.wrapping_add(1);
+                            let out = self.command.read().map(|s| s.value).unwrap_or_default();
+                            if let Err(e) = writer.send(&command_of(&out, self.rtde.acceleration, counter)).await {
+                                break e;
+                            }
+                            self.flags.commands.fetch_add(1, Ordering::Relaxed);
+                            continue;
+                        }
+                        Err(e) => break e,
+                    }
+                } else {
+                    let state = tokio::select! {
+                        s = reader.next_state() => s,
+                        // Shutdown keeps the stream running until the program has been stopped; a
+                        // dropped sender (the daemon is gone) ends the task.
+                        changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
+                            Ok(()) => continue,
+                            Err(_) => return,
+                        },
+                    };
+                    match state {
+                        Ok(s) => s,
+                        Err(e) => break e,
+                    }
                 };
-                let state = match state {
-                    Ok(s) => s,
-                    Err(e) => break e,
-                };
+                last_state_at = tokio::time::Instant::now();
                 if let Some(u) = upload.as_mut().filter(|u| u.is_finished()) {
                     match u.await {
                         Ok(Ok(())) => tracing::info!("robot program uploaded"),
@@ -140,12 +233,7 @@ impl RobotLink {
                 }
                 let out = self.command.read().map(|s| s.value).unwrap_or_default();
                 counter = counter.wrapping_add(1);
-                let cmd = VelocityCommand {
-                    qd: if out.stop { [0.0; 6] } else { out.qd },
-                    acceleration: self.rtde.acceleration,
-                    counter,
-                    mode: if out.stop { CommandMode::Stop } else { CommandMode::Run },
-                };
+                let cmd = command_of(&out, self.rtde.acceleration, counter);
                 if out.stop {
                     self.flags.program_stopped.store(true, Ordering::Relaxed);
                 }

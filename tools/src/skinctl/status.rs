@@ -76,6 +76,18 @@ pub fn summary(s: &StatusReport) -> String {
     );
     let _ = writeln!(o, "cells      {} active of {}", s.cells_active, s.cells_total);
     let _ = writeln!(o, "ticks      {}   overruns {}", s.ticks, s.overruns);
+    let rest = &s.rest;
+    if rest.period_ms > 0 {
+        let _ = writeln!(
+            o,
+            "rest       {}   rests {}   woken early {}   link exchanges {}   (event mode, arm at rest: a tick every {} ms)",
+            if rest.resting { "resting" } else { "awake" },
+            rest.rests,
+            rest.woken,
+            rest.link_exchanges,
+            rest.period_ms
+        );
+    }
     let p = |p: &skind::runtime::control_socket::Percentiles| {
         format!("p50 {:.0}  p99 {:.0}  p99.9 {:.0}  max {:.0} us", p.p50, p.p99, p.p999, p.max)
     };
