@@ -1,18 +1,21 @@
 //! Touch-to-command latency, in-process over loopback: skin frame sent -> the RTDE package that
 //! carries the reaction. Release build (docs/bench/daemon.md):
 //!
-//!   cargo run --release --example touch_latency -- [data|event] [TOUCHES]
+//!   cargo run --release --example touch_latency -- [data|event] [TOUCHES] [SECONDS_BETWEEN]
 //!
 //! ur-sim (port 0) and the daemon run in this process; a skin sender steps skin-sim's core on a
 //! 1 ms real-time grid with the arm fixed at paper-push's q and a sphere that touches the forearm
-//! every 0.4 s (a 1 ms step into 10 mm of contact, 50 ms held); the sender's grid slides by
+//! every SECONDS_BETWEEN s (0.4 by default; a 1 ms step into 10 mm of contact, 50 ms held); the sender's grid slides by
 //! 0.173 ms per touch (mod 2 ms) so that the touches sample every phase. For each touch:
 //! - t_touch: just before the first frame whose sample of the pressed cell carries the force is
 //!   sent (CLOCK_MONOTONIC, the daemon's clock);
 //! - t_tick: the first control tick after t_touch whose trace has an active cell;
-//! - t_cmd: the first robot-state arrival after that tick (the RTDE task sends the newest command
-//!   right after it publishes each state, docs/runtime.md), read by polling the state slot.
+//! - t_cmd: when ur-sim received the RTDE input package carrying that tick's command (the first
+//!   package after t_tick whose velocity registers equal the tick's qd_cmd; ur-sim logs every
+//!   input package with CLOCK_MONOTONIC).
 //!
+//! In event mode the arm comes to rest between touches, so most touches wake a resting daemon
+//! (the ingress rings the control thread, whose tick rings the RTDE link, which sends at once).
 //! Prints p50/p99/max of t_tick - t_touch and t_cmd - t_touch [us] as one JSON line.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,16 +29,14 @@ use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 use skind::sim::ursim::{Flavour, SimConfig, UrSim};
 
-const PERIOD_S: f64 = 0.4;
-
-fn scenario(touches: usize) -> String {
+fn scenario(touches: usize, period_s: f64) -> String {
     let mut s = String::from(
         "name = \"poke\"\nduration_s = 1000.0\n[robot]\nq = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]\n\
          [[object]]\nname = \"poke\"\nshape = \"sphere\"\nradius = 0.05\nanchor_link = 3\nstiffness = 1000.0\n",
     );
     let (far, pressed) = (0.163, 0.101); // gap 0.052 (out of proximity range), gap -0.010
     for k in 0..touches {
-        let t0 = 0.5 + k as f64 * PERIOD_S;
+        let t0 = 0.5 + k as f64 * period_s;
         for (t, z) in [(t0, far), (t0 + 0.2, far), (t0 + 0.201, pressed), (t0 + 0.251, pressed), (t0 + 0.252, far)] {
             s += &format!("[[object.waypoint]]\nt = {t:.3}\np = [0.0825, 0.0, {z}]\n");
         }
@@ -52,8 +53,10 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let mode = if args.get(1).map(String::as_str) == Some("event") { SkinMode::Event } else { SkinMode::Data };
     let touches: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
+    // Seconds between touches: 0.4 keeps the arm moving; 2.0 lets it come to rest in between.
+    let period_s: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.4);
     let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
-    let scenario = Scenario::parse(&scenario(touches)).expect("scenario");
+    let scenario = Scenario::parse(&scenario(touches, period_s)).expect("scenario");
     let free = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
     rt.block_on(async {
@@ -97,11 +100,11 @@ fn main() {
             let mut touch_ns = Vec::new();
             let mut pressed = false;
             let start = Instant::now();
-            let steps = ((0.5 + touches as f64 * PERIOD_S + 0.3) * 1000.0) as u64;
+            let steps = ((0.5 + touches as f64 * period_s + 0.3) * 1000.0) as u64;
             for k in 0..steps {
                 // The grid slides by 0.173 ms per touch period (mod 2 ms), so the touches sample
                 // every phase against the control tick and the RTDE cycle.
-                let slide = (k / (PERIOD_S * 1000.0) as u64 * 173_000) % 2_000_000;
+                let slide = (k / (period_s * 1000.0) as u64 * 173_000) % 2_000_000;
                 let due = start + Duration::from_millis(k) + Duration::from_nanos(slide);
                 if let Some(d) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(d);
@@ -138,6 +141,8 @@ fn main() {
         stop.store(true, Ordering::Relaxed);
         poller.join().unwrap();
         let states = states.lock().unwrap().clone();
+        let received = ur.with_controller(|c| c.received_log.clone());
+        let rests = daemon.shared.loop_stats.woken();
         let (mut to_tick, mut to_cmd) = (Vec::new(), Vec::new());
         for &t in &touches_ns {
             let Some(tick) = trace.iter().find(|s| s.t_ns >= t && s.active_cells > 0 && s.state_active) else {
@@ -147,7 +152,7 @@ fn main() {
                 continue; // not this touch's reaction (the daemon was not active)
             }
             to_tick.push((tick.t_ns - t) as f64 * 1e-3);
-            if let Some(c) = states.iter().find(|&&s| s > tick.t_ns) {
+            if let Some((c, _)) = received.iter().find(|(at, qd)| *at > tick.t_ns && *qd == tick.qd_cmd) {
                 to_cmd.push((c - t) as f64 * 1e-3);
             }
         }
@@ -165,7 +170,7 @@ fn main() {
         }
         let summary = daemon.stop(Duration::from_secs(2)).await;
         println!(
-            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{},\"tick_to_next_state_us\":{{\"p10\":{:.0},\"p50\":{:.0},\"p90\":{:.0}}}}}",
+            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{},\"rests_woken\":{},\"tick_to_next_state_us\":{{\"p10\":{:.0},\"p50\":{:.0},\"p90\":{:.0}}}}}",
             if mode == SkinMode::Event { "event" } else { "data" },
             touches_ns.len(),
             to_cmd.len(),
@@ -177,6 +182,7 @@ fn main() {
             pct(&mut to_cmd, 1.0),
             states.len(),
             summary.boxes[0].frames,
+            rests,
             pct(&mut lead.clone(), 0.1),
             pct(&mut lead.clone(), 0.5),
             pct(&mut lead, 0.9),

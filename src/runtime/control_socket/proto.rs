@@ -183,6 +183,13 @@ pub struct RtdeStatus {
     /// Age of the newest robot state at the last tick [ms].
     pub state_age_ms: f64,
     pub frequency_hz: f64,
+    /// Commands sent at once on the control loop's ring (phase slip, end of a rest).
+    #[serde(default)]
+    pub prompt_sends: u64,
+    /// Nonzero commands sent as zero because the control loop had not refreshed them within
+    /// `stale_after_ms`.
+    #[serde(default)]
+    pub stale_commands: u64,
 }
 
 /// What `status` returns.

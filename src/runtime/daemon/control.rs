@@ -6,7 +6,8 @@
 //! [`LoopControl::Rest`] so the loop sleeps `rest_period_ms`, after arming the doorbell the
 //! ingress rings when records arrive (and checking, after arming, that none are pending). The
 //! RTDE link slows down too ([`LinkFlags::resting`]). The tick that ends a rest rings the link's
-//! bell, so the first reaction leaves at once instead of at the link's next rest exchange.
+//! bell, so the first reaction leaves at once instead of at the link's next rest exchange; so does
+//! a tick that ran just after the robot state it would normally precede (a phase slip).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -198,13 +199,18 @@ impl ControlLoop {
                 return LoopControl::Stop;
             }
         }
+        // The RTDE link sends the newest command when a robot state arrives. A tick that ran
+        // after this cycle's state (the phase slipped: the newest state is less than half a period
+        // old) or that ends a rest would wait a whole cycle for that: ring the link to send now.
+        let slipped = !out.resting && stamped.is_some_and(|s| now.saturating_sub(s.stamp_ns) < ctx.period_ns / 2);
+        let woke = out.resting != self.was_resting && !out.resting;
         if out.resting != self.was_resting {
             self.was_resting = out.resting;
             self.link.resting.store(out.resting, Ordering::Relaxed);
-            if !out.resting {
-                if let Some(bell) = &self.link_bell {
-                    bell.ring();
-                }
+        }
+        if slipped || woke {
+            if let Some(bell) = &self.link_bell {
+                bell.ring();
             }
         }
         if out.resting && self.rest_periods > 1 {

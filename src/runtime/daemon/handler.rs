@@ -116,6 +116,8 @@ impl ControlHandler for DaemonHandler {
                 safety_mode: safety_name(sh.link.safety_mode.load(Ordering::Relaxed)).to_string(),
                 state_age_ms: sh.robot_age_ms(now),
                 frequency_hz: sh.link.frequency_mhz.load(Ordering::Relaxed) as f64 / 1000.0,
+                prompt_sends: sh.link.prompt_sends.load(Ordering::Relaxed),
+                stale_commands: sh.link.stale_commands.load(Ordering::Relaxed),
             },
             rest: RestStatus {
                 resting: p.is_some_and(|p| p.resting),

@@ -51,6 +51,12 @@ pub struct LinkFlags {
     pub resting: AtomicBool,
     /// Exchanges made while resting (one batch read and one command each).
     pub rest_exchanges: AtomicU64,
+    /// Commands sent at once on the control loop's ring (a phase slip or the end of a rest)
+    /// instead of at the next robot state.
+    pub prompt_sends: AtomicU64,
+    /// Nonzero commands older than `stale_after_ms` that were sent as zero (the control loop
+    /// stopped publishing: the robot decelerates at speedj's acceleration).
+    pub stale_commands: AtomicU64,
 }
 
 /// How often the resting link exchanges with the robot: two updates per watchdog period
@@ -81,6 +87,19 @@ pub struct RobotLink {
 }
 
 impl RobotLink {
+    /// The control loop's newest command; zero velocity if it is older than `stale_after` (the
+    /// control thread stalled or ended: the robot must not go on at the last velocity).
+    fn newest_command(&mut self, stale_after: Duration) -> OutputCommand {
+        let Ok(s) = self.command.read() else { return OutputCommand::default() };
+        if s.age_ns(monotonic_ns()) > stale_after.as_nanos() as u64 && !s.value.stop {
+            if s.value.qd.iter().any(|v| *v != 0.0) {
+                self.flags.stale_commands.fetch_add(1, Ordering::Relaxed);
+            }
+            return OutputCommand { qd: [0.0; 6], stop: false };
+        }
+        s.value
+    }
+
     /// Runs until `stop` resolves to true and the program has been told to stop.
     pub async fn run(mut self, mut shutdown: tokio::sync::watch::Receiver<bool>) {
         let session_cfg = match SessionConfig::from_section(&self.rtde) {
@@ -184,7 +203,7 @@ impl RobotLink {
                         Ok(None) => {
                             // Woken by the rest's end before a new package: send the reaction now.
                             counter = counter.wrapping_add(1);
-                            let out = self.command.read().map(|s| s.value).unwrap_or_default();
+                            let out = self.newest_command(session_cfg.stale_after);
                             if let Err(e) = writer.send(&command_of(&out, self.rtde.acceleration, counter)).await {
                                 break e;
                             }
@@ -196,6 +215,21 @@ impl RobotLink {
                 } else {
                     let state = tokio::select! {
                         s = reader.next_state() => s,
+                        // The tick ran after this cycle's state (or ended a rest): send its
+                        // command now rather than at the next state.
+                        _ = bell.wait() => {
+                            if last_state_at.elapsed() >= session_cfg.stale_after {
+                                break RtdeError::Stalled { after: session_cfg.stale_after };
+                            }
+                            counter = counter.wrapping_add(1);
+                            let out = self.newest_command(session_cfg.stale_after);
+                            if let Err(e) = writer.send(&command_of(&out, self.rtde.acceleration, counter)).await {
+                                break e;
+                            }
+                            self.flags.commands.fetch_add(1, Ordering::Relaxed);
+                            self.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
+                            continue;
+                        }
                         // Shutdown keeps the stream running until the program has been stopped; a
                         // dropped sender (the daemon is gone) ends the task.
                         changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
@@ -231,7 +265,7 @@ impl RobotLink {
                     }
                     tracing::warn!(runtime_state = state.runtime_state, "robot program no longer playing");
                 }
-                let out = self.command.read().map(|s| s.value).unwrap_or_default();
+                let out = self.newest_command(session_cfg.stale_after);
                 counter = counter.wrapping_add(1);
                 let cmd = command_of(&out, self.rtde.acceleration, counter);
                 if out.stop {

@@ -236,6 +236,9 @@ pub struct Controller {
     pub apply_latency: Vec<Duration>,
     /// (counter, when the program applied it), the last 100 000.
     pub applied_log: Vec<(i32, Instant)>,
+    /// (CLOCK_MONOTONIC ns, the program's six velocity registers) for every input package that
+    /// arrived while the skind program runs, the first 100 000 (touch-to-command figures).
+    pub received_log: Vec<(u64, [f64; 6])>,
     scratch: Vec<u8>,
 }
 
@@ -268,6 +271,7 @@ impl Controller {
             pending_counter: None,
             apply_latency: Vec::new(),
             applied_log: Vec::new(),
+            received_log: Vec::new(),
             scratch: Vec::with_capacity(1024),
         }
     }
@@ -372,6 +376,18 @@ impl Controller {
             if c != prev && self.pending_counter.map(|p| p.0) != Some(c) {
                 self.pending_counter = Some((c, Instant::now()));
             }
+        }
+    }
+
+    /// One whole input package was written: logs the program's velocity registers with the time.
+    pub fn input_package_received(&mut self) {
+        if let Some(p) = &self.program
+            && self.received_log.len() < 100_000
+        {
+            let ib = p.in_base as usize;
+            let mut qd = [0.0; 6];
+            qd.copy_from_slice(&self.inputs.double[ib..ib + 6]);
+            self.received_log.push((crate::runtime::rt::monotonic_ns(), qd));
         }
     }
 

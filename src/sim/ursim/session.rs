@@ -160,6 +160,7 @@ impl ServerSession {
                     }
                     at += t.size();
                 }
+                ctl.input_package_received();
                 self.data_received += 1;
             }
         }

@@ -96,12 +96,14 @@ pub fn summary(s: &StatusReport) -> String {
     let r = &s.rtde;
     let _ = writeln!(
         o,
-        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz",
+        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz   prompt sends {}   stale commands zeroed {}",
         if r.connected { "connected" } else { "DISCONNECTED" },
         if r.program_running { "running" } else { "STOPPED" },
         r.safety_mode,
         r.state_age_ms,
-        r.frequency_hz
+        r.frequency_hz,
+        r.prompt_sends,
+        r.stale_commands
     );
     for b in &s.boxes {
         let _ = writeln!(
