@@ -94,8 +94,11 @@ fn notify_sequence_and_sigterm_during_motion() {
     let child = Command::new(env!("CARGO_BIN_EXE_skind"))
         .arg("--config")
         .arg(&cfg_path)
+        // Event mode: the daemon rests before and after the push, and must keep pinging.
+        .arg("--mode")
+        .arg("event")
         .env("NOTIFY_SOCKET", &notify_path)
-        .env("WATCHDOG_USEC", "100000")
+        .env("WATCHDOG_USEC", "1000000")
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
@@ -172,6 +175,12 @@ fn notify_sequence_and_sigterm_during_motion() {
     assert_eq!(stopping, kinds.len() - 1, "{kinds:?}");
     let pings_after_ready = kinds[ready..stopping].iter().filter(|m| **m == "WATCHDOG=1").count();
     assert!(pings_after_ready >= 2, "{kinds:?}");
+    // systemd kills a service that does not ping within WATCHDOG_USEC (1 s here; skind pings at
+    // half of it), resting or not.
+    let pings: Vec<Instant> =
+        msgs[ready..stopping].iter().filter(|(_, m)| m == "WATCHDOG=1").map(|(t, _)| *t).collect();
+    let worst = pings.windows(2).map(|w| w[1] - w[0]).max().unwrap_or_default();
+    assert!(worst < Duration::from_millis(1000), "a {worst:?} gap between watchdog pings: {kinds:?}");
     assert!(kinds.iter().filter(|m| **m == "READY=1").count() == 1, "{kinds:?}");
     assert!(kinds.iter().any(|m| m.starts_with("STATUS=active")), "{kinds:?}");
     // The robot program was stopped after the ramp.

@@ -284,7 +284,7 @@ impl Default for RuntimeSection {
             heartbeat_timeout_ms: 500,
             fault_deceleration: 3.0,
             recovery: Recovery::Auto,
-            rest_period_ms: 100,
+            rest_period_ms: 200,
             rest_after_ms: 50,
             rest_velocity: 5e-4,
             control_socket: None,

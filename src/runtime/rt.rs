@@ -172,6 +172,7 @@ pub struct LoopStats {
     running: AtomicBool,
     rest_sleeps: AtomicU64,
     woken: AtomicU64,
+    compute_total_ns: AtomicU64,
     resting: AtomicBool,
     /// Wake-up lateness: wake - deadline [ns].
     pub lateness: Histogram,
@@ -198,6 +199,11 @@ impl LoopStats {
     /// Sleeps longer than one period (each [`LoopControl::Rest`]).
     pub fn rest_sleeps(&self) -> u64 {
         self.rest_sleeps.load(Ordering::Relaxed)
+    }
+    /// Sum of every tick's compute time (end - wake) [ns]: the controller's own work, without
+    /// the cost of waking up.
+    pub fn compute_total_ns(&self) -> u64 {
+        self.compute_total_ns.load(Ordering::Relaxed)
     }
     /// Rests cut short by a doorbell ring.
     pub fn woken(&self) -> u64 {
@@ -233,6 +239,7 @@ impl LoopStats {
             rest_sleeps: self.rest_sleeps(),
             woken: self.woken(),
             resting: self.resting(),
+            compute_total_ns: self.compute_total_ns(),
             lateness: self.lateness.snapshot().summary(),
             compute: self.compute.snapshot().summary(),
         }
@@ -255,6 +262,9 @@ pub struct LoopSnapshot {
     pub woken: u64,
     #[serde(default)]
     pub resting: bool,
+    /// Sum of the ticks' compute times [ns].
+    #[serde(default)]
+    pub compute_total_ns: u64,
     pub lateness: LatencySummary,
     pub compute: LatencySummary,
 }
@@ -630,6 +640,9 @@ where
         let control = step(TickContext { now_ns, deadline_ns, tick_index, missed, period_ns: pacer.period(), woken });
         let end_ns = monotonic_ns();
         stats.compute.record(end_ns.saturating_sub(now_ns));
+        stats
+            .compute_total_ns
+            .store(stats.compute_total_ns.load(Ordering::Relaxed) + end_ns.saturating_sub(now_ns), Ordering::Relaxed);
         stats.ticks.store(tick_index + 1, Ordering::Relaxed);
         stats.last_tick_end_ns.store(end_ns, Ordering::Release);
         tick_index += 1;

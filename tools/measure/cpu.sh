@@ -8,24 +8,47 @@
 # CPU time is the sum of the first field of /proc/<pid>/task/*/schedstat (ns on CPU, every
 # thread; the same quantity as utime+stime of /proc/<pid>/stat at ns instead of 10 ms
 # resolution), read at the scenario's phase boundaries. The scenario clock starts when skin-sim
-# is launched (it waits for its first RTDE q, a few ms). ur-sim and skin-sim are not counted.
+# is launched (it waits for its first RTDE q, a few ms), after a 3 s idle warm-up that brings the
+# daemon to Active. ur-sim and skin-sim are not counted. The JSON line also carries, per phase,
+# the control thread's own CPU (its wake-ups included), with COMPUTE=1 the summed compute time of
+# its ticks (the controller's work alone, read through skinctl at each boundary: those status
+# requests then add to the daemon's CPU, so the CPU table comes from a run without), and the
+# daemon's status at the end.
+#
+#   COMPUTE=1 tools/measure/cpu.sh [CELLS]
 source "$(dirname "$0")/common.sh"
 CELLS=${1:-253}
 make_config "$CELLS"
 for mode in data event; do
     start_daemon "$mode"
+    # Warm-up: the daemon becomes Active on the first skin traffic (missed heartbeats until then,
+    # then the recovery's settle time); paper-push's phase I should measure an idle daemon, not
+    # its start. The second skin-sim follows within the heartbeat timeout.
+    "$BIN/skin-sim" --config "$WORK/arm.toml" --scenario "$ROOT/config/scenarios/idle.toml" \
+        --rtde "127.0.0.1:$P_RTDE" --mode "$mode" --duration 3 > /dev/null 2>&1
     python3 - "$SKIND_PID" "$mode" "$CELLS" "$BIN" "$WORK" "$P_RTDE" "$ROOT" <<'PY'
 import glob, json, os, subprocess, sys, time
 pid, mode, cells, bin_, work, rtde, root = sys.argv[1:]
 phases = [("I", 0.0, 2.0), ("II", 2.0, 4.1), ("III", 4.1, 6.4), ("IV", 6.4, 8.9), ("V", 8.9, 9.6), ("VI", 9.6, 13.0)]
-def cpu_ns():
+def cpu_ns(thread=None):
     t = 0
-    for f in glob.glob(f"/proc/{pid}/task/*/schedstat"):
+    for d in glob.glob(f"/proc/{pid}/task/*"):
         try:
-            t += int(open(f).read().split()[0])
+            if thread is None or open(d + "/comm").read().strip() == thread:
+                t += int(open(d + "/schedstat").read().split()[0])
         except OSError:
             pass
     return t
+def compute_us():
+    # The control loop's summed tick compute time (no wake-ups), from the control socket; only
+    # with COMPUTE=1, since each status request costs the daemon CPU of its own.
+    if os.environ.get("COMPUTE") != "1":
+        return float("nan")
+    r = subprocess.run([f"{bin_}/skinctl", "status", "--json", "--config", f"{work}/arm.toml"], capture_output=True, text=True)
+    try:
+        return json.loads(r.stdout)["status"]["compute_total_us"]
+    except (ValueError, KeyError, TypeError):
+        return float("nan")
 def stat_ticks():
     f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
     return int(f[11]) + int(f[12])
@@ -34,13 +57,15 @@ sim = subprocess.Popen([f"{bin_}/skin-sim", "--config", f"{work}/arm.toml", "--s
     "--duration", "13.2"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
 t0 = time.monotonic()
 c0, s0 = cpu_ns(), stat_ticks()
-rows, last_c, last_t = [], c0, t0
+rows, last_c, last_t, last_k, last_u = [], c0, t0, cpu_ns("skind-control"), compute_us()
 for name, a, b in phases:
     while time.monotonic() - t0 < b:
         time.sleep(0.002)
-    now, c = time.monotonic(), cpu_ns()
-    rows.append({"phase": name, "s": round(now - last_t, 3), "cpu_pct": round(100.0 * (c - last_c) / 1e9 / (now - last_t), 2)})
-    last_c, last_t = c, now
+    now, c, k, u = time.monotonic(), cpu_ns(), cpu_ns("skind-control"), compute_us()
+    rows.append({"phase": name, "s": round(now - last_t, 3), "cpu_pct": round(100.0 * (c - last_c) / 1e9 / (now - last_t), 2),
+        "control_thread_pct": round(100.0 * (k - last_k) / 1e9 / (now - last_t), 2),
+        "tick_compute_pct": round(100.0 * (u - last_u) / 1e6 / (now - last_t), 3)})
+    last_c, last_t, last_k, last_u = c, now, k, u
 total_s = time.monotonic() - t0
 s1 = stat_ticks()
 out = sim.communicate()[0].decode().strip().splitlines()

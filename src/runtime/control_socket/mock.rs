@@ -79,6 +79,7 @@ impl ControlHandler for MockHandler {
             overruns: 1,
             lateness_us: Percentiles { p50: 31.0, p99: 48.0, p999: 210.0, max: 950.0 },
             compute_us: Percentiles { p50: 12.0, p99: 20.0, p999: 41.0, max: 77.0 },
+            compute_total_us: 75_000.0,
             boxes: vec![BoxCounters { id: 1, frames: 1000, records: 25300, bytes: 404800, ..BoxCounters::default() }],
             threads: vec![
                 ThreadCpu { name: "skind-control".into(), cpu_percent: 2.5 },

@@ -209,6 +209,10 @@ pub struct StatusReport {
     pub overruns: u64,
     pub lateness_us: Percentiles,
     pub compute_us: Percentiles,
+    /// Sum of every tick's compute time since start [us] (the controller's own work, without
+    /// waking up).
+    #[serde(default)]
+    pub compute_total_us: f64,
     pub boxes: Vec<BoxCounters>,
     pub threads: Vec<ThreadCpu>,
     pub rtde: RtdeStatus,

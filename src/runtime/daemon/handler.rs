@@ -91,6 +91,7 @@ impl ControlHandler for DaemonHandler {
             overruns: loop_snap.overruns,
             lateness_us: percentiles(&loop_snap.lateness),
             compute_us: percentiles(&loop_snap.compute),
+            compute_total_us: loop_snap.compute_total_ns as f64 * 1e-3,
             boxes: sh
                 .boxes
                 .iter()

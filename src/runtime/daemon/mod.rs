@@ -356,9 +356,11 @@ impl Daemon {
             && self.status().is_some_and(|p| p.state == SupervisorState::Active)
     }
 
-    /// The control loop ticked recently (for the systemd watchdog).
+    /// The control loop ticked recently (for the systemd watchdog): within 100 ms, or two rest
+    /// periods while it rests.
     pub fn is_healthy(&self) -> bool {
-        self.shared.loop_stats.is_healthy(monotonic_ns(), 100_000_000)
+        let max_age_ms = 100u64.max(2 * self.shared.rest_period_ms);
+        self.shared.loop_stats.is_healthy(monotonic_ns(), max_age_ms * 1_000_000)
     }
 
     /// Takes the trace so far (the demo drains it while running).

@@ -163,22 +163,25 @@ impl RobotLink {
             let mut upload = Some(upload);
             let mut last_state_at = tokio::time::Instant::now();
             let mut was_resting = false;
+            let mut low_water = 1usize;
             // Packages per rest period at this session's frequency (at least one).
             let per_rest = ((self.rest_period.as_secs_f64() * info.frequency).floor() as usize).max(1);
             let err = loop {
                 let resting = self.flags.resting.load(Ordering::Relaxed);
-                if resting != was_resting {
-                    // Resting: the kernel wakes this task once a rest period's worth of packages
-                    // has queued (SO_RCVLOWAT), not 500 times a second.
-                    let low_water = if resting { reader.package_len() * per_rest } else { 1 };
+                if resting && !was_resting {
+                    // A ring left over from an earlier rest's end must not cut this one short.
+                    bell.take();
+                }
+                was_resting = resting;
+                // Resting: the kernel wakes this task once a rest period's worth of packages has
+                // queued (SO_RCVLOWAT), not 500 times a second. (Recomputed until the first
+                // package tells the package size.)
+                let wanted = if resting { (reader.package_len() * per_rest).max(1) } else { 1 };
+                if wanted != low_water {
+                    low_water = wanted;
                     if let Err(e) = reader.set_low_water(low_water) {
                         tracing::warn!("RTDE: cannot set the socket's low-water mark: {e}");
                     }
-                    if resting {
-                        // A ring left over from an earlier rest's end must not cut this one short.
-                        bell.take();
-                    }
-                    was_resting = resting;
                 }
                 let state = if resting {
                     // Whichever comes first: the batch or the end of the rest. No timer: if the

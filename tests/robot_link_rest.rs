@@ -1,0 +1,100 @@
+//! The RTDE link against ur-sim while the control loop rests: it exchanges about every half
+//! `stale_after_ms` (not 500 times a second), the robot program's watchdog stays fed, and the
+//! control loop's ring ends the rest with the new command sent at once.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use skind::config::load;
+use skind::rtde::RobotState;
+use skind::runtime::daemon::robot_link::rest_exchange_period;
+use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
+use skind::runtime::doorbell::TaskBell;
+use skind::runtime::rt::monotonic_ns;
+use skind::runtime::slot::slot;
+use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+
+#[test]
+fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+        config.rtde.port = ur.rtde_addr().port();
+        config.rtde.script_port = ur.secondary_addr().unwrap().port();
+        config.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+        let (state_w, mut state_r) = slot::<RobotState>();
+        let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
+        let flags = Arc::new(LinkFlags::default());
+        let bell = Arc::new(TaskBell::new().unwrap());
+        let period = rest_exchange_period(&config.rtde);
+        assert_eq!(period, Duration::from_millis(25), "half of the example's stale_after_ms");
+        let link = RobotLink {
+            rtde: config.rtde.clone(),
+            state: state_w,
+            command: cmd_r,
+            flags: flags.clone(),
+            bell: bell.clone(),
+            rest_period: period,
+        };
+        let (_shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
+        let task = tokio::spawn(link.run(shutdown_rx));
+
+        // The control loop's part: a fresh zero command every 2 ms until the program plays.
+        let t0 = Instant::now();
+        while !flags.playing.load(Ordering::Relaxed) {
+            assert!(t0.elapsed() < Duration::from_secs(10), "the robot program never played");
+            cmd_w.write(OutputCommand::default(), monotonic_ns());
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        // Rest for 2 s, refreshing the (zero) command only every 200 ms as a resting loop does.
+        flags.resting.store(true, Ordering::Relaxed);
+        tokio::time::sleep(Duration::from_millis(100)).await; // the current per-package wait ends
+        let (states0, commands0, rest0) = (
+            flags.states.load(Ordering::Relaxed),
+            flags.commands.load(Ordering::Relaxed),
+            flags.rest_exchanges.load(Ordering::Relaxed),
+        );
+        for _ in 0..10 {
+            cmd_w.write(OutputCommand::default(), monotonic_ns());
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        let states = flags.states.load(Ordering::Relaxed) - states0;
+        let commands = flags.commands.load(Ordering::Relaxed) - commands0;
+        let rest = flags.rest_exchanges.load(Ordering::Relaxed) - rest0;
+        // 2 s at one exchange per 25 ms is 80; per package it would be 1000.
+        assert!((40..=120).contains(&commands), "{commands} commands in 2 s of rest");
+        assert!((40..=120).contains(&states) && rest >= 40, "{states} states, {rest} rest exchanges");
+        let age_ms = state_r.read().map(|s| s.age_ns(monotonic_ns()) as f64 * 1e-6).unwrap();
+        assert!(age_ms < 50.0, "the newest state is {age_ms} ms old while resting");
+        assert!(
+            !ur.events().iter().any(|e| matches!(e, SimEvent::WatchdogStop { .. })),
+            "the program's watchdog fired while resting: {:?}",
+            ur.events()
+        );
+
+        // The rest ends: a new command and a ring; ur-sim receives it well before the next
+        // rest exchange would have carried it.
+        let qd = [0.01, 0.0, 0.0, 0.0, 0.0, -0.01];
+        tokio::time::sleep(Duration::from_millis(7)).await; // somewhere inside a rest period
+        cmd_w.write(OutputCommand { qd, stop: false }, monotonic_ns());
+        flags.resting.store(false, Ordering::Relaxed);
+        let rung = monotonic_ns();
+        bell.ring();
+        let deadline = Instant::now() + Duration::from_secs(1);
+        let received = loop {
+            let hit = ur.with_controller(|c| c.received_log.iter().find(|(t, q)| *t >= rung && *q == qd).map(|e| e.0));
+            if let Some(t) = hit {
+                break t;
+            }
+            assert!(Instant::now() < deadline, "the new command never reached ur-sim");
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        };
+        let after_ms = (received - rung) as f64 * 1e-6;
+        assert!(after_ms < 5.0, "the reaction reached ur-sim {after_ms} ms after the ring");
+        assert!(flags.prompt_sends.load(Ordering::Relaxed) >= 1 || after_ms < 2.0);
+        task.abort();
+        drop(ur);
+    });
+}
