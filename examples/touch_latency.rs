@@ -10,13 +10,19 @@
 //! - t_touch: just before the first frame whose sample of the pressed cell carries the force is
 //!   sent (CLOCK_MONOTONIC, the daemon's clock);
 //! - t_tick: the first control tick after t_touch whose trace has an active cell;
-//! - t_cmd: when ur-sim received the RTDE input package carrying that tick's command (the first
-//!   package after t_tick whose velocity registers equal the tick's qd_cmd; ur-sim logs every
-//!   input package with CLOCK_MONOTONIC).
+//! - t_cmd: when ur-sim received the RTDE input package carrying the reaction: the first package
+//!   after t_tick whose velocity registers equal the qd_cmd of that tick or of a later one (ur-sim
+//!   logs every input package with CLOCK_MONOTONIC).
 //!
 //! In event mode the arm comes to rest between touches, so most touches wake a resting daemon
 //! (the ingress rings the control thread, whose tick rings the RTDE link, which sends at once).
-//! Prints p50/p99/max of t_tick - t_touch and t_cmd - t_touch [us] as one JSON line.
+//! - t_frame: the send time of the frame that made the cell active: the earliest frame sent after
+//!   the tick before t_tick (less 200 us for frames in flight) and before t_tick. From t_touch to
+//!   t_frame is the skin's own part (the sensor's rise, event thresholds, data mode's 4 ms
+//!   sampling); t_cmd - t_frame is the daemon's: the issue's "skin frame arrival to the RTDE
+//!   package that carries the reaction" (arrival on loopback is microseconds after sending).
+//!
+//! Prints p50/p99/max of t_tick and t_cmd from t_touch and from t_frame [us] as one JSON line.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -98,6 +104,7 @@ fn main() {
             let mut out = Outbox::new();
             let mut rx = vec![0u8; 2048];
             let mut touch_ns = Vec::new();
+            let mut sent_ns = Vec::with_capacity(1 << 16);
             let mut pressed = false;
             let start = Instant::now();
             let steps = ((0.5 + touches as f64 * period_s + 0.3) * 1000.0) as u64;
@@ -125,17 +132,18 @@ fn main() {
                 }
                 pressed = now_pressed;
                 for (b, f) in out.iter() {
+                    sent_ns.push(monotonic_ns());
                     let _ = transport.send(b, f);
                 }
             }
-            touch_ns
+            (touch_ns, sent_ns)
         });
         let mut trace: Vec<TraceSample> = Vec::new();
         while !sender.is_finished() {
             tokio::time::sleep(Duration::from_millis(20)).await;
             daemon.drain_trace(&mut trace);
         }
-        let touches_ns = sender.join().unwrap();
+        let (touches_ns, sent_ns) = sender.join().unwrap();
         tokio::time::sleep(Duration::from_millis(50)).await;
         daemon.drain_trace(&mut trace);
         stop.store(true, Ordering::Relaxed);
@@ -143,17 +151,35 @@ fn main() {
         let states = states.lock().unwrap().clone();
         let received = ur.with_controller(|c| c.received_log.clone());
         let rests = daemon.shared.loop_stats.woken();
-        let (mut to_tick, mut to_cmd) = (Vec::new(), Vec::new());
+        let (mut to_tick, mut to_cmd, mut frame_to_tick, mut frame_to_cmd) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for &t in &touches_ns {
-            let Some(tick) = trace.iter().find(|s| s.t_ns >= t && s.active_cells > 0 && s.state_active) else {
+            let Some(k) = trace.iter().position(|s| s.t_ns >= t && s.active_cells > 0 && s.state_active) else {
                 continue;
             };
+            let tick = &trace[k];
             if tick.t_ns - t > 100_000_000 {
                 continue; // not this touch's reaction (the daemon was not active)
             }
             to_tick.push((tick.t_ns - t) as f64 * 1e-3);
-            if let Some((c, _)) = received.iter().find(|(at, qd)| *at > tick.t_ns && *qd == tick.qd_cmd) {
+            // The frame that made the cell active arrived after the previous tick drained the
+            // queue (it saw no active cell) and before this one: the earliest frame sent in that
+            // window (200 us before the previous tick's start, for frames in flight) is the
+            // conservative choice.
+            let prev = if k > 0 { trace[k - 1].t_ns.max(t) } else { t };
+            let frame = sent_ns.iter().copied().find(|&f| f + 200_000 >= prev && f <= tick.t_ns);
+            // The first package after that tick that carries its command or a later tick's (a
+            // package that left late carries the newer command).
+            let later: Vec<[f64; 6]> = trace
+                .iter()
+                .filter(|s| s.t_ns >= tick.t_ns && s.t_ns < tick.t_ns + 100_000_000)
+                .map(|s| s.qd_cmd)
+                .collect();
+            if let Some((c, _)) = received.iter().find(|(at, qd)| *at > tick.t_ns && later.contains(qd)) {
                 to_cmd.push((c - t) as f64 * 1e-3);
+                if let Some(f) = frame {
+                    frame_to_tick.push((tick.t_ns.saturating_sub(f)) as f64 * 1e-3);
+                    frame_to_cmd.push((c - f) as f64 * 1e-3);
+                }
             }
         }
         // Phase of the tick against the robot clock: from every tick to the next state arrival
@@ -170,7 +196,7 @@ fn main() {
         }
         let summary = daemon.stop(Duration::from_secs(2)).await;
         println!(
-            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{},\"rests_woken\":{},\"tick_to_next_state_us\":{{\"p10\":{:.0},\"p50\":{:.0},\"p90\":{:.0}}}}}",
+            "{{\"mode\":\"{}\",\"touches\":{},\"measured\":{},\"touch_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"touch_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"frame_to_tick_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"frame_to_command_us\":{{\"p50\":{:.0},\"p99\":{:.0},\"max\":{:.0}}},\"robot_states\":{},\"frames\":{},\"rests_woken\":{},\"tick_to_next_state_us\":{{\"p10\":{:.0},\"p50\":{:.0},\"p90\":{:.0}}}}}",
             if mode == SkinMode::Event { "event" } else { "data" },
             touches_ns.len(),
             to_cmd.len(),
@@ -180,6 +206,12 @@ fn main() {
             pct(&mut to_cmd.clone(), 0.5),
             pct(&mut to_cmd.clone(), 0.99),
             pct(&mut to_cmd, 1.0),
+            pct(&mut frame_to_tick.clone(), 0.5),
+            pct(&mut frame_to_tick.clone(), 0.99),
+            pct(&mut frame_to_tick, 1.0),
+            pct(&mut frame_to_cmd.clone(), 0.5),
+            pct(&mut frame_to_cmd.clone(), 0.99),
+            pct(&mut frame_to_cmd, 1.0),
             states.len(),
             summary.boxes[0].frames,
             rests,

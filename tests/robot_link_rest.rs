@@ -1,4 +1,4 @@
-//! The RTDE link against ur-sim while the control loop rests: it exchanges about every half
+//! The RTDE link against ur-sim while the control loop rests: it exchanges about every third of
 //! `stale_after_ms` (not 500 times a second), the robot program's watchdog stays fed, and the
 //! control loop's ring ends the rest with the new command sent at once.
 
@@ -29,7 +29,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         let flags = Arc::new(LinkFlags::default());
         let bell = Arc::new(TaskBell::new().unwrap());
         let period = rest_exchange_period(&config.rtde);
-        assert_eq!(period, Duration::from_millis(25), "half of the example's stale_after_ms");
+        assert_eq!(period, Duration::from_micros(16_666), "a third of the example's stale_after_ms");
         let link = RobotLink {
             rtde: config.rtde.clone(),
             state: state_w,
@@ -63,9 +63,9 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         let states = flags.states.load(Ordering::Relaxed) - states0;
         let commands = flags.commands.load(Ordering::Relaxed) - commands0;
         let rest = flags.rest_exchanges.load(Ordering::Relaxed) - rest0;
-        // 2 s at one exchange per 25 ms is 80; per package it would be 1000.
-        assert!((40..=120).contains(&commands), "{commands} commands in 2 s of rest");
-        assert!((40..=120).contains(&states) && rest >= 40, "{states} states, {rest} rest exchanges");
+        // 2 s at one exchange per 16.7 ms is 120; per package it would be 1000.
+        assert!((60..=180).contains(&commands), "{commands} commands in 2 s of rest");
+        assert!((60..=180).contains(&states) && rest >= 60, "{states} states, {rest} rest exchanges");
         let age_ms = state_r.read().map(|s| s.age_ns(monotonic_ns()) as f64 * 1e-6).unwrap();
         assert!(age_ms < 50.0, "the newest state is {age_ms} ms old while resting");
         assert!(

@@ -261,7 +261,7 @@ pub struct RuntimeSection {
     pub recovery: Recovery,
     /// Event mode: while no cell is active and the arm is at rest, the control loop ticks only
     /// every this many ms (supervision), and skin events wake it at once; 0 never rests [ms].
-    /// The RTDE link then exchanges every half `[rtde] stale_after_ms`, which keeps the robot
+    /// The RTDE link then exchanges every third of `[rtde] stale_after_ms`, which keeps the robot
     /// program's watchdog fed.
     pub rest_period_ms: u64,
     /// Quiet time before resting: no active cell and |qd_cmd|, |qd_v| <= `rest_velocity` for

@@ -75,6 +75,9 @@ pub enum LoopControl {
     /// Nothing to do for a while: the next deadline is this many periods away (at least 1),
     /// unless the loop's doorbell rings first.
     Rest(u32),
+    /// Continue with this phase shift (as [`LoopControl::Shift`]), but let a doorbell ring start
+    /// the next tick early (the event-mode loop waiting for a first touch while the arm moves).
+    Watch(i64),
     Stop,
 }
 
@@ -665,9 +668,13 @@ where
                 }
                 resting = true;
             }
+            LoopControl::Watch(d) => {
+                pacer.shift(d);
+                resting = true;
+            }
             LoopControl::Continue => {}
         }
-        stats.resting.store(resting, Ordering::Relaxed);
+        stats.resting.store(resting && !matches!(control, LoopControl::Watch(_)), Ordering::Relaxed);
         if !resting {
             if let Some(bell) = doorbell {
                 // The step may have armed the bell and then found work: nothing waits on it.

@@ -140,7 +140,8 @@ pub struct SupervisorConfig {
     pub heartbeat_timeout_ns: u64,
     pub stale_robot_ns: u64,
     /// Added to `stale_robot_ns` while the pipeline rests: the resting RTDE link publishes a
-    /// state only every half `stale_after_ms` (src/runtime/daemon/robot_link.rs).
+    /// state only every third of `stale_after_ms` (src/runtime/daemon/robot_link.rs); half of it
+    /// is allowed.
     pub rest_stale_slack_ns: u64,
     /// Gaps within one window that make a storm.
     pub gap_storm_limit: u64,
@@ -673,7 +674,7 @@ mod tests {
         assert!(s.may_command());
     }
 
-    /// Resting, robot states come in batches every half stale_after_ms: the limit grows by that.
+    /// Resting, robot states come in batches (every third of stale_after_ms): half of it is allowed on top.
     #[test]
     fn a_resting_pipeline_allows_the_rest_exchange_period_on_top_of_stale_after() {
         let mut s = active(Recovery::Manual, SkinMode::Event);

@@ -203,7 +203,9 @@ impl ControlLoop {
         // after this cycle's state (the phase slipped: the newest state is less than half a period
         // old) or that ends a rest would wait a whole cycle for that: ring the link to send now.
         let slipped = !out.resting && stamped.is_some_and(|s| now.saturating_sub(s.stamp_ns) < ctx.period_ns / 2);
-        let woke = out.resting != self.was_resting && !out.resting;
+        // A tick the ingress woke (skin news while resting or watching) that leaves the loop
+        // awake: its command is the reaction.
+        let woke = !out.resting && (ctx.woken || self.was_resting);
         if out.resting != self.was_resting {
             self.was_resting = out.resting;
             self.link.resting.store(out.resting, Ordering::Relaxed);
@@ -213,11 +215,18 @@ impl ControlLoop {
                 bell.ring();
             }
         }
-        if out.resting && self.rest_periods > 1 {
+        // Event mode with no active cell: the next touch starts a tick at once (through the
+        // doorbell the ingress rings) instead of waiting up to a period for the grid; resting,
+        // the wait is rest_period_ms long.
+        let watch = status.mode == crate::config::SkinMode::Event
+            && status.torque.active_cells == 0
+            && !out.stop_program
+            && self.rest_periods > 1;
+        if out.resting || watch {
             self.doorbell.arm();
             let pending = self.queues.iter().any(|q| !q.is_empty()) || !self.requests.is_empty();
             if !pending {
-                return LoopControl::Rest(self.rest_periods);
+                return if out.resting { LoopControl::Rest(self.rest_periods) } else { LoopControl::Watch(shift) };
             }
         }
         if shift != 0 { LoopControl::Shift(shift) } else { LoopControl::Continue }

@@ -26,7 +26,7 @@ pub struct PhaseLock {
 
 impl Default for PhaseLock {
     fn default() -> Self {
-        Self { lead_ns: 400_000, gain: 0.1, max_step_ns: 20_000, last_version: 0, error_ns: 0 }
+        Self { lead_ns: 250_000, gain: 0.1, max_step_ns: 20_000, last_version: 0, error_ns: 0 }
     }
 }
 

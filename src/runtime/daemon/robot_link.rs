@@ -5,10 +5,11 @@
 //! the program is uploaded again (its watchdog has stopped it meanwhile).
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task wakes only every
-//! [`rest_exchange_period`] (half of `stale_after_ms`, 25 ms by default): the socket's low-water
-//! mark holds the packages back until a period's worth has queued; the task reads them, publishes
-//! the newest and sends one command (zero; the counter still moves, so the program's watchdog,
-//! which needs an update per `stale_after_ms`, sees two). The control loop rings
+//! [`rest_exchange_period`] (a third of `stale_after_ms`, 16.7 ms by default): the socket's
+//! low-water mark holds the packages back until a period's worth has queued; the task reads them,
+//! publishes the newest and sends one command (zero; the counter still moves, so the program's
+//! watchdog, which needs an update per `stale_after_ms`, sees three, and a stall of the I/O
+//! thread has to last two thirds of it to trip the watchdog). The control loop rings
 //! [`TaskBell`] when the rest ends; the task then sends the new command at once and goes back to
 //! one exchange per package.
 
@@ -59,10 +60,11 @@ pub struct LinkFlags {
     pub stale_commands: AtomicU64,
 }
 
-/// How often the resting link exchanges with the robot: two updates per watchdog period
-/// (`stale_after_ms`, which is also the program's `rtde_set_watchdog` period).
+/// How often the resting link exchanges with the robot: three updates per watchdog period
+/// (`stale_after_ms`, which is also the program's `rtde_set_watchdog` period). Two were too few
+/// on the shared VM: a 26 ms stall of the I/O thread tripped the watchdog while resting.
 pub fn rest_exchange_period(rtde: &RtdeSection) -> Duration {
-    Duration::from_micros(rtde.stale_after_ms.max(1) * 500)
+    Duration::from_micros(rtde.stale_after_ms.max(1) * 1000 / 3)
 }
 
 /// The RTDE command for the control loop's newest output.
