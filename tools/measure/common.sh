@@ -8,7 +8,8 @@ WORK=${WORK:-$(mktemp -d /tmp/skind-measure.XXXXXX)}
 P_RTDE=$((BASE_PORT + 4)); P_SCRIPT=$((BASE_PORT + 2)); P_DASH=$((BASE_PORT + 9))
 P_LISTEN=$((BASE_PORT + 100)); P_CMD=$((BASE_PORT + 101))
 
-# make_config CELLS: $WORK/arm.toml, 253 cells (the example's table) or a dense layout of CELLS.
+# make_config CELLS: $WORK/arm.toml, 253 cells (the example's table) or a dense layout of CELLS;
+# STALE_AFTER_MS overrides [rtde] stale_after_ms (the robot program's watchdog period).
 make_config() {
     local cells=$1 table="$ROOT/config/tomm-right-arm.cells.toml"
     if [ "$cells" != 253 ]; then
@@ -21,6 +22,7 @@ make_config() {
         -e "s|^port = 30004|port = $P_RTDE|" \
         -e "s|^script_port = 30002|script_port = $P_SCRIPT|" \
         -e "s|^dashboard_port = 29999|dashboard_port = $P_DASH|" \
+        -e "s|^stale_after_ms = 50 |stale_after_ms = ${STALE_AFTER_MS:-50} |" \
         -e "s|^\[runtime\]|[runtime]\ncontrol_socket = \"$WORK/skind.sock\"|" \
         "$ROOT/config/tomm-right-arm.toml" > "$WORK/arm.toml"
 }
