@@ -19,8 +19,8 @@ use std::time::Duration;
 
 use crate::config::RtdeSection;
 use crate::rtde::{
-    Backoff, CommandMode, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand, connect_with_backoff,
-    render_program, upload_program,
+    Backoff, CommandMode, CommandWriter, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand,
+    connect_with_backoff, render_program, upload_program,
 };
 use crate::runtime::doorbell::TaskBell;
 use crate::runtime::rt::monotonic_ns;
@@ -89,6 +89,24 @@ pub struct RobotLink {
 }
 
 impl RobotLink {
+    /// Sends the control loop's newest command with the next watchdog counter (every send of
+    /// the task goes through here).
+    async fn send_newest(
+        &mut self,
+        writer: &mut CommandWriter,
+        counter: &mut i32,
+        stale_after: Duration,
+    ) -> Result<(), RtdeError> {
+        let out = self.newest_command(stale_after);
+        *counter = counter.wrapping_add(1);
+        if out.stop {
+            self.flags.program_stopped.store(true, Ordering::Relaxed);
+        }
+        writer.send(&command_of(&out, self.rtde.acceleration, *counter)).await?;
+        self.flags.commands.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
     /// The control loop's newest command; zero velocity if it is older than `stale_after` (the
     /// control thread stalled or ended: the robot must not go on at the last velocity).
     fn newest_command(&mut self, stale_after: Duration) -> OutputCommand {
@@ -207,12 +225,9 @@ impl RobotLink {
                         }
                         Ok(None) => {
                             // Woken by the rest's end before a new package: send the reaction now.
-                            counter = counter.wrapping_add(1);
-                            let out = self.newest_command(session_cfg.stale_after);
-                            if let Err(e) = writer.send(&command_of(&out, self.rtde.acceleration, counter)).await {
+                            if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
                                 break e;
                             }
-                            self.flags.commands.fetch_add(1, Ordering::Relaxed);
                             continue;
                         }
                         Err(e) => break e,
@@ -226,12 +241,9 @@ impl RobotLink {
                             if last_state_at.elapsed() >= session_cfg.stale_after {
                                 break RtdeError::Stalled { after: session_cfg.stale_after };
                             }
-                            counter = counter.wrapping_add(1);
-                            let out = self.newest_command(session_cfg.stale_after);
-                            if let Err(e) = writer.send(&command_of(&out, self.rtde.acceleration, counter)).await {
+                            if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
                                 break e;
                             }
-                            self.flags.commands.fetch_add(1, Ordering::Relaxed);
                             self.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
                             continue;
                         }
@@ -270,16 +282,9 @@ impl RobotLink {
                     }
                     tracing::warn!(runtime_state = state.runtime_state, "robot program no longer playing");
                 }
-                let out = self.newest_command(session_cfg.stale_after);
-                counter = counter.wrapping_add(1);
-                let cmd = command_of(&out, self.rtde.acceleration, counter);
-                if out.stop {
-                    self.flags.program_stopped.store(true, Ordering::Relaxed);
-                }
-                if let Err(e) = writer.send(&cmd).await {
+                if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
                     break e;
                 }
-                self.flags.commands.fetch_add(1, Ordering::Relaxed);
             };
             self.flags.connected.store(false, Ordering::Relaxed);
             self.flags.playing.store(false, Ordering::Relaxed);
