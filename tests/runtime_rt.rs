@@ -249,3 +249,26 @@ fn rest_sleeps_on_the_grid_and_a_ring_wakes_it_early() {
     assert_eq!(stats.woken(), 1);
     assert_eq!(stats.rest_sleeps(), 2);
 }
+
+/// A stop request does not wait for the end of a long rest: it rings the loop's doorbell.
+#[test]
+fn a_stop_request_ends_a_long_rest_at_once() {
+    use skind::runtime::doorbell::Doorbell;
+    let stats = Arc::new(LoopStats::new());
+    let bell = Arc::new(Doorbell::new());
+    let step_bell = bell.clone();
+    let t = rt::spawn_with_doorbell(cfg(), stats.clone(), Some(bell), move |_| {
+        step_bell.arm();
+        LoopControl::Rest(5_000) // 10 s
+    })
+    .unwrap();
+    while stats.ticks() < 1 {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    std::thread::sleep(Duration::from_millis(20));
+    let asked = std::time::Instant::now();
+    t.request_stop();
+    let exit = t.join().unwrap();
+    assert!(!exit.stopped_by_step);
+    assert!(asked.elapsed() < Duration::from_secs(2), "the loop slept on for {:?}", asked.elapsed());
+}

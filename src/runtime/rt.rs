@@ -363,6 +363,7 @@ pub struct ControlThread {
     stop: Arc<AtomicBool>,
     stats: Arc<LoopStats>,
     applied: RtApplied,
+    doorbell: Option<Arc<Doorbell>>,
 }
 
 /// How the loop ended.
@@ -374,9 +375,12 @@ pub struct LoopExit {
 }
 
 impl ControlThread {
-    /// Asks the loop to end after its current tick.
+    /// Asks the loop to end after its current tick (at once if it rests on its doorbell).
     pub fn request_stop(&self) {
         self.stop.store(true, Ordering::Release);
+        if let Some(bell) = &self.doorbell {
+            bell.ring();
+        }
     }
     /// A handle the stop can be requested through from elsewhere (a signal task).
     pub fn stop_flag(&self) -> Arc<AtomicBool> {
@@ -436,6 +440,7 @@ where
     let (tx, rx) = std::sync::mpsc::sync_channel::<Result<RtApplied, RtError>>(1);
     let thread_stop = stop.clone();
     let thread_stats = stats.clone();
+    let thread_bell = doorbell.clone();
     let handle = std::thread::Builder::new()
         .name(cfg.name.clone())
         .stack_size(cfg.stack_size)
@@ -452,11 +457,11 @@ where
             }
             let _ = tx.send(Ok(applied));
             drop(tx);
-            run_loop(cfg.period_ns, &thread_stop, &thread_stats, doorbell.as_deref(), step)
+            run_loop(cfg.period_ns, &thread_stop, &thread_stats, thread_bell.as_deref(), step)
         })
         .map_err(RtError::Spawn)?;
     match rx.recv() {
-        Ok(Ok(applied)) => Ok(ControlThread { handle, stop, stats, applied }),
+        Ok(Ok(applied)) => Ok(ControlThread { handle, stop, stats, applied, doorbell }),
         Ok(Err(e)) => {
             let _ = handle.join();
             Err(e)

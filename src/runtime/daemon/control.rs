@@ -71,7 +71,8 @@ pub struct ControlLoop {
     pub phase: PhaseLock,
     /// Rung by the ingress (and the request senders) to end a rest early.
     pub doorbell: Arc<Doorbell>,
-    /// Rung by this loop when a rest ends, to wake the RTDE link.
+    /// Rung by this loop when its command should leave at once (a rest ends, a woken tick, a
+    /// phase slip): wakes the RTDE link.
     pub link_bell: Option<Arc<TaskBell>>,
     /// Rung by this loop when the supervisor state changes (wakes the daemon's logging and
     /// systemd notification loop, which otherwise sleeps).
