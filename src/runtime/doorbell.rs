@@ -113,7 +113,12 @@ impl Doorbell {
                 Some(libc::EAGAIN) | Some(libc::EINTR) => continue,
                 // Anything else would be a bug in the arguments: fall back to a plain sleep.
                 _ => {
-                    super::rt::sleep_until_ns(deadline_ns);
+                    // SAFETY: valid timespec; the remaining-time pointer may be null with
+                    // TIMER_ABSTIME.
+                    while unsafe {
+                        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+                    } == libc::EINTR
+                    {}
                     return Wake::Deadline;
                 }
             }
