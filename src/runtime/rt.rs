@@ -176,7 +176,6 @@ pub struct LoopStats {
     rest_sleeps: AtomicU64,
     woken: AtomicU64,
     compute_total_ns: AtomicU64,
-    resting: AtomicBool,
     /// Wake-up lateness: wake - deadline [ns].
     pub lateness: Histogram,
     /// Step function time: end - wake [ns].
@@ -212,10 +211,6 @@ impl LoopStats {
     pub fn woken(&self) -> u64 {
         self.woken.load(Ordering::Relaxed)
     }
-    /// The loop is resting now.
-    pub fn resting(&self) -> bool {
-        self.resting.load(Ordering::Relaxed)
-    }
     /// CLOCK_MONOTONIC at the end of the newest tick (0 before the first); the watchdog compares
     /// it with the time to tell a healthy loop.
     pub fn last_tick_end_ns(&self) -> u64 {
@@ -241,7 +236,6 @@ impl LoopStats {
             running: self.running(),
             rest_sleeps: self.rest_sleeps(),
             woken: self.woken(),
-            resting: self.resting(),
             compute_total_ns: self.compute_total_ns(),
             lateness: self.lateness.snapshot().summary(),
             compute: self.compute.snapshot().summary(),
@@ -263,8 +257,6 @@ pub struct LoopSnapshot {
     /// Rests cut short because skin records or a request arrived.
     #[serde(default)]
     pub woken: u64,
-    #[serde(default)]
-    pub resting: bool,
     /// Sum of the ticks' compute times [ns].
     #[serde(default)]
     pub compute_total_ns: u64,
@@ -679,7 +671,6 @@ where
             }
             LoopControl::Continue => {}
         }
-        stats.resting.store(resting && !matches!(control, LoopControl::Watch(_)), Ordering::Relaxed);
         if !resting {
             if let Some(bell) = doorbell {
                 // The step may have armed the bell and then found work: nothing waits on it.
