@@ -62,6 +62,26 @@ fn wrong_type_is_located() {
     assert_eq!(errs[0].key, "period_us");
 }
 
+/// The rest settings: a rest period too long for the heartbeat check, a huge quiet time (no
+/// overflow), a bad velocity: each a located error that says what is allowed.
+#[test]
+fn rest_settings_out_of_range_are_located() {
+    let (text, errs) = errors_with(
+        "period_us = 2000",
+        "period_us = 2000\nrest_period_ms = 400\nrest_after_ms = 9223372036854775807\nrest_velocity = -1.0",
+    );
+    let period = errs.iter().find(|e| e.key == "runtime.rest_period_ms").expect("rest period error");
+    assert_eq!(period.line, line_of(&text, "rest_period_ms = 400"), "{period:?}");
+    assert!(period.message.contains("half of heartbeat_timeout_ms (250 ms)"), "{}", period.message);
+    let after = errs.iter().find(|e| e.key == "runtime.rest_after_ms").expect("rest after error");
+    assert!(after.message.contains("at most 10000 ms"), "{}", after.message);
+    let v = errs.iter().find(|e| e.key == "runtime.rest_velocity").expect("rest velocity error");
+    assert!(v.message.contains("(0, 0.01] rad/s"), "{}", v.message);
+    // 0 turns the rest off and is valid.
+    let ok = minimal().replace("period_us = 2000", "period_us = 2000\nrest_period_ms = 0");
+    assert!(config::parse(&ok, MINIMAL).is_ok());
+}
+
 #[test]
 fn non_positive_period_is_rejected() {
     let (text, errs) = errors_with("period_us = 2000", "period_us = 0");

@@ -124,7 +124,7 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
     }
     if rt.rest_period_ms != 0 {
         let half = rt.heartbeat_timeout_ms / 2;
-        if rt.rest_period_ms * 1000 < rt.period_us || rt.rest_period_ms > half {
+        if rt.rest_period_ms.saturating_mul(1000) < rt.period_us || rt.rest_period_ms > half {
             problems.push(
                 p(&[Key("runtime"), Key("rest_period_ms")]),
                 format!(
@@ -134,6 +134,12 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
                 ),
             );
         }
+    }
+    if rt.rest_after_ms > 10_000 {
+        problems.push(
+            p(&[Key("runtime"), Key("rest_after_ms")]),
+            format!("must be at most 10000 ms of quiet before resting, got {}", rt.rest_after_ms),
+        );
     }
     if !(rt.rest_velocity.is_finite() && rt.rest_velocity > 0.0 && rt.rest_velocity <= 0.01) {
         problems.push(

@@ -139,7 +139,8 @@ impl Pipeline {
             stopped: false,
             rest: RestPolicy {
                 enabled: config.runtime.rest_period_ms > 0,
-                after_ticks: (config.runtime.rest_after_ms * 1000 / config.runtime.period_us.max(1)) as u32,
+                after_ticks: (config.runtime.rest_after_ms.saturating_mul(1000) / config.runtime.period_us.max(1))
+                    .min(u64::from(u32::MAX)) as u32,
                 velocity: config.runtime.rest_velocity,
             },
             quiet_ticks: 0,

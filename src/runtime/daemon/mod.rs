@@ -412,7 +412,7 @@ fn rest_periods(rt: &crate::config::RuntimeSection) -> u32 {
     if rt.rest_period_ms == 0 {
         return 1;
     }
-    ((rt.rest_period_ms * 1000) / rt.period_us.max(1)).clamp(1, u64::from(u32::MAX)) as u32
+    (rt.rest_period_ms.saturating_mul(1000) / rt.period_us.max(1)).clamp(1, u64::from(u32::MAX)) as u32
 }
 
 /// Runs the daemon until `shutdown` resolves, with systemd notification when `$NOTIFY_SOCKET`

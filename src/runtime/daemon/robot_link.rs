@@ -64,7 +64,7 @@ pub struct LinkFlags {
 /// (`stale_after_ms`, which is also the program's `rtde_set_watchdog` period). Two were too few
 /// on the shared VM: a 26 ms stall of the I/O thread tripped the watchdog while resting.
 pub fn rest_exchange_period(rtde: &RtdeSection) -> Duration {
-    Duration::from_micros(rtde.stale_after_ms.max(1) * 1000 / 3)
+    Duration::from_micros(rtde.stale_after_ms.max(1).saturating_mul(1000) / 3)
 }
 
 /// The RTDE command for the control loop's newest output.
