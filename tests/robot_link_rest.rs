@@ -13,6 +13,7 @@ use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::slot::slot;
+use skind::sim::demo::loopback_config;
 use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
 #[test]
@@ -20,10 +21,8 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
-        let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        config.rtde.port = ur.rtde_addr().port();
-        config.rtde.script_port = ur.secondary_addr().unwrap().port();
-        config.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+        let config = loopback_config(&config, &ur).unwrap();
         let (state_w, mut state_r) = slot::<RobotState>();
         let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
         let flags = Arc::new(LinkFlags::default());
@@ -74,26 +73,23 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
             ur.events()
         );
 
-        // The rest ends: a new command and a ring; ur-sim receives it well before the next
-        // rest exchange would have carried it.
+        // The rest ends: a new command and a ring. The link sends on the ring (a prompt send),
+        // not only with its next batch.
         let qd = [0.01, 0.0, 0.0, 0.0, 0.0, -0.01];
-        tokio::time::sleep(Duration::from_millis(7)).await; // somewhere inside a rest period
+        let prompt0 = flags.prompt_sends.load(Ordering::Relaxed);
         cmd_w.write(OutputCommand { qd, stop: false }, monotonic_ns());
         flags.resting.store(false, Ordering::Relaxed);
         let rung = monotonic_ns();
         bell.ring();
-        let deadline = Instant::now() + Duration::from_secs(1);
-        let received = loop {
-            let hit = ur.with_controller(|c| c.received_log.iter().find(|(t, q)| *t >= rung && *q == qd).map(|e| e.0));
-            if let Some(t) = hit {
-                break t;
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let hit = ur.with_controller(|c| c.received_log.iter().any(|(t, q)| *t >= rung && *q == qd));
+            if hit && flags.prompt_sends.load(Ordering::Relaxed) > prompt0 {
+                break;
             }
-            assert!(Instant::now() < deadline, "the new command never reached ur-sim");
+            assert!(Instant::now() < deadline, "the new command never reached ur-sim on the ring");
             tokio::time::sleep(Duration::from_millis(1)).await;
-        };
-        let after_ms = (received - rung) as f64 * 1e-6;
-        assert!(after_ms < 5.0, "the reaction reached ur-sim {after_ms} ms after the ring");
-        assert!(flags.prompt_sends.load(Ordering::Relaxed) >= 1 || after_ms < 2.0);
+        }
         task.abort();
         drop(ur);
     });

@@ -207,13 +207,16 @@ impl RobotLink {
                     // Whichever comes first: the batch or the end of the rest. No timer: if the
                     // packages stop, the control loop's stale-state check ends the rest and the
                     // per-package read below reports the stall.
-                    tokio::select! {
-                        r = reader.readable() => if let Err(e) = r { break e },
-                        _ = bell.wait() => {}
+                    let rung = tokio::select! {
+                        r = reader.readable() => if let Err(e) = r { break e } else { false },
+                        _ = bell.wait() => true,
                         changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
                             Ok(()) => continue,
                             Err(_) => return,
                         },
+                    };
+                    if rung {
+                        self.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
                     }
                     match reader.newest_available() {
                         Ok(Some(s)) => {
