@@ -51,11 +51,6 @@ impl Doorbell {
         self.armed.store(false, Ordering::Relaxed);
     }
 
-    /// Whether the sleeper is armed (resting).
-    pub fn is_armed(&self) -> bool {
-        self.armed.load(Ordering::Relaxed)
-    }
-
     /// The ringer's step after publishing its work: wakes the sleeper if it is armed and not
     /// rung yet (one futex wake per rest, however many ring).
     pub fn ring(&self) {
