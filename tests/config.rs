@@ -82,6 +82,17 @@ fn rest_settings_out_of_range_are_located() {
     assert!(config::parse(&ok, MINIMAL).is_ok());
 }
 
+/// The hold watchdog may not be faster than the run watchdog (stale_after_ms).
+#[test]
+fn a_hold_watchdog_faster_than_the_run_watchdog_is_located() {
+    let (text, errs) = errors_with("[rtde]", "[rtde]\nhold_watchdog_ms = 20");
+    let e = errs.iter().find(|e| e.key == "rtde.hold_watchdog_ms").expect("hold watchdog error");
+    assert_eq!(e.line, line_of(&text, "hold_watchdog_ms = 20"), "{e:?}");
+    assert!(e.message.contains("between stale_after_ms (50 ms) and 10000 ms, got 20"), "{}", e.message);
+    let ok = minimal().replace("[rtde]", "[rtde]\nhold_watchdog_ms = 50");
+    assert!(config::parse(&ok, MINIMAL).is_ok());
+}
+
 #[test]
 fn non_positive_period_is_rejected() {
     let (text, errs) = errors_with("period_us = 2000", "period_us = 0");

@@ -1,14 +1,14 @@
-//! The RTDE link against ur-sim while the control loop rests: it exchanges about every third of
-//! `stale_after_ms` (not 500 times a second), the robot program's watchdog stays fed, and the
-//! control loop's ring ends the rest with the new command sent at once.
+//! The RTDE link against ur-sim while the control loop rests: the program holds (mode Hold), the
+//! link exchanges twice per rest period (not 500 times a second), neither of the program's
+//! watchdogs fires, and the control loop's ring ends the rest with the new command (mode Run)
+//! sent at once.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use skind::config::load;
-use skind::rtde::RobotState;
-use skind::runtime::daemon::robot_link::rest_exchange_period;
+use skind::rtde::{CommandMode, RobotState, hold_exchange_period};
 use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
@@ -27,8 +27,8 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
         let flags = Arc::new(LinkFlags::default());
         let bell = Arc::new(TaskBell::new().unwrap());
-        let period = rest_exchange_period(&config.rtde);
-        assert_eq!(period, Duration::from_micros(16_666), "a third of the example's stale_after_ms");
+        let period = hold_exchange_period(&config.rtde, config.runtime.rest_period_ms);
+        assert_eq!(period, Duration::from_millis(100), "half of the example's 200 ms rest period");
         let link = RobotLink {
             rtde: config.rtde.clone(),
             state: state_w,
@@ -62,14 +62,17 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         let states = flags.states.load(Ordering::Relaxed) - states0;
         let commands = flags.commands.load(Ordering::Relaxed) - commands0;
         let rest = flags.rest_exchanges.load(Ordering::Relaxed) - rest0;
-        // 2 s at one exchange per 16.7 ms is 120; per package it would be 1000.
-        assert!((60..=180).contains(&commands), "{commands} commands in 2 s of rest");
-        assert!((60..=180).contains(&states) && rest >= 60, "{states} states, {rest} rest exchanges");
+        // 2 s at one exchange per 100 ms is 20; per package it would be 1000.
+        assert!((10..=30).contains(&commands), "{commands} commands in 2 s of rest");
+        assert!((10..=30).contains(&states) && rest >= 10, "{states} states, {rest} rest exchanges");
         let age_ms = state_r.read().map(|s| s.age_ns(monotonic_ns()) as f64 * 1e-6).unwrap();
-        assert!(age_ms < 50.0, "the newest state is {age_ms} ms old while resting");
+        assert!(age_ms < 200.0, "the newest state is {age_ms} ms old while resting");
+        let mode_register = config.rtde.input_register_base as usize + 1;
+        let (mode, playing) = ur.with_controller(|c| (c.inputs.int[mode_register], c.program.is_some()));
+        assert_eq!((mode, playing), (CommandMode::Hold.register(), true), "the program holds while the loop rests");
         assert!(
-            !ur.events().iter().any(|e| matches!(e, SimEvent::WatchdogStop { .. })),
-            "the program's watchdog fired while resting: {:?}",
+            !ur.events().iter().any(|e| matches!(e, SimEvent::WatchdogStop { .. } | SimEvent::RunWatchdogStop { .. })),
+            "a watchdog of the program fired while resting: {:?}",
             ur.events()
         );
 
@@ -90,6 +93,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
             assert!(Instant::now() < deadline, "the new command never reached ur-sim on the ring");
             tokio::time::sleep(Duration::from_millis(1)).await;
         }
+        assert_eq!(ur.with_controller(|c| c.inputs.int[mode_register]), CommandMode::Run.register());
         task.abort();
         drop(ur);
     });

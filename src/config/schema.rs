@@ -208,8 +208,13 @@ pub struct RtdeSection {
     /// First output register the robot program reports through.
     pub output_register_base: u8,
     pub connect_timeout_ms: u64,
-    /// No data package for this long = stream lost.
+    /// No data package for this long = stream lost; also the robot program's run watchdog (no
+    /// new command for this long while running: the program stops).
     pub stale_after_ms: u64,
+    /// The robot program's hold watchdog: while skind's control loop rests the program holds
+    /// the arm still and only this watchdog applies, so skind writes a few times a second
+    /// (docs/robot-program.md). At least `stale_after_ms` [ms].
+    pub hold_watchdog_ms: u64,
     /// speedj acceleration [rad/s^2].
     pub acceleration: f64,
 }
@@ -226,6 +231,7 @@ impl Default for RtdeSection {
             output_register_base: 24,
             connect_timeout_ms: 2000,
             stale_after_ms: 50,
+            hold_watchdog_ms: 500,
             acceleration: 4.0,
         }
     }
@@ -261,8 +267,8 @@ pub struct RuntimeSection {
     pub recovery: Recovery,
     /// Event mode: while no cell is active and the arm is at rest, the control loop ticks only
     /// every this many ms (supervision), and skin events wake it at once; 0 never rests [ms].
-    /// The RTDE link then exchanges every third of `[rtde] stale_after_ms`, which keeps the robot
-    /// program's watchdog fed.
+    /// The robot program then holds the arm still and the RTDE link exchanges only twice per
+    /// rest period (at least three times per `[rtde] hold_watchdog_ms`).
     pub rest_period_ms: u64,
     /// Quiet time before resting: no active cell and |qd_cmd|, |qd_v| <= `rest_velocity` for
     /// this long [ms].

@@ -96,6 +96,15 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
     if r.stale_after_ms == 0 {
         problems.push(p(&[Key("rtde"), Key("stale_after_ms")]), "must be > 0 ms");
     }
+    if r.hold_watchdog_ms < r.stale_after_ms || r.hold_watchdog_ms > 10_000 {
+        problems.push(
+            p(&[Key("rtde"), Key("hold_watchdog_ms")]),
+            format!(
+                "the hold watchdog must be between stale_after_ms ({} ms) and 10000 ms, got {}",
+                r.stale_after_ms, r.hold_watchdog_ms
+            ),
+        );
+    }
     let rt = &file.runtime;
     if !(100..=100_000).contains(&rt.period_us) {
         problems.push(

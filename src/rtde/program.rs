@@ -16,28 +16,48 @@ pub const PROGRAM_TEMPLATE: &str = include_str!("skind.urscript");
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProgramParams {
     pub layout: RegisterLayout,
-    /// `rtde_set_watchdog` min_frequency [Hz]: the program stops after 1/watchdog_hz s without a
-    /// command.
+    /// The run watchdog [Hz]: in mode run, the program stops after 1/watchdog_hz s without a new
+    /// counter.
     pub watchdog_hz: f64,
+    /// `rtde_set_watchdog` min_frequency [Hz], in every mode: the only watchdog while the program
+    /// holds (mode 3). At most `watchdog_hz`.
+    pub hold_watchdog_hz: f64,
     /// stopj deceleration [rad/s^2] on mode stop (and for an out-of-range acceleration).
     pub stop_deceleration: f64,
 }
 
 impl ProgramParams {
-    /// From `[rtde]`: watchdog period = `stale_after_ms`, stop deceleration = `acceleration`.
+    /// From `[rtde]`: run watchdog period = `stale_after_ms`, hold watchdog period =
+    /// `hold_watchdog_ms`, stop deceleration = `acceleration`.
     pub fn from_section(s: &crate::config::RtdeSection) -> Result<Self, String> {
         Ok(Self {
             layout: RegisterLayout::new(s.input_register_base, s.output_register_base)?,
             watchdog_hz: 1000.0 / s.stale_after_ms.max(1) as f64,
+            hold_watchdog_hz: 1000.0 / s.hold_watchdog_ms.max(1) as f64,
             stop_deceleration: s.acceleration,
         })
     }
+}
+
+/// How often skind writes to a holding program (its control loop rests): twice per rest period,
+/// so that the resting loop, which wakes once per rest period, finds a robot state at most half
+/// a period old; and at least three times per hold watchdog period, so that a stall of the I/O
+/// thread must last two thirds of it to trip the watchdog. Never below one millisecond.
+pub fn hold_exchange_period(rtde: &crate::config::RtdeSection, rest_period_ms: u64) -> Duration {
+    let us = (rest_period_ms.saturating_mul(1000) / 2).min(rtde.hold_watchdog_ms.saturating_mul(1000) / 3);
+    Duration::from_micros(us.max(1000))
 }
 
 /// Fills the template.
 pub fn render_program(p: &ProgramParams) -> Result<String, String> {
     if !(p.watchdog_hz.is_finite() && p.watchdog_hz > 0.0) {
         return Err(format!("watchdog frequency must be > 0 Hz, got {}", p.watchdog_hz));
+    }
+    if !(p.hold_watchdog_hz.is_finite() && p.hold_watchdog_hz > 0.0 && p.hold_watchdog_hz <= p.watchdog_hz) {
+        return Err(format!(
+            "hold watchdog frequency must be > 0 Hz and at most the run watchdog's {} Hz, got {}",
+            p.watchdog_hz, p.hold_watchdog_hz
+        ));
     }
     if !(p.stop_deceleration.is_finite() && p.stop_deceleration > 0.0 && p.stop_deceleration <= 40.0) {
         return Err(format!("stop deceleration must be in (0, 40] rad/s^2, got {}", p.stop_deceleration));
@@ -46,6 +66,7 @@ pub fn render_program(p: &ProgramParams) -> Result<String, String> {
         .replace("{{INPUT_REGISTER_BASE}}", &p.layout.input_base.to_string())
         .replace("{{OUTPUT_REGISTER_BASE}}", &p.layout.output_base.to_string())
         .replace("{{WATCHDOG_HZ}}", &format!("{:.3}", p.watchdog_hz))
+        .replace("{{HOLD_WATCHDOG_HZ}}", &format!("{:.3}", p.hold_watchdog_hz))
         .replace("{{STOP_DECELERATION}}", &format!("{:.3}", p.stop_deceleration))
         .replace("{{COUNTER_REGISTER}}", &p.layout.counter_register());
     if let Some(i) = s.find("{{") {
@@ -88,13 +109,26 @@ mod tests {
     fn renders_from_the_default_config() {
         let p = ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
         let s = render_program(&p).unwrap();
-        assert!(s.contains("rtde_set_watchdog(\"input_int_register_24\", watchdog_hz, \"stop\")"), "{s}");
+        assert!(s.contains("rtde_set_watchdog(\"input_int_register_24\", hold_watchdog_hz, \"stop\")"), "{s}");
         assert!(s.contains("watchdog_hz = 20.000"));
+        assert!(s.contains("hold_watchdog_hz = 2.000"));
         assert!(s.contains("in_base = 24"));
         assert!(s.contains("stopj(stop_deceleration)"));
-        assert!(s.starts_with("# skind-program 1"));
+        assert!(s.starts_with("# skind-program 2"));
         assert!(!s.contains("{{"));
         let bad = ProgramParams { watchdog_hz: 0.0, ..p };
         assert!(render_program(&bad).is_err());
+        let faster_hold = ProgramParams { hold_watchdog_hz: 40.0, ..p };
+        assert!(render_program(&faster_hold).unwrap_err().contains("at most the run watchdog"));
+    }
+
+    #[test]
+    fn the_hold_exchange_feeds_the_hold_watchdog_and_halves_the_rest_period() {
+        let rtde = crate::config::RtdeSection::default(); // hold watchdog 500 ms
+        assert_eq!(hold_exchange_period(&rtde, 200), Duration::from_millis(100));
+        // A long rest period: three writes per hold watchdog period.
+        assert_eq!(hold_exchange_period(&rtde, 1000), Duration::from_micros(166_666));
+        // Never faster than 1 ms.
+        assert_eq!(hold_exchange_period(&rtde, 1), Duration::from_millis(1));
     }
 }

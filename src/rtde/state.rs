@@ -65,6 +65,8 @@ pub mod program_status {
     pub const RUNNING: i32 = 2;
     /// Ran `stopj(a)` because the mode said stop, and ended.
     pub const STOPPED: i32 = 3;
+    /// Ran `stopj(a)` because its run watchdog saw no new command, and ended.
+    pub const STOPPED_BY_WATCHDOG: i32 = 4;
 }
 
 /// One data package, decoded. Plain `Copy` data for a latest-value slot.
@@ -104,6 +106,10 @@ pub enum CommandMode {
     Run,
     /// `stopj(a)` and end the program.
     Stop,
+    /// Hold still (`speedj` to zero at a) while skind's control loop rests: the program ignores
+    /// qd, and only the slow hold watchdog (`rtde_set_watchdog`) watches the counter, so skind may
+    /// write a few times a second instead of every cycle.
+    Hold,
 }
 
 impl CommandMode {
@@ -112,6 +118,7 @@ impl CommandMode {
         match self {
             CommandMode::Run => 1,
             CommandMode::Stop => 2,
+            CommandMode::Hold => 3,
         }
     }
 }

@@ -140,8 +140,7 @@ pub struct SupervisorConfig {
     pub heartbeat_timeout_ns: u64,
     pub stale_robot_ns: u64,
     /// Added to `stale_robot_ns` while the pipeline rests: the resting RTDE link publishes a
-    /// state only every third of `stale_after_ms` (src/runtime/daemon/robot_link.rs); half of it
-    /// is allowed.
+    /// state only every [`crate::rtde::hold_exchange_period`] (src/runtime/daemon/robot_link.rs).
     pub rest_stale_slack_ns: u64,
     /// Gaps within one window that make a storm.
     pub gap_storm_limit: u64,
@@ -163,7 +162,7 @@ impl SupervisorConfig {
             skin_silence_ns: rt.skin_silence_ms.saturating_mul(MS),
             heartbeat_timeout_ns: rt.heartbeat_timeout_ms.saturating_mul(MS),
             stale_robot_ns: rtde.stale_after_ms.saturating_mul(MS),
-            rest_stale_slack_ns: rtde.stale_after_ms.saturating_mul(MS) / 2,
+            rest_stale_slack_ns: crate::rtde::hold_exchange_period(rtde, rt.rest_period_ms).as_nanos() as u64,
             gap_storm_limit: 50,
             gap_storm_window_ns: 1_000 * MS,
             overrun_burst_limit: 10,
@@ -674,9 +673,12 @@ mod tests {
         assert!(s.may_command());
     }
 
-    /// Resting, robot states come in batches (every third of stale_after_ms): half of it is allowed on top.
+    /// Resting, robot states come in batches (every hold exchange period): that period is allowed
+    /// on top (25 ms in this test's config).
     #[test]
     fn a_resting_pipeline_allows_the_rest_exchange_period_on_top_of_stale_after() {
+        let from_config = SupervisorConfig::from_sections(&RuntimeSection::default(), &RtdeSection::default());
+        assert_eq!(from_config.rest_stale_slack_ns, 100 * MS, "half of the default 200 ms rest period");
         let mut s = active(Recovery::Manual, SkinMode::Event);
         let mut i = Inputs::healthy(1000 * MS, SkinMode::Event);
         i.resting = true;

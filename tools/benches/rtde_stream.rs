@@ -92,8 +92,12 @@ fn latency_phase(secs: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let mut counter = 1;
         let cmd = |counter| VelocityCommand { qd: [0.0; 6], acceleration: 1.0, counter, mode: CommandMode::Run };
         c.send(&cmd(counter)).await.unwrap();
-        let params =
-            ProgramParams { layout: RegisterLayout::new(24, 24).unwrap(), watchdog_hz: 20.0, stop_deceleration: 10.0 };
+        let params = ProgramParams {
+            layout: RegisterLayout::new(24, 24).unwrap(),
+            watchdog_hz: 20.0,
+            hold_watchdog_hz: 2.0,
+            stop_deceleration: 10.0,
+        };
         let script = render_program(&params).unwrap();
         upload_program("127.0.0.1", sim.secondary_addr().unwrap().port(), &script, Duration::from_secs(5))
             .await

@@ -92,9 +92,20 @@ async fn in_use_across_clients_then_released() {
     c.next_state().await.unwrap();
 }
 
-/// The watchdog used by the tests: 5 Hz = 200 ms, so a scheduling hiccup of the loaded test VM
-/// (the simulator catches up late cycles in a burst) does not fire it while the client streams.
+/// The run watchdog used by the tests: 5 Hz = 200 ms, so a scheduling hiccup of the loaded test
+/// VM (the simulator catches up late cycles in a burst) does not fire it while the client streams.
 const WATCHDOG_HZ: f64 = 5.0;
+/// The hold watchdog (`rtde_set_watchdog`): 1 Hz.
+const HOLD_WATCHDOG_HZ: f64 = 1.0;
+
+fn program_params() -> ProgramParams {
+    ProgramParams {
+        layout: RegisterLayout::new(24, 24).unwrap(),
+        watchdog_hz: WATCHDOG_HZ,
+        hold_watchdog_hz: HOLD_WATCHDOG_HZ,
+        stop_deceleration: 10.0,
+    }
+}
 
 /// Connects, sends a first command, uploads the program and waits for PLAYING while commanding
 /// zero velocity.
@@ -103,11 +114,7 @@ async fn start_program(s: &UrSim) -> (RtdeSession, i32) {
     let mut counter = 1;
     let zero = VelocityCommand { qd: [0.0; 6], acceleration: 2.0, counter, mode: CommandMode::Run };
     c.send(&zero).await.unwrap();
-    let params = ProgramParams {
-        layout: RegisterLayout::new(24, 24).unwrap(),
-        watchdog_hz: WATCHDOG_HZ,
-        stop_deceleration: 10.0,
-    };
+    let params = program_params();
     let script = render_program(&params).unwrap();
     upload_program("127.0.0.1", s.secondary_addr().unwrap().port(), &script, Duration::from_secs(5)).await.unwrap();
     loop {
@@ -163,7 +170,7 @@ async fn speedj_motion_speed_scaling_and_watchdog_stop() {
     assert_eq!(st.speed_scaling, 0.5);
     assert!((st.actual_qd[0] - 0.25).abs() < 1e-12 && (st.actual_qd[1] + 0.15).abs() < 1e-12);
 
-    // Go quiet: the watchdog (1/f = 200 ms) stops the program within 1/f plus one cycle.
+    // Go quiet: the run watchdog (1/f = 200 ms) stops the program within 1/f plus one cycle.
     let mut after = Vec::new();
     loop {
         let st = c.next_state().await.unwrap();
@@ -177,10 +184,11 @@ async fn speedj_motion_speed_scaling_and_watchdog_stop() {
     let (fired, last_update) = ev
         .iter()
         .find_map(|e| match e {
-            SimEvent::WatchdogStop { timestamp, last_update } => Some((*timestamp, *last_update)),
+            SimEvent::RunWatchdogStop { timestamp, last_change } => Some((*timestamp, *last_change)),
             _ => None,
         })
-        .expect("watchdog fired");
+        .expect("run watchdog fired");
+    assert!(!ev.iter().any(|e| matches!(e, SimEvent::WatchdogStop { .. })), "the hold watchdog is slower");
     let quiet = fired - last_update;
     let period = 1.0 / WATCHDOG_HZ;
     assert!(quiet > period - 1e-9 && quiet <= period + dt + 1e-9, "watchdog after {quiet} s");
@@ -191,12 +199,84 @@ async fn speedj_motion_speed_scaling_and_watchdog_stop() {
     // 0.25 rad/s at 10 rad/s^2: 25 ms of deceleration.
     let rest = rest.expect("arm at rest");
     assert!(rest - fired <= 0.025 + dt + 1e-9, "decelerated in {} s", rest - fired);
-    // The client saw it too: STOPPING while decelerating, then STOPPED at rest.
-    assert!(after.iter().any(|s| s.runtime_state == runtime_state::STOPPING));
+    // The client saw it too: the program's own stopj (still PLAYING) while decelerating, then
+    // STOPPED at rest, with the run watchdog's status.
+    assert!(
+        after
+            .iter()
+            .any(|s| s.runtime_state == runtime_state::PLAYING && s.actual_qd[0] > 0.0 && s.actual_qd[0] < 0.25)
+    );
     let end = after.last().unwrap();
     assert_eq!(end.actual_qd, [0.0; 6]);
+    assert_eq!(end.program_status, program_status::STOPPED_BY_WATCHDOG);
     let more = c.next_state().await.unwrap();
     assert_eq!(more.actual_q, end.actual_q);
+}
+
+/// Mode hold: the program brings the arm to rest and ignores qd; writes far apart (every 300 ms,
+/// longer than the run watchdog's 200 ms) keep it running; Run moves the arm again at once; and
+/// without writes the hold watchdog (1 s) ends the program.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hold_mode_holds_still_on_sparse_writes_and_its_watchdog_ends_it() {
+    let s = sim(Flavour::ESeries).await;
+    let (mut c, mut counter) = start_program(&s).await;
+    let dt = 0.002;
+    let run = |counter| VelocityCommand { qd: [0.3; 6], acceleration: 4.0, counter, mode: CommandMode::Run };
+    for _ in 0..100 {
+        c.next_state().await.unwrap();
+        counter += 1;
+        c.send(&run(counter)).await.unwrap();
+    }
+    // Hold, with a nonzero qd in the registers (ignored): one write every 150 cycles, 2 s.
+    let mut held = Vec::new();
+    for i in 0..1000 {
+        let st = c.next_state().await.unwrap();
+        if i % 150 == 0 {
+            counter += 1;
+            c.send(&VelocityCommand { mode: CommandMode::Hold, ..run(counter) }).await.unwrap();
+        }
+        held.push(st);
+    }
+    assert!(held.iter().all(|st| st.is_playing() && st.program_status == program_status::RUNNING));
+    // 0.3 rad/s at 4 rad/s^2: at rest after 75 ms (plus the package in flight).
+    for st in &held[50..] {
+        assert_eq!(st.actual_qd, [0.0; 6], "held still at t = {}", st.timestamp);
+    }
+    let q_held = held.last().unwrap().actual_q;
+    assert!(held[50..].iter().all(|st| st.actual_q == q_held));
+    // Run again: the arm accelerates at once.
+    let mut moved = None;
+    for i in 0..100 {
+        let st = c.next_state().await.unwrap();
+        counter += 1;
+        c.send(&run(counter)).await.unwrap();
+        if st.actual_qd[0] > 0.0 {
+            moved = Some(i);
+            break;
+        }
+    }
+    assert!(moved.is_some_and(|i| i <= 3), "moved after {moved:?} packages");
+    // Hold once more, then go quiet: the hold watchdog (1 s) ends the program; the run watchdog
+    // does not apply while holding.
+    counter += 1;
+    c.send(&VelocityCommand { mode: CommandMode::Hold, ..run(counter) }).await.unwrap();
+    loop {
+        let st = c.next_state().await.unwrap();
+        if st.runtime_state == runtime_state::STOPPED {
+            break;
+        }
+    }
+    let ev = s.events();
+    assert!(!ev.iter().any(|e| matches!(e, SimEvent::RunWatchdogStop { .. })), "{ev:?}");
+    let (fired, last_update) = ev
+        .iter()
+        .find_map(|e| match e {
+            SimEvent::WatchdogStop { timestamp, last_update } => Some((*timestamp, *last_update)),
+            _ => None,
+        })
+        .expect("hold watchdog fired");
+    let quiet = fired - last_update;
+    assert!(quiet > 1.0 / HOLD_WATCHDOG_HZ - 1e-9 && quiet <= 1.0 / HOLD_WATCHDOG_HZ + dt + 1e-9, "after {quiet} s");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -249,11 +329,7 @@ async fn protective_stop_and_estop_are_reported() {
     assert_eq!(st.robot_mode, skind::rtde::state::robot_mode::POWER_OFF);
     assert_eq!(st.runtime_state, runtime_state::STOPPED);
     // A program cannot start while powered off: wait_playing names the reason.
-    let params = ProgramParams {
-        layout: RegisterLayout::new(24, 24).unwrap(),
-        watchdog_hz: WATCHDOG_HZ,
-        stop_deceleration: 10.0,
-    };
+    let params = program_params();
     upload_program(
         "127.0.0.1",
         s.secondary_addr().unwrap().port(),

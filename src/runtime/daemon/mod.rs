@@ -296,7 +296,7 @@ impl Daemon {
             command: command_reader,
             flags: link,
             bell: link_bell,
-            rest_period: robot_link::rest_exchange_period(&config.rtde),
+            rest_period: crate::rtde::hold_exchange_period(&config.rtde, config.runtime.rest_period_ms),
         };
         tasks.push(tokio::spawn(robot.run(shutdown_rx)));
 

@@ -4,20 +4,21 @@
 //! socket, or no package for `stale_after_ms`) is reported and the whole handshake is redone;
 //! the program is uploaded again (its watchdog has stopped it meanwhile).
 //!
-//! While the control loop rests ([`LinkFlags::resting`]), the task wakes only every
-//! [`rest_exchange_period`] (a third of `stale_after_ms`, 16.7 ms by default): the socket's
-//! low-water mark holds the packages back until a period's worth has queued; the task reads them,
-//! publishes the newest and sends one command (zero; the counter still moves, so the program's
-//! watchdog, which needs an update per `stale_after_ms`, sees three, and a stall of the I/O
-//! thread has to last two thirds of it to trip the watchdog). The control loop rings
-//! [`TaskBell`] when the rest ends; the task then sends the new command at once and goes back to
-//! one exchange per package.
+//! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
+//! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
+//! and wakes only every [`hold_exchange_period`] (half the rest period, at most a third of the
+//! hold watchdog: 100 ms by default): the socket's low-water mark holds the packages back until a
+//! period's worth has queued; the task reads them, publishes the newest and sends one Hold
+//! command. The control loop rings [`TaskBell`] when the rest ends; the task then sends the new
+//! command (mode Run again) at once and goes back to one exchange per package.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::config::RtdeSection;
+#[cfg(doc)]
+use crate::rtde::hold_exchange_period;
 use crate::rtde::{
     Backoff, CommandMode, CommandWriter, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand,
     connect_with_backoff, render_program, upload_program,
@@ -60,21 +61,15 @@ pub struct LinkFlags {
     pub stale_commands: AtomicU64,
 }
 
-/// How often the resting link exchanges with the robot: three updates per watchdog period
-/// (`stale_after_ms`, which is also the program's `rtde_set_watchdog` period). Two were too few
-/// on the shared VM: a 26 ms stall of the I/O thread tripped the watchdog while resting.
-pub fn rest_exchange_period(rtde: &RtdeSection) -> Duration {
-    Duration::from_micros(rtde.stale_after_ms.max(1).saturating_mul(1000) / 3)
-}
-
-/// The RTDE command for the control loop's newest output.
-fn command_of(out: &OutputCommand, acceleration: f64, counter: i32) -> VelocityCommand {
-    VelocityCommand {
-        qd: if out.stop { [0.0; 6] } else { out.qd },
-        acceleration,
-        counter,
-        mode: if out.stop { CommandMode::Stop } else { CommandMode::Run },
-    }
+/// The RTDE command for the control loop's newest output: Stop ends the program; while the loop
+/// rests the program holds (its command is zero then anyway); otherwise Run.
+fn command_of(out: &OutputCommand, resting: bool, acceleration: f64, counter: i32) -> VelocityCommand {
+    let mode = match (out.stop, resting) {
+        (true, _) => CommandMode::Stop,
+        (false, true) => CommandMode::Hold,
+        (false, false) => CommandMode::Run,
+    };
+    VelocityCommand { qd: if mode == CommandMode::Run { out.qd } else { [0.0; 6] }, acceleration, counter, mode }
 }
 
 pub struct RobotLink {
@@ -84,7 +79,7 @@ pub struct RobotLink {
     pub flags: Arc<LinkFlags>,
     /// Rung by the control loop when a rest ends.
     pub bell: Arc<TaskBell>,
-    /// Exchange period while resting ([`rest_exchange_period`]).
+    /// Exchange period while resting ([`hold_exchange_period`]).
     pub rest_period: Duration,
 }
 
@@ -102,7 +97,8 @@ impl RobotLink {
         if out.stop {
             self.flags.program_stopped.store(true, Ordering::Relaxed);
         }
-        writer.send(&command_of(&out, self.rtde.acceleration, *counter)).await?;
+        let resting = self.flags.resting.load(Ordering::Relaxed);
+        writer.send(&command_of(&out, resting, self.rtde.acceleration, *counter)).await?;
         self.flags.commands.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }

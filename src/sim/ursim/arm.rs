@@ -63,7 +63,10 @@ impl Arm {
 pub struct SkindProgram {
     pub in_base: u8,
     pub out_base: u8,
+    /// The run watchdog (mode run: a new counter at least this often).
     pub watchdog_hz: f64,
+    /// `rtde_set_watchdog`'s frequency: a write at least this often, in every mode.
+    pub hold_watchdog_hz: f64,
     pub stop_deceleration: f64,
     /// The variable `rtde_set_watchdog` watches.
     pub watchdog_variable: String,
@@ -85,6 +88,7 @@ impl SkindProgram {
         let in_base: u8 = get("in_base")?.parse().ok()?;
         let out_base: u8 = get("out_base")?.parse().ok()?;
         let watchdog_hz: f64 = get("watchdog_hz")?.parse().ok()?;
+        let hold_watchdog_hz: f64 = get("hold_watchdog_hz")?.parse().ok()?;
         let stop_deceleration: f64 = get("stop_deceleration")?.parse().ok()?;
         let watchdog_variable = script.lines().map(str::trim).find_map(|l| {
             let rest = l.strip_prefix("rtde_set_watchdog(\"")?;
@@ -94,12 +98,14 @@ impl SkindProgram {
             || out_base > 46
             || watchdog_hz.is_nan()
             || watchdog_hz <= 0.0
+            || hold_watchdog_hz.is_nan()
+            || hold_watchdog_hz <= 0.0
             || stop_deceleration.is_nan()
             || stop_deceleration <= 0.0
         {
             return None;
         }
-        Some(Self { in_base, out_base, watchdog_hz, stop_deceleration, watchdog_variable })
+        Some(Self { in_base, out_base, watchdog_hz, hold_watchdog_hz, stop_deceleration, watchdog_variable })
     }
 }
 
@@ -147,6 +153,7 @@ mod tests {
         assert_eq!(sp.in_base, 24);
         assert_eq!(sp.out_base, 24);
         assert_eq!(sp.watchdog_hz, 20.0);
+        assert_eq!(sp.hold_watchdog_hz, 2.0);
         assert_eq!(sp.watchdog_variable, "input_int_register_24");
         assert!(SkindProgram::parse("def foo():\n  popup(\"x\")\nend\n").is_none());
     }

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use crate::rtde::state::{robot_mode, runtime_state, safety_bits, safety_mode};
+use crate::rtde::state::{program_status, robot_mode, runtime_state, safety_bits, safety_mode};
 use crate::rtde::types::{Register, RegisterKind, Value, VarType};
 use crate::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
 
@@ -43,10 +43,17 @@ pub enum SimEvent {
         timestamp: f64,
         skind: bool,
     },
-    /// The RTDE watchdog fired: `last_update` is when the watched input was last written.
+    /// The RTDE watchdog (`rtde_set_watchdog`, the program's hold watchdog) fired:
+    /// `last_update` is when the watched input was last written.
     WatchdogStop {
         timestamp: f64,
         last_update: f64,
+    },
+    /// The program's run watchdog ended it: in mode run, the counter had not changed since
+    /// `last_change` for more than 1/watchdog_hz.
+    RunWatchdogStop {
+        timestamp: f64,
+        last_change: f64,
     },
     /// The program ran `stopj` because the mode register said stop.
     ProgramStopj {
@@ -197,9 +204,10 @@ pub enum ProgramPhase {
     /// skind's program is waiting for the first command.
     Waiting,
     Running,
-    /// Decelerating at `a`, then the program ends.
+    /// Decelerating at `a`, then the program ends, leaving `status` in its status register.
     Stopping {
         a: f64,
+        status: i32,
     },
     /// Paused by a protective stop: resumes with dashboard `play`.
     Paused,
@@ -218,6 +226,8 @@ pub struct Controller {
     pub runtime_state: u32,
     pub program: Option<SkindProgram>,
     pub phase: ProgramPhase,
+    /// The program's run watchdog: the counter it last saw change, and the cycle it changed in.
+    pub run_counter: (i32, u64),
     pub program_name: String,
     pub inputs: Registers,
     pub input_misc: HashMap<String, Value>,
@@ -257,6 +267,7 @@ impl Controller {
             runtime_state: runtime_state::STOPPED,
             program: None,
             phase: ProgramPhase::None,
+            run_counter: (0, 0),
             program_name: "<unnamed>".into(),
             inputs: Registers::default(),
             input_misc: HashMap::new(),
@@ -445,7 +456,7 @@ impl Controller {
     /// Dashboard `stop` / watchdog "stop": decelerate, then end the program.
     pub fn stop_program(&mut self, a: f64) {
         if self.program.is_some() && !matches!(self.phase, ProgramPhase::Stopping { .. } | ProgramPhase::None) {
-            self.phase = ProgramPhase::Stopping { a };
+            self.phase = ProgramPhase::Stopping { a, status: program_status::STOPPED };
             self.runtime_state = runtime_state::STOPPING;
         }
     }
@@ -524,11 +535,12 @@ impl Controller {
             }
             return;
         };
-        // The RTDE watchdog: no write of the variable for more than 1/f -> stop the program.
+        // The RTDE watchdog (the program's hold watchdog): no write of the variable for more
+        // than 1/f -> stop the program.
         if matches!(self.phase, ProgramPhase::Waiting | ProgramPhase::Running) {
             let last = self.last_write.get(&p.watchdog_variable).copied().unwrap_or(0);
             let quiet = (self.cycle - last.min(self.cycle)) as f64 * dt;
-            if quiet > 1.0 / p.watchdog_hz + 1e-9 {
+            if quiet > 1.0 / p.hold_watchdog_hz + 1e-9 {
                 let last_update = self.at(last);
                 tracing::warn!("ur-sim: RTDE watchdog on {} fired: program stopped", p.watchdog_variable);
                 self.events.push(SimEvent::WatchdogStop { timestamp: self.timestamp(), last_update });
@@ -537,29 +549,45 @@ impl Controller {
         }
         let ib = p.in_base as usize;
         let mode = self.inputs.int[ib + 1];
+        let counter = self.inputs.int[ib];
         match self.phase.clone() {
             ProgramPhase::Waiting => {
                 if mode != 0 {
                     self.phase = ProgramPhase::Running;
+                    self.run_counter = (counter, self.cycle);
                     self.outputs.int[p.out_base as usize + 1] = 2;
                     self.step_program(dt); // the first command runs in this cycle
                 }
             }
             ProgramPhase::Running => {
-                if mode != 1 {
+                if mode != 1 && mode != 3 {
                     self.events.push(SimEvent::ProgramStopj { timestamp: self.timestamp() });
-                    self.phase = ProgramPhase::Stopping { a: p.stop_deceleration };
+                    self.phase = ProgramPhase::Stopping { a: p.stop_deceleration, status: program_status::STOPPED };
                     self.runtime_state = runtime_state::PLAYING;
                     self.step_program(dt);
                     return;
                 }
+                if counter != self.run_counter.0 {
+                    self.run_counter = (counter, self.cycle);
+                }
+                let quiet = (self.cycle - self.run_counter.1.min(self.cycle)) as f64 * dt;
+                if mode == 1 && quiet > 1.0 / p.watchdog_hz + 1e-9 {
+                    let last_change = self.at(self.run_counter.1);
+                    tracing::warn!("ur-sim: the program's run watchdog fired: no new command since {last_change:.3} s");
+                    self.events.push(SimEvent::RunWatchdogStop { timestamp: self.timestamp(), last_change });
+                    self.phase =
+                        ProgramPhase::Stopping { a: p.stop_deceleration, status: program_status::STOPPED_BY_WATCHDOG };
+                    self.step_program(dt);
+                    return;
+                }
                 let mut qd = [0.0; 6];
-                qd.copy_from_slice(&self.inputs.double[ib..ib + 6]);
+                if mode == 1 {
+                    qd.copy_from_slice(&self.inputs.double[ib..ib + 6]);
+                }
                 let mut a = self.inputs.double[ib + 6];
                 if !(a > 0.0 && a <= 40.0) {
                     a = p.stop_deceleration;
                 }
-                let counter = self.inputs.int[ib];
                 self.outputs.int[p.out_base as usize] = counter;
                 if let Some((c, at)) = self.pending_counter
                     && c == counter
@@ -575,10 +603,10 @@ impl Controller {
                     self.protective_stop("joint position limit");
                 }
             }
-            ProgramPhase::Stopping { a } => {
+            ProgramPhase::Stopping { a, status } => {
                 if self.arm.stop_step(a, dt) {
                     self.events.push(SimEvent::ArmAtRest { timestamp: self.timestamp() });
-                    self.outputs.int[p.out_base as usize + 1] = 3;
+                    self.outputs.int[p.out_base as usize + 1] = status;
                     self.stop_program_now();
                     self.events.push(SimEvent::ProgramStopped { timestamp: self.timestamp() });
                 }
