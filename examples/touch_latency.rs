@@ -23,6 +23,8 @@
 //!   package that carries the reaction" (arrival on loopback is microseconds after sending).
 //!
 //! Prints p50/p99/max of t_tick and t_cmd from t_touch and from t_frame [us] as one JSON line.
+//! With `TOUCH_TRACE=1`, also every touch's ticks and received packages (6 ms from the reaction
+//! tick) on stderr: how a slow reaction left.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -174,6 +176,15 @@ fn main() {
                 .filter(|s| s.t_ns >= tick.t_ns && s.t_ns < tick.t_ns + 100_000_000)
                 .map(|s| s.qd_cmd)
                 .collect();
+            if std::env::var("TOUCH_TRACE").is_ok_and(|v| v == "1") {
+                eprintln!("touch: tick at +{} us, qd_cmd {:?}", (tick.t_ns - t) / 1000, &tick.qd_cmd[..2]);
+                for s in trace.iter().filter(|s| s.t_ns >= tick.t_ns && s.t_ns < tick.t_ns + 6_000_000) {
+                    eprintln!("   tick +{} us qd {:?}", (s.t_ns - tick.t_ns) / 1000, &s.qd_cmd[..2]);
+                }
+                for (at, qd) in received.iter().filter(|(at, _)| *at + 4_000_000 > tick.t_ns && *at < tick.t_ns + 6_000_000) {
+                    eprintln!("   recv {} us qd {:?}", (*at as i64 - tick.t_ns as i64) / 1000, &qd[..2]);
+                }
+            }
             if let Some((c, _)) = received.iter().find(|(at, qd)| *at > tick.t_ns && later.contains(qd)) {
                 to_cmd.push((c - t) as f64 * 1e-3);
                 if let Some(f) = frame {

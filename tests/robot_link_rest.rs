@@ -76,8 +76,14 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
             ur.events()
         );
 
-        // The rest ends: a new command and a ring. The link sends on the ring (a prompt send),
-        // not only with its next batch.
+        // The rest ends: a new command and a ring, 70 ms after a batch (more than stale_after_ms,
+        // less than the exchange period). The link sends on the ring (a prompt send), not only
+        // with its next batch.
+        let batches = flags.rest_exchanges.load(Ordering::Relaxed);
+        while flags.rest_exchanges.load(Ordering::Relaxed) == batches {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(70)).await;
         let qd = [0.01, 0.0, 0.0, 0.0, 0.0, -0.01];
         let prompt0 = flags.prompt_sends.load(Ordering::Relaxed);
         cmd_w.write(OutputCommand { qd, stop: false }, monotonic_ns());
@@ -94,6 +100,9 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
             tokio::time::sleep(Duration::from_millis(1)).await;
         }
         assert_eq!(ur.with_controller(|c| c.inputs.int[mode_register]), CommandMode::Run.register());
+        // The ring came up to a rest period after the last batch, longer than stale_after_ms:
+        // that is not a stall, the link kept its session.
+        assert_eq!(flags.reconnects.load(Ordering::Relaxed), 0, "the link reconnected on the ring");
         task.abort();
         drop(ur);
     });

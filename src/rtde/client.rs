@@ -379,7 +379,32 @@ impl StateReader {
     /// passed over. For a reader that wakes less often than the controller sends (the resting
     /// daemon).
     pub fn newest_available(&mut self) -> Result<Option<RobotState>, RtdeError> {
+        use std::os::fd::AsRawFd;
         let mut newest = None;
+        // First past tokio's readiness cache: below the low-water mark the socket is not
+        // reported readable, yet a woken rest must still find what has queued. (The loop below
+        // then lets tokio see the socket drained, so its readiness is cleared.)
+        let fd = self.rd.as_ref().as_raw_fd();
+        loop {
+            while let Some(s) = self.next_buffered()? {
+                newest = Some(s);
+            }
+            let buf = self.fb.spare(4096);
+            // SAFETY: reads at most `buf.len()` bytes into `buf`, on our own non-blocking socket.
+            let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };
+            match n {
+                0 => return Err(RtdeError::Closed),
+                n if n > 0 => self.fb.commit(n as usize),
+                _ => {
+                    let e = std::io::Error::last_os_error();
+                    match e.kind() {
+                        std::io::ErrorKind::WouldBlock => break,
+                        std::io::ErrorKind::Interrupted => continue,
+                        _ => return Err(e.into()),
+                    }
+                }
+            }
+        }
         loop {
             while let Some(s) = self.next_buffered()? {
                 newest = Some(s);

@@ -219,8 +219,10 @@ impl RobotLink {
                             self.flags.rest_exchanges.fetch_add(1, Ordering::Relaxed);
                             s
                         }
-                        Ok(None) if last_state_at.elapsed() >= session_cfg.stale_after => {
-                            break RtdeError::Stalled { after: session_cfg.stale_after };
+                        // Batches come a rest period apart: only a package missing for longer
+                        // than that on top of stale_after is a stall.
+                        Ok(None) if last_state_at.elapsed() >= session_cfg.stale_after + self.rest_period => {
+                            break RtdeError::Stalled { after: session_cfg.stale_after + self.rest_period };
                         }
                         Ok(None) => {
                             // Woken by the rest's end before a new package: send the reaction now.
