@@ -4,11 +4,11 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use skind::pipeline::supervisor::{Inputs, Supervisor, SupervisorConfig};
 use skind::runtime::histogram::Histogram;
 use skind::runtime::queue::record_queue;
 use skind::runtime::slot::slot;
 use skind::runtime::stats::SeqTracker;
-use skind::runtime::supervisor::{Inputs, Supervisor, SupervisorConfig};
 
 /// Roughly the size of an RTDE robot state: q, qd, tau, tcp pose, a few flags.
 #[derive(Clone, Copy)]

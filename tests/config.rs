@@ -93,6 +93,16 @@ fn a_hold_watchdog_faster_than_the_run_watchdog_is_located() {
     assert!(config::parse(&ok, MINIMAL).is_ok());
 }
 
+/// Twice per rest period, at least three times per hold watchdog period, never below 1 ms.
+#[test]
+fn the_hold_exchange_feeds_the_hold_watchdog_and_halves_the_rest_period() {
+    use std::time::Duration;
+    let rtde = skind::config::RtdeSection::default(); // hold watchdog 500 ms
+    assert_eq!(rtde.hold_exchange_period(200), Duration::from_millis(100));
+    assert_eq!(rtde.hold_exchange_period(1000), Duration::from_micros(166_666));
+    assert_eq!(rtde.hold_exchange_period(1), Duration::from_millis(1));
+}
+
 #[test]
 fn non_positive_period_is_rejected() {
     let (text, errs) = errors_with("period_us = 2000", "period_us = 0");

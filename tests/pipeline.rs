@@ -3,8 +3,8 @@
 
 use skin_protocol::{CellSample, Event, Modality, Record, Status};
 use skind::config::{self, Config, SkinMode};
+use skind::pipeline::supervisor::{FaultReason, SupervisorState};
 use skind::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
-use skind::runtime::supervisor::{FaultReason, SupervisorState};
 
 const PERIOD_NS: u64 = 2_000_000;
 /// A pose with the forearm well away from every limit.

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use skind::config::load;
-use skind::rtde::{CommandMode, RobotState, hold_exchange_period};
+use skind::rtde::{CommandMode, RobotState};
 use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
@@ -27,7 +27,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
         let flags = Arc::new(LinkFlags::default());
         let bell = Arc::new(TaskBell::new().unwrap());
-        let period = hold_exchange_period(&config.rtde, config.runtime.rest_period_ms);
+        let period = config.rtde.hold_exchange_period(config.runtime.rest_period_ms);
         assert_eq!(period, Duration::from_millis(100), "half of the example's 200 ms rest period");
         let link = RobotLink {
             rtde: config.rtde.clone(),

@@ -6,13 +6,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use skind::config::{Recovery, SkinMode};
+use skind::pipeline::supervisor::{Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use skind::runtime::alloc_guard::{self, AllocCounts, CountingAlloc};
 use skind::runtime::histogram::Histogram;
 use skind::runtime::queue::record_queue;
 use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig};
 use skind::runtime::slot::slot;
 use skind::runtime::stats::{BoxCounters, SeqTracker};
-use skind::runtime::supervisor::{Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc::new();

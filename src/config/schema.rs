@@ -219,6 +219,17 @@ pub struct RtdeSection {
     pub acceleration: f64,
 }
 
+impl RtdeSection {
+    /// How often skind writes to a holding program (its control loop rests): twice per rest
+    /// period, so that the resting loop, which wakes once per rest period, finds a robot state at
+    /// most half a period old; and at least three times per hold watchdog period, so that a stall
+    /// of the I/O thread must last two thirds of it to trip the watchdog. Never below 1 ms.
+    pub fn hold_exchange_period(&self, rest_period_ms: u64) -> std::time::Duration {
+        let us = (rest_period_ms.saturating_mul(1000) / 2).min(self.hold_watchdog_ms.saturating_mul(1000) / 3);
+        std::time::Duration::from_micros(us.max(1000))
+    }
+}
+
 impl Default for RtdeSection {
     fn default() -> Self {
         Self {

@@ -5,7 +5,7 @@
 //!
 //! One tick (`tick`), in the order of docs/runtime.md:
 //! 1. the caller has drained the ingress queue through [`Pipeline::on_skin`] (Alg. 3 / Alg. 5);
-//! 2. the supervisor checks the inputs (skin silence or missed heartbeats, sequence-gap storm,
+//! 2. the [`supervisor`] (a sans-IO state machine, with the fault ramp) checks the inputs (skin silence or missed heartbeats, sequence-gap storm,
 //!    RTDE loss or stale state, safety mode, program state, non-finite values, overrun burst);
 //! 3. tau_skin = Alg. 4 / Alg. 6 at the robot's q (the joint-event check is inside Alg. 6);
 //! 4. Active: the behaviour (eq. 16 fusion, torque resolver, conditioning) gives qd_cmd;
@@ -24,15 +24,16 @@
 
 mod input;
 mod skin_state;
+pub mod supervisor;
 
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{SkinCounters, SkinState};
 
+use self::supervisor::{FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use crate::config::{Config, Gains, SkinMode, Thresholds};
 use crate::control::behaviour::{Behaviour, Flags, Preset};
 use crate::control::torque::TorqueStats;
 use crate::model::DOF;
-use crate::runtime::supervisor::{FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 
 /// A controlled stop reaches zero within this time (ramp duration; the robot program's stopj
 /// follows at once) [s].

@@ -21,6 +21,6 @@ pub mod wire;
 
 pub use client::{Backoff, CommandWriter, RtdeSession, SessionConfig, SessionInfo, StateReader, connect_with_backoff};
 pub use error::{CodecError, RtdeError};
-pub use program::{ProgramParams, hold_exchange_period, render_program, upload_program};
+pub use program::{ProgramParams, render_program, upload_program};
 pub use state::{CommandMode, RegisterLayout, RobotState, VelocityCommand};
 pub use wire::{ClientMsg, ControllerVersion, FrameBuffer, ProtocolVersion, ServerMsg};

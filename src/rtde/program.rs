@@ -39,15 +39,6 @@ impl ProgramParams {
     }
 }
 
-/// How often skind writes to a holding program (its control loop rests): twice per rest period,
-/// so that the resting loop, which wakes once per rest period, finds a robot state at most half
-/// a period old; and at least three times per hold watchdog period, so that a stall of the I/O
-/// thread must last two thirds of it to trip the watchdog. Never below one millisecond.
-pub fn hold_exchange_period(rtde: &crate::config::RtdeSection, rest_period_ms: u64) -> Duration {
-    let us = (rest_period_ms.saturating_mul(1000) / 2).min(rtde.hold_watchdog_ms.saturating_mul(1000) / 3);
-    Duration::from_micros(us.max(1000))
-}
-
 /// Fills the template.
 pub fn render_program(p: &ProgramParams) -> Result<String, String> {
     if !(p.watchdog_hz.is_finite() && p.watchdog_hz > 0.0) {
@@ -120,15 +111,5 @@ mod tests {
         assert!(render_program(&bad).is_err());
         let faster_hold = ProgramParams { hold_watchdog_hz: 40.0, ..p };
         assert!(render_program(&faster_hold).unwrap_err().contains("at most the run watchdog"));
-    }
-
-    #[test]
-    fn the_hold_exchange_feeds_the_hold_watchdog_and_halves_the_rest_period() {
-        let rtde = crate::config::RtdeSection::default(); // hold watchdog 500 ms
-        assert_eq!(hold_exchange_period(&rtde, 200), Duration::from_millis(100));
-        // A long rest period: three writes per hold watchdog period.
-        assert_eq!(hold_exchange_period(&rtde, 1000), Duration::from_micros(166_666));
-        // Never faster than 1 ms.
-        assert_eq!(hold_exchange_period(&rtde, 1), Duration::from_millis(1));
     }
 }

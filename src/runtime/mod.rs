@@ -1,4 +1,4 @@
-//! Runtime: ingress, queues, the control thread, supervisor, control socket, systemd.
+//! Runtime: ingress, queues, the control thread, control socket, systemd.
 //!
 //! The pieces here are generic building blocks of the daemon's shape (docs/runtime.md):
 //!
@@ -9,7 +9,6 @@
 //!   tokio task.
 //! - [`rt`]: the control thread: pinning, SCHED_FIFO, mlockall, stack pre-fault, absolute deadlines.
 //! - [`alloc_guard`]: counting allocator for tests that prove a tick allocates nothing.
-//! - [`supervisor`]: sans-IO supervisor state machine and the fault ramp to zero.
 //! - [`stats`]: per-box ingress counters and the sequence-gap tracker.
 //! - [`net`]: UDP (recvmmsg) and raw Ethernet (AF_PACKET) sockets with a source filter.
 //! - [`notify`]: systemd `sd_notify` over `$NOTIFY_SOCKET`.
@@ -26,4 +25,3 @@ pub mod queue;
 pub mod rt;
 pub mod slot;
 pub mod stats;
-pub mod supervisor;

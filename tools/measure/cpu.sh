@@ -16,10 +16,11 @@
 # daemon's status at the end.
 #
 #   COMPUTE=1 tools/measure/cpu.sh [CELLS]
+#   MODES=data tools/measure/cpu.sh     # one mode only (default: data event)
 source "$(dirname "$0")/common.sh"
 CELLS=${1:-253}
 make_config "$CELLS"
-for mode in data event; do
+for mode in ${MODES:-data event}; do
     start_daemon "$mode"
     # Warm-up: the daemon becomes Active on the first skin traffic (missed heartbeats until then,
     # then the recovery's settle time); paper-push's phase I should measure an idle daemon, not

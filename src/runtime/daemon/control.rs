@@ -81,7 +81,7 @@ pub struct ControlLoop {
     pub rest_periods: u32,
     stopped_ticks: u32,
     was_resting: bool,
-    last_state: crate::runtime::supervisor::SupervisorState,
+    last_state: crate::pipeline::supervisor::SupervisorState,
 }
 
 impl ControlLoop {
@@ -119,7 +119,7 @@ impl ControlLoop {
             rest_periods: 1,
             stopped_ticks: 0,
             was_resting: false,
-            last_state: crate::runtime::supervisor::SupervisorState::Starting,
+            last_state: crate::pipeline::supervisor::SupervisorState::Starting,
         }
     }
 
@@ -189,7 +189,7 @@ impl ControlLoop {
                 tau_skin: out.tau_skin,
                 qd_cmd: out.qd_cmd,
                 q: robot.map_or([f64::NAN; 6], |r| r.q),
-                state_active: status.state == crate::runtime::supervisor::SupervisorState::Active,
+                state_active: status.state == crate::pipeline::supervisor::SupervisorState::Active,
             });
         }
         if out.stop_program {

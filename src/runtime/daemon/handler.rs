@@ -165,7 +165,7 @@ impl ControlHandler for DaemonHandler {
 
     fn recover(&self) -> Result<String, String> {
         match self.pipeline_status().map(|p| p.state) {
-            Some(crate::runtime::supervisor::SupervisorState::Faulted(r)) => {
+            Some(crate::pipeline::supervisor::SupervisorState::Faulted(r)) => {
                 self.request(ControlRequest::Recover)?;
                 Ok(format!("recovery from `{r}` requested; it proceeds once every check passes"))
             }

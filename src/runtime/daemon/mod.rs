@@ -26,6 +26,7 @@ use std::time::Duration;
 
 use crate::config::{Config, SkinMode};
 use crate::control::behaviour::Preset;
+use crate::pipeline::supervisor::SupervisorState;
 use crate::pipeline::{Pipeline, PipelineStatus, SkinInput};
 use crate::rtde::RobotState;
 use crate::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot, SharedNoise};
@@ -36,7 +37,6 @@ use crate::runtime::queue::{RecordConsumer, record_queue};
 use crate::runtime::rt::{self, LoopSnapshot, LoopStats, RtConfig, monotonic_ns};
 use crate::runtime::slot::{SlotReader, slot};
 use crate::runtime::stats::{BoxCounters, BoxCountersSnapshot};
-use crate::runtime::supervisor::SupervisorState;
 use crate::skin::CellIndex;
 
 pub use commands::BoxCommander;
@@ -296,7 +296,7 @@ impl Daemon {
             command: command_reader,
             flags: link,
             bell: link_bell,
-            rest_period: crate::rtde::hold_exchange_period(&config.rtde, config.runtime.rest_period_ms),
+            rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
         };
         tasks.push(tokio::spawn(robot.run(shutdown_rx)));
 

@@ -6,7 +6,7 @@
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
 //! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
-//! and wakes only every [`hold_exchange_period`] (half the rest period, at most a third of the
+//! and wakes only every [`RtdeSection::hold_exchange_period`] (half the rest period, at most a third of the
 //! hold watchdog: 100 ms by default): the socket's low-water mark holds the packages back until a
 //! period's worth has queued; the task reads them, publishes the newest and sends one Hold
 //! command. The control loop rings [`TaskBell`] when the rest ends; the task then sends the new
@@ -17,8 +17,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::config::RtdeSection;
-#[cfg(doc)]
-use crate::rtde::hold_exchange_period;
 use crate::rtde::{
     Backoff, CommandMode, CommandWriter, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand,
     connect_with_backoff, render_program, upload_program,
@@ -79,7 +77,7 @@ pub struct RobotLink {
     pub flags: Arc<LinkFlags>,
     /// Rung by the control loop when a rest ends.
     pub bell: Arc<TaskBell>,
-    /// Exchange period while resting ([`hold_exchange_period`]).
+    /// Exchange period while resting ([`RtdeSection::hold_exchange_period`]).
     pub rest_period: Duration,
 }
 

@@ -10,11 +10,11 @@ use nalgebra::{Vector3, Vector4};
 
 use crate::config::{Config, SkinMode, Transport as BoxTransport};
 use crate::model::{DOF, forward_kinematics};
+use crate::pipeline::supervisor::SupervisorState;
 use crate::runtime::daemon::{Daemon, Options, TraceSample};
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::stats::BoxCountersSnapshot;
-use crate::runtime::supervisor::SupervisorState;
 use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
 use crate::sim::skinsim::transport::Transport;
 use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};

@@ -140,7 +140,7 @@ pub struct SupervisorConfig {
     pub heartbeat_timeout_ns: u64,
     pub stale_robot_ns: u64,
     /// Added to `stale_robot_ns` while the pipeline rests: the resting RTDE link publishes a
-    /// state only every [`crate::rtde::hold_exchange_period`] (src/runtime/daemon/robot_link.rs).
+    /// state only every [`RtdeSection::hold_exchange_period`] (src/runtime/daemon/robot_link.rs).
     pub rest_stale_slack_ns: u64,
     /// Gaps within one window that make a storm.
     pub gap_storm_limit: u64,
@@ -162,7 +162,7 @@ impl SupervisorConfig {
             skin_silence_ns: rt.skin_silence_ms.saturating_mul(MS),
             heartbeat_timeout_ns: rt.heartbeat_timeout_ms.saturating_mul(MS),
             stale_robot_ns: rtde.stale_after_ms.saturating_mul(MS),
-            rest_stale_slack_ns: crate::rtde::hold_exchange_period(rtde, rt.rest_period_ms).as_nanos() as u64,
+            rest_stale_slack_ns: rtde.hold_exchange_period(rt.rest_period_ms).as_nanos() as u64,
             gap_storm_limit: 50,
             gap_storm_window_ns: 1_000 * MS,
             overrun_burst_limit: 10,
