@@ -10,7 +10,7 @@
 //! a tick that ran just after the robot state it would normally precede (a phase slip).
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering, fence};
 
 use crossbeam_channel::Receiver;
 
@@ -200,18 +200,23 @@ impl ControlLoop {
                 return LoopControl::Stop;
             }
         }
-        // The RTDE link sends the newest command when a robot state arrives. A tick that ran
-        // after this cycle's state (the phase slipped: the newest state is less than half a period
-        // old) or that ends a rest would wait a whole cycle for that: ring the link to send now.
-        let slipped = !out.resting && stamped.is_some_and(|s| now.saturating_sub(s.stamp_ns) < ctx.period_ns / 2);
-        // A tick the ingress woke (skin news while resting or watching) that leaves the loop
-        // awake: its command is the reaction.
-        let woke = !out.resting && (ctx.woken || self.was_resting);
+        // (The fence pairs with the link's between publishing a state and reading the command:
+        // one of the two sees the other's write.)
+        fence(Ordering::SeqCst);
+        let ring = link_must_send_now(&SendCheck {
+            resting: out.resting,
+            woken: ctx.woken,
+            was_resting: self.was_resting,
+            state_read: stamped.map(|s| (s.version, s.stamp_ns)),
+            state_version_now: self.robot.version(),
+            tick_start_ns: now,
+            period_ns: ctx.period_ns,
+        });
         if out.resting != self.was_resting {
             self.was_resting = out.resting;
             self.link.resting.store(out.resting, Ordering::Relaxed);
         }
-        if slipped || woke {
+        if ring {
             if let Some(bell) = &self.link_bell {
                 bell.ring();
             }
@@ -231,5 +236,80 @@ impl ControlLoop {
             }
         }
         if shift != 0 { LoopControl::Shift(shift) } else { LoopControl::Continue }
+    }
+}
+
+/// What [`link_must_send_now`] decides on.
+#[derive(Debug, Clone, Copy)]
+struct SendCheck {
+    /// This tick rests (its command is zero; the link is on its rest exchanges).
+    resting: bool,
+    /// The ingress woke this tick (skin news while resting or watching).
+    woken: bool,
+    /// The tick before rested.
+    was_resting: bool,
+    /// (version, stamp) of the robot state this tick read, if any.
+    state_read: Option<(u64, u64)>,
+    /// The state slot's version after the command was published.
+    state_version_now: u64,
+    tick_start_ns: u64,
+    period_ns: u64,
+}
+
+/// The RTDE link sends the newest command when a robot state arrives. A command that missed
+/// that send would wait a whole cycle: ring the link to send it now when the tick
+/// - ran after this cycle's state (the phase slipped: the state is less than half a period old),
+/// - or while a state arrived (the link took the previous command with it: the slot's version
+///   moved on since the tick read it),
+/// - or was woken by skin news, or ends a rest: its command is the reaction.
+///
+/// A resting tick never rings: its command is zero and the link is on its rest exchanges.
+fn link_must_send_now(c: &SendCheck) -> bool {
+    if c.resting {
+        return false;
+    }
+    let slipped = c.state_read.is_some_and(|(version, stamp_ns)| {
+        c.state_version_now > version || c.tick_start_ns.saturating_sub(stamp_ns) < c.period_ns / 2
+    });
+    slipped || c.woken || c.was_resting
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PERIOD: u64 = 2_000_000;
+
+    /// On the phase lock: the state came 1.75 ms before the tick and none since.
+    fn on_time() -> SendCheck {
+        SendCheck {
+            resting: false,
+            woken: false,
+            was_resting: false,
+            state_read: Some((7, 10_000_000)),
+            state_version_now: 7,
+            tick_start_ns: 11_750_000,
+            period_ns: PERIOD,
+        }
+    }
+
+    #[test]
+    fn a_tick_on_the_phase_lock_leaves_the_send_to_the_next_state() {
+        assert!(!link_must_send_now(&on_time()));
+        assert!(!link_must_send_now(&SendCheck { state_read: None, ..on_time() }), "no state yet");
+    }
+
+    #[test]
+    fn a_state_that_arrived_during_the_tick_or_just_before_it_rings() {
+        assert!(link_must_send_now(&SendCheck { state_version_now: 8, ..on_time() }), "arrived during the tick");
+        assert!(link_must_send_now(&SendCheck { tick_start_ns: 10_300_000, ..on_time() }), "0.3 ms old: slipped");
+    }
+
+    #[test]
+    fn woken_and_rest_ending_ticks_ring_resting_ones_never() {
+        assert!(link_must_send_now(&SendCheck { woken: true, ..on_time() }));
+        assert!(link_must_send_now(&SendCheck { was_resting: true, ..on_time() }));
+        let resting = SendCheck { resting: true, woken: true, state_version_now: 9, ..on_time() };
+        assert!(!link_must_send_now(&resting));
     }
 }

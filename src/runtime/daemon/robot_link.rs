@@ -269,6 +269,10 @@ impl RobotLink {
                 }
                 let now = monotonic_ns();
                 self.state.write(state, now);
+                // Pairs with the control tick's fence between publishing its command and checking
+                // for a state that arrived meanwhile: either this send carries the new command or
+                // the tick sees this state and rings for a prompt send.
+                std::sync::atomic::fence(Ordering::SeqCst);
                 self.flags.states.fetch_add(1, Ordering::Relaxed);
                 self.flags.safety_mode.store(state.safety_mode as u64, Ordering::Relaxed);
                 if state.is_playing() && !self.flags.playing.swap(true, Ordering::Relaxed) {
