@@ -9,7 +9,8 @@ P_RTDE=$((BASE_PORT + 4)); P_SCRIPT=$((BASE_PORT + 2)); P_DASH=$((BASE_PORT + 9)
 P_LISTEN=$((BASE_PORT + 100)); P_CMD=$((BASE_PORT + 101))
 
 # make_config CELLS: $WORK/arm.toml, 253 cells (the example's table) or a dense layout of CELLS;
-# STALE_AFTER_MS overrides [rtde] stale_after_ms (the robot program's watchdog period).
+# STALE_AFTER_MS overrides [rtde] stale_after_ms (the robot program's run watchdog and the
+# stale-state limit; at most hold_watchdog_ms, 500 ms).
 make_config() {
     local cells=$1 table="$ROOT/config/tomm-right-arm.cells.toml"
     if [ "$cells" != 253 ]; then
