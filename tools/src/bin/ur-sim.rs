@@ -30,9 +30,9 @@ Serves:
                                  timestamp from 40 s advancing one step per cycle.
   secondary interface (30002)    accepts URScript. skind's robot program (def skind_program():) is
                                  emulated: speedj on the input registers (acceleration limited, pi rad/s
-                                 clamp, speed scaling applied), the rtde_set_watchdog stop, stopj, and
-                                 runtime_state PLAYING/STOPPING/STOPPED. Other scripts are accepted and
-                                 end at once.
+                                 clamp, speed scaling applied), hold (mode 3), the program's run
+                                 watchdog, the rtde_set_watchdog stop, stopj, and runtime_state
+                                 PLAYING/STOPPING/STOPPED. Other scripts are accepted and end at once.
   dashboard server (29999)       robotmode, safetymode, safetystatus, programState, running, play, pause,
                                  stop, power on/off, brake release, unlock protective stop,
                                  close safety popup, restart safety, is in remote control,
