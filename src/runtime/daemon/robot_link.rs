@@ -6,11 +6,11 @@
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
 //! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
-//! and wakes only every [`RtdeSection::hold_exchange_period`] (half the rest period, at most a third of the
-//! hold watchdog: 100 ms by default): the socket's low-water mark holds the packages back until a
-//! period's worth has queued; the task reads them, publishes the newest and sends one Hold
-//! command. The control loop rings [`TaskBell`] when the rest ends; the task then sends the new
-//! command (mode Run again) at once and goes back to one exchange per package.
+//! and wakes only every [`RtdeSection::hold_exchange_period`] (half the rest period, at most a
+//! third of the hold watchdog: 100 ms by default): the socket's low-water mark holds the
+//! packages back until a period's worth has queued; the task reads them, publishes the newest and
+//! sends one Hold command. The control loop rings [`TaskBell`] when the rest ends; the task then
+//! sends the new command (mode Run again) at once and goes back to one exchange per package.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
