@@ -14,7 +14,7 @@ use skind::runtime::daemon::{Daemon, Options, RunSummary, TraceSample};
 use skind::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
 use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Scenario, SimOptions, SimStats, SkinSim, rtde_q};
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
 /// Paper-push through phase V (contact and withdrawal); phase VI is only heartbeats.
 const SECONDS: f64 = 9.6;
@@ -28,6 +28,9 @@ struct Run {
     report: RunReport,
     sim: SimStats,
     active_seen_before_push: bool,
+    /// ur-sim: input packages in mode hold, and watchdog stops of the robot program.
+    hold_packages: u64,
+    watchdog_stops: usize,
 }
 
 fn run(mode: SkinMode) -> (Config, Run) {
@@ -94,8 +97,14 @@ fn run(mode: SkinMode) -> (Config, Run) {
         let mut summary = daemon.stop(Duration::from_secs(3)).await;
         trace.append(&mut summary.trace);
         summary.trace = trace;
+        let hold_packages = ur.with_controller(|c| c.hold_packages);
+        let watchdog_stops = ur
+            .events()
+            .iter()
+            .filter(|e| matches!(e, SimEvent::WatchdogStop { .. } | SimEvent::RunWatchdogStop { .. }))
+            .count();
         drop(ur);
-        Run { summary, report, sim, active_seen_before_push: active_seen }
+        Run { summary, report, sim, active_seen_before_push: active_seen, hold_packages, watchdog_stops }
     });
     (config, out)
 }
@@ -147,6 +156,12 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
             SkinMode::Event => assert!(p.rests >= 2 && l.rest_sleeps > 0 && l.woken > 0, "{name}: {p:?} {l:?}"),
             SkinMode::Data => assert!(p.rests == 0 && l.rest_sleeps == 0, "{name}: {p:?} {l:?}"),
         }
+        // Resting, the robot program was told to hold; and neither of its watchdogs fired.
+        match mode {
+            SkinMode::Event => assert!(r.hold_packages > 0, "{name}: the program never held"),
+            SkinMode::Data => assert_eq!(r.hold_packages, 0, "{name}"),
+        }
+        assert_eq!(r.watchdog_stops, 0, "{name}: a watchdog of the robot program fired");
         assert!(r.summary.trace.iter().any(|s| s.active_cells > 0), "{name}: no active cell");
         // The contact ends: the last second of the trace has no active cell (by time: a resting
         // event-mode loop ticks every rest_period_ms).

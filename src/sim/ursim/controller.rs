@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use crate::rtde::state::{program_status, robot_mode, runtime_state, safety_bits, safety_mode};
+use crate::rtde::state::{CommandMode, program_status, robot_mode, runtime_state, safety_bits, safety_mode};
 use crate::rtde::types::{Register, RegisterKind, Value, VarType};
 use crate::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
 
@@ -249,6 +249,8 @@ pub struct Controller {
     /// (CLOCK_MONOTONIC ns, the program's six velocity registers) for every input package that
     /// arrived while the skind program runs, the first 100 000 (touch-to-command figures).
     pub received_log: Vec<(u64, [f64; 6])>,
+    /// Input packages received in mode hold while skind's program ran.
+    pub hold_packages: u64,
     scratch: Vec<u8>,
 }
 
@@ -283,6 +285,7 @@ impl Controller {
             apply_latency: Vec::new(),
             applied_log: Vec::new(),
             received_log: Vec::new(),
+            hold_packages: 0,
             scratch: Vec::with_capacity(1024),
         }
     }
@@ -390,8 +393,14 @@ impl Controller {
         }
     }
 
-    /// One whole input package was written: logs the program's velocity registers with the time.
+    /// One whole input package was written: logs the program's velocity registers with the time,
+    /// and counts the packages that told the program to hold.
     pub fn input_package_received(&mut self) {
+        if let Some(p) = &self.program
+            && self.inputs.int[p.in_base as usize + 1] == CommandMode::Hold.register()
+        {
+            self.hold_packages += 1;
+        }
         if let Some(p) = &self.program
             && self.received_log.len() < 100_000
         {
