@@ -19,6 +19,7 @@ pub mod session;
 
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use tokio::net::TcpListener;
@@ -97,6 +98,8 @@ pub struct UrSim {
     secondary_addr: Option<SocketAddr>,
     dashboard_addr: Option<SocketAddr>,
     tasks: Vec<JoinHandle<()>>,
+    /// The controller cycle's thread and its stop flag.
+    cycle: Option<(Arc<AtomicBool>, std::thread::JoinHandle<()>)>,
 }
 
 impl UrSim {
@@ -130,8 +133,9 @@ impl UrSim {
             dashboard_addr = Some(l.local_addr()?);
             tasks.push(tokio::spawn(server::dashboard_listener(shared.clone(), l)));
         }
-        tasks.push(tokio::spawn(server::tick_task(shared.clone(), period)));
-        Ok(UrSim { shared, rtde_addr, secondary_addr, dashboard_addr, tasks })
+        let stop = Arc::new(AtomicBool::new(false));
+        let cycle = server::spawn_cycle_thread(shared.clone(), period, stop.clone())?;
+        Ok(UrSim { shared, rtde_addr, secondary_addr, dashboard_addr, tasks, cycle: Some((stop, cycle)) })
     }
 
     pub fn rtde_addr(&self) -> SocketAddr {
@@ -219,6 +223,10 @@ impl UrSim {
     }
 
     fn stop(&mut self) {
+        if let Some((stop, cycle)) = self.cycle.take() {
+            stop.store(true, Ordering::Relaxed);
+            let _ = cycle.join();
+        }
         for t in &self.tasks {
             t.abort();
         }

@@ -52,15 +52,26 @@ impl Shared {
     }
 }
 
-/// Steps the controller once per cycle. Late ticks are caught up (burst), so the timestamp
-/// advances exactly one step per cycle and no cycle's package is skipped.
-pub async fn tick_task(shared: Arc<Shared>, period: Duration) {
-    let mut iv = tokio::time::interval(period);
-    iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
-    loop {
-        iv.tick().await;
-        shared.lock().tick();
-    }
+/// Steps the controller once per cycle, on a thread of its own that sleeps to absolute
+/// CLOCK_MONOTONIC deadlines: a real controller's packages come on a precise clock, and a tokio
+/// interval would jitter them by up to its 1 ms timer resolution (which made skind's phase lock
+/// miss a quarter of its cycles). Late cycles are caught up (burst), so the timestamp advances
+/// exactly one step per cycle and no cycle's package is skipped. Ends when `stop` is set.
+pub fn spawn_cycle_thread(
+    shared: Arc<Shared>,
+    period: Duration,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    use crate::runtime::rt::{monotonic_ns, sleep_until_ns};
+    let period_ns = period.as_nanos().max(1) as u64;
+    std::thread::Builder::new().name("ur-sim-cycle".into()).spawn(move || {
+        let mut next = monotonic_ns() + period_ns;
+        while !stop.load(Ordering::Relaxed) {
+            sleep_until_ns(next);
+            shared.lock().tick();
+            next += period_ns;
+        }
+    })
 }
 
 /// Removes a connection's state when its task ends or is aborted.
