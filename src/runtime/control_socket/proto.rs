@@ -190,6 +190,9 @@ pub struct RtdeStatus {
     /// `stale_after_ms`.
     #[serde(default)]
     pub stale_commands: u64,
+    /// Robot programs uploaded again after their run watchdog ended them (skind had stalled).
+    #[serde(default)]
+    pub program_restarts: u64,
 }
 
 /// What `status` returns.

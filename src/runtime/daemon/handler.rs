@@ -119,6 +119,7 @@ impl ControlHandler for DaemonHandler {
                 frequency_hz: sh.link.frequency_mhz.load(Ordering::Relaxed) as f64 / 1000.0,
                 prompt_sends: sh.link.prompt_sends.load(Ordering::Relaxed),
                 stale_commands: sh.link.stale_commands.load(Ordering::Relaxed),
+                program_restarts: sh.link.program_restarts.load(Ordering::Relaxed),
             },
             rest: RestStatus {
                 resting: p.is_some_and(|p| p.resting),

@@ -17,6 +17,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::config::RtdeSection;
+use crate::rtde::state::program_status;
 use crate::rtde::{
     Backoff, CommandMode, CommandWriter, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand,
     connect_with_backoff, render_program, upload_program,
@@ -57,7 +58,14 @@ pub struct LinkFlags {
     /// Nonzero commands older than `stale_after_ms` that were sent as zero (the control loop
     /// stopped publishing: the robot decelerates at speedj's acceleration).
     pub stale_commands: AtomicU64,
+    /// Robot programs uploaded again on a live connection because their run watchdog had ended
+    /// them (program status 4: skind's commands stalled).
+    pub program_restarts: AtomicU64,
 }
+
+/// At most one program restart per this long: the ended program's status stays in its register
+/// until the new one writes its own.
+const PROGRAM_RESTART_INTERVAL: Duration = Duration::from_secs(2);
 
 /// The RTDE command for the control loop's newest output: Stop ends the program; while the loop
 /// rests the program holds (its command is zero then anyway); otherwise Run.
@@ -175,6 +183,7 @@ impl RobotLink {
                 tokio::spawn(async move { upload_program(&host, port, &program, timeout).await })
             };
             let mut upload = Some(upload);
+            let mut last_restart: Option<tokio::time::Instant> = None;
             let mut last_state_at = tokio::time::Instant::now();
             let mut was_resting = false;
             let mut low_water = 1usize;
@@ -284,6 +293,25 @@ impl RobotLink {
                         return;
                     }
                     tracing::warn!(runtime_state = state.runtime_state, "robot program no longer playing");
+                }
+                // The program's run watchdog ended it (skind's commands stalled for
+                // stale_after_ms): the cause was skind's, so upload it again. It waits for
+                // commands; the supervisor decides when motion resumes. A program ended any other
+                // way (an operator's stop, a protective stop) stays ended.
+                if !state.is_playing()
+                    && state.program_status == program_status::STOPPED_BY_WATCHDOG
+                    && !self.flags.program_stopped.load(Ordering::Relaxed)
+                    && upload.is_none()
+                    && last_restart.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
+                {
+                    tracing::warn!(
+                        "robot program ended by its run watchdog (no new command in time): uploading it again"
+                    );
+                    let (host, port, program) = (self.rtde.host.clone(), self.rtde.script_port, program.clone());
+                    let timeout = Duration::from_millis(self.rtde.connect_timeout_ms);
+                    upload = Some(tokio::spawn(async move { upload_program(&host, port, &program, timeout).await }));
+                    last_restart = Some(tokio::time::Instant::now());
+                    self.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
                 }
                 if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
                     break e;

@@ -96,14 +96,15 @@ pub fn summary(s: &StatusReport) -> String {
     let r = &s.rtde;
     let _ = writeln!(
         o,
-        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz   prompt sends {}   stale commands zeroed {}",
+        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz   prompt sends {}   stale commands zeroed {}   program restarts {}",
         if r.connected { "connected" } else { "DISCONNECTED" },
         if r.program_running { "running" } else { "STOPPED" },
         r.safety_mode,
         r.state_age_ms,
         r.frequency_hz,
         r.prompt_sends,
-        r.stale_commands
+        r.stale_commands,
+        r.program_restarts
     );
     for b in &s.boxes {
         let _ = writeln!(

@@ -1,0 +1,80 @@
+//! The RTDE link against ur-sim when the robot program ends while the connection stays up: a
+//! program its run watchdog ended (status 4: skind's commands stalled) is uploaded again; one an
+//! operator stopped stays stopped.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use skind::config::load;
+use skind::rtde::RobotState;
+use skind::rtde::state::program_status;
+use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
+use skind::runtime::doorbell::TaskBell;
+use skind::runtime::rt::monotonic_ns;
+use skind::runtime::slot::{SlotWriter, slot};
+use skind::sim::demo::loopback_config;
+use skind::sim::ursim::{Flavour, ProgramPhase, SimConfig, SimEvent, UrSim};
+
+/// The control loop's part: a fresh zero command every 2 ms until `done` (at most 10 s).
+async fn feed_until(cmd: &mut SlotWriter<OutputCommand>, what: &str, done: impl Fn() -> bool) {
+    let t0 = Instant::now();
+    while !done() {
+        assert!(t0.elapsed() < Duration::from_secs(10), "{what}");
+        cmd.write(OutputCommand::default(), monotonic_ns());
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+}
+
+#[test]
+fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+        let config = loopback_config(&config, &ur).unwrap();
+        let (state_w, _state_r) = slot::<RobotState>();
+        let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
+        let flags = Arc::new(LinkFlags::default());
+        let link = RobotLink {
+            rtde: config.rtde.clone(),
+            state: state_w,
+            command: cmd_r,
+            flags: flags.clone(),
+            bell: Arc::new(TaskBell::new().unwrap()),
+            rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+        };
+        let (_shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
+        let task = tokio::spawn(link.run(shutdown_rx));
+        let started = |ur: &UrSim| {
+            ur.events().iter().filter(|e| matches!(e, SimEvent::ProgramStarted { skind: true, .. })).count()
+        };
+        feed_until(&mut cmd_w, "the program never played", || flags.playing.load(Ordering::Relaxed)).await;
+        assert_eq!(started(&ur), 1);
+
+        // Its run watchdog ends the program (as when skind stalls for stale_after_ms): stopj,
+        // status 4, STOPPED. The link uploads it again and it plays.
+        ur.with_controller(|c| {
+            c.phase = ProgramPhase::Stopping { a: 4.0, status: program_status::STOPPED_BY_WATCHDOG }
+        });
+        feed_until(&mut cmd_w, "never stopped", || !flags.playing.load(Ordering::Relaxed)).await;
+        feed_until(&mut cmd_w, "the program was not restarted", || flags.playing.load(Ordering::Relaxed)).await;
+        assert_eq!(started(&ur), 2);
+        assert_eq!(flags.program_restarts.load(Ordering::Relaxed), 1);
+        assert_eq!(flags.reconnects.load(Ordering::Relaxed), 0, "restarted on the same connection");
+
+        // An operator's stop (dashboard `stop`, status 3): the program stays ended.
+        ur.with_controller(|c| c.stop_program(4.0));
+        feed_until(&mut cmd_w, "never stopped", || !flags.playing.load(Ordering::Relaxed)).await;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_millis(2500) {
+            cmd_w.write(OutputCommand::default(), monotonic_ns());
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        assert!(!flags.playing.load(Ordering::Relaxed), "an operator's stop was overridden");
+        assert_eq!(started(&ur), 2);
+        assert_eq!(flags.program_restarts.load(Ordering::Relaxed), 1);
+        task.abort();
+        drop(ur);
+    });
+}
