@@ -26,6 +26,15 @@ async fn feed_until(cmd: &mut SlotWriter<OutputCommand>, what: &str, done: impl 
     }
 }
 
+/// A fresh `qd` every 2 ms for `d`.
+async fn feed_for(cmd: &mut SlotWriter<OutputCommand>, qd: [f64; 6], d: Duration) {
+    let t0 = Instant::now();
+    while t0.elapsed() < d {
+        cmd.write(OutputCommand { qd, stop: false }, monotonic_ns());
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+}
+
 #[test]
 fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
@@ -54,10 +63,18 @@ fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
 
         // Its run watchdog ends the program (as when skind stalls for stale_after_ms): stopj,
         // status 4, STOPPED. The link uploads it again and it plays.
+        // While the control loop still commands motion (its fault ramp), nothing is uploaded: the
+        // new program would start the arm moving.
         ur.with_controller(|c| {
             c.phase = ProgramPhase::Stopping { a: 4.0, status: program_status::STOPPED_BY_WATCHDOG }
         });
-        feed_until(&mut cmd_w, "never stopped", || !flags.playing.load(Ordering::Relaxed)).await;
+        feed_for(&mut cmd_w, [0.05, 0.0, 0.0, 0.0, 0.0, 0.0], Duration::from_millis(500)).await;
+        assert!(!flags.playing.load(Ordering::Relaxed));
+        assert_eq!(
+            (started(&ur), flags.program_restarts.load(Ordering::Relaxed)),
+            (1, 0),
+            "restarted under a moving command"
+        );
         feed_until(&mut cmd_w, "the program was not restarted", || flags.playing.load(Ordering::Relaxed)).await;
         assert_eq!(started(&ur), 2);
         assert_eq!(flags.program_restarts.load(Ordering::Relaxed), 1);

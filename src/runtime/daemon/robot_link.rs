@@ -295,14 +295,17 @@ impl RobotLink {
                     tracing::warn!(runtime_state = state.runtime_state, "robot program no longer playing");
                 }
                 // The program's run watchdog ended it (skind's commands stalled for
-                // stale_after_ms): the cause was skind's, so upload it again. It waits for
-                // commands; the supervisor decides when motion resumes. A program ended any other
-                // way (an operator's stop, a protective stop) stays ended.
+                // stale_after_ms): the cause was skind's, so upload it again, but only once the
+                // command is zero (the fault ramp has ended), so that the new program does not
+                // start the arm moving. It waits for commands; the supervisor decides when motion
+                // resumes. A program ended any other way (an operator's stop, a protective stop)
+                // stays ended.
                 if !state.is_playing()
                     && state.program_status == program_status::STOPPED_BY_WATCHDOG
                     && !self.flags.program_stopped.load(Ordering::Relaxed)
                     && upload.is_none()
                     && last_restart.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
+                    && self.command.read().is_ok_and(|c| c.value.qd.iter().all(|v| *v == 0.0))
                 {
                     tracing::warn!(
                         "robot program ended by its run watchdog (no new command in time): uploading it again"
