@@ -380,42 +380,37 @@ impl StateReader {
     /// daemon).
     pub fn newest_available(&mut self) -> Result<Option<RobotState>, RtdeError> {
         use std::os::fd::AsRawFd;
-        let mut newest = None;
-        // First past tokio's readiness cache: below the low-water mark the socket is not
-        // reported readable, yet a woken rest must still find what has queued. (The loop below
-        // then lets tokio see the socket drained, so its readiness is cleared.)
         let fd = self.rd.as_ref().as_raw_fd();
+        let mut newest = None;
         loop {
             while let Some(s) = self.next_buffered()? {
                 newest = Some(s);
             }
             let buf = self.fb.spare(4096);
+            // Past tokio's readiness cache: below the low-water mark the socket is not reported
+            // readable, yet a woken rest must still find what has queued.
             // SAFETY: reads at most `buf.len()` bytes into `buf`, on our own non-blocking socket.
             let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };
-            match n {
+            let n = match n {
                 0 => return Err(RtdeError::Closed),
-                n if n > 0 => self.fb.commit(n as usize),
+                n if n > 0 => n as usize,
                 _ => {
                     let e = std::io::Error::last_os_error();
                     match e.kind() {
-                        std::io::ErrorKind::WouldBlock => break,
                         std::io::ErrorKind::Interrupted => continue,
+                        // Drained: one read through tokio, so that it sees the socket drained
+                        // and clears its cached readiness (or takes what arrived meanwhile).
+                        std::io::ErrorKind::WouldBlock => match self.rd.try_read(self.fb.spare(4096)) {
+                            Ok(0) => return Err(RtdeError::Closed),
+                            Ok(n) => n,
+                            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(newest),
+                            Err(e) => return Err(e.into()),
+                        },
                         _ => return Err(e.into()),
                     }
                 }
-            }
-        }
-        loop {
-            while let Some(s) = self.next_buffered()? {
-                newest = Some(s);
-            }
-            let buf = self.fb.spare(4096);
-            match self.rd.try_read(buf) {
-                Ok(0) => return Err(RtdeError::Closed),
-                Ok(n) => self.fb.commit(n),
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(newest),
-                Err(e) => return Err(e.into()),
-            }
+            };
+            self.fb.commit(n);
         }
     }
 

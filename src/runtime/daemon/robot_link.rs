@@ -109,6 +109,13 @@ impl RobotLink {
         Ok(())
     }
 
+    /// Uploads the robot program over the secondary interface, in a task of its own.
+    fn spawn_upload(&self, program: &str) -> tokio::task::JoinHandle<Result<(), RtdeError>> {
+        let (host, port, program) = (self.rtde.host.clone(), self.rtde.script_port, program.to_string());
+        let timeout = Duration::from_millis(self.rtde.connect_timeout_ms);
+        tokio::spawn(async move { upload_program(&host, port, &program, timeout).await })
+    }
+
     /// The control loop's newest command; zero velocity if it is older than `stale_after` (the
     /// control thread stalled or ended: the robot must not go on at the last velocity).
     fn newest_command(&mut self, stale_after: Duration) -> OutputCommand {
@@ -177,12 +184,7 @@ impl RobotLink {
             self.flags.playing.store(false, Ordering::Relaxed);
             // The program is uploaded while zero-velocity Run commands stream, so its watchdog
             // sees the counter move from its first line on.
-            let upload = {
-                let (host, port, program) = (self.rtde.host.clone(), self.rtde.script_port, program.clone());
-                let timeout = Duration::from_millis(self.rtde.connect_timeout_ms);
-                tokio::spawn(async move { upload_program(&host, port, &program, timeout).await })
-            };
-            let mut upload = Some(upload);
+            let mut upload = Some(self.spawn_upload(&program));
             let mut last_restart: Option<tokio::time::Instant> = None;
             let mut last_state_at = tokio::time::Instant::now();
             let mut was_resting = false;
@@ -310,9 +312,7 @@ impl RobotLink {
                     tracing::warn!(
                         "robot program ended by its run watchdog (no new command in time): uploading it again"
                     );
-                    let (host, port, program) = (self.rtde.host.clone(), self.rtde.script_port, program.clone());
-                    let timeout = Duration::from_millis(self.rtde.connect_timeout_ms);
-                    upload = Some(tokio::spawn(async move { upload_program(&host, port, &program, timeout).await }));
+                    upload = Some(self.spawn_upload(&program));
                     last_restart = Some(tokio::time::Instant::now());
                     self.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
                 }
