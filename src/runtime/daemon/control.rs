@@ -24,7 +24,7 @@ use crate::runtime::control_socket::{BaselineReader, ParamsReader};
 use crate::runtime::doorbell::{Doorbell, TaskBell};
 use crate::runtime::queue::{RecordConsumer, RecordProducer};
 use crate::runtime::rt::{LoopControl, LoopStats, TickContext};
-use crate::runtime::slot::{SlotReader, SlotWriter};
+use crate::runtime::slot::{ReadError, SlotReader, SlotWriter, Stamped};
 
 /// Requests from the control socket and the shutdown path, applied at a tick boundary.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,6 +81,10 @@ pub struct ControlLoop {
     pub rest_periods: u32,
     stopped_ticks: u32,
     was_resting: bool,
+    /// The newest robot state this loop read (kept when a read is contended).
+    last_robot: Option<Stamped<RobotState>>,
+    /// Robot-state reads that overlapped a write on every attempt.
+    pub contended_reads: u64,
     last_state: crate::pipeline::supervisor::SupervisorState,
 }
 
@@ -119,6 +123,8 @@ impl ControlLoop {
             rest_periods: 1,
             stopped_ticks: 0,
             was_resting: false,
+            last_robot: None,
+            contended_reads: 0,
             last_state: crate::pipeline::supervisor::SupervisorState::Starting,
         }
     }
@@ -146,7 +152,20 @@ impl ControlLoop {
         for q in &mut self.queues {
             q.drain(DRAIN_PER_TICK, |item| pipeline.on_skin(&item));
         }
-        let stamped = self.robot.read().ok();
+        // A read that overlapped the link's writes every time (wait-free, so it gives up) keeps
+        // the last state read: its stamp still ages, so a link that really stopped is still
+        // caught by the stale-state check; a transient overlap is not a missing state.
+        let stamped = match self.robot.read() {
+            Ok(s) => {
+                self.last_robot = Some(s);
+                Some(s)
+            }
+            Err(ReadError::Contended) => {
+                self.contended_reads += 1;
+                self.last_robot
+            }
+            Err(ReadError::Empty) => None,
+        };
         // Resting, the link reads states in batches (their stamps are not arrival times), and a
         // woken tick is off the phase: neither moves the lock.
         let shift = match stamped {
