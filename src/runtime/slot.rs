@@ -117,6 +117,13 @@ impl<T: Copy + Send> SlotWriter<T> {
     pub fn reader(&self) -> SlotReader<T> {
         SlotReader { shared: self.shared.clone(), last_version: 0 }
     }
+
+    /// Tests: leaves the slot as a writer stopped mid-write would (`true`: odd sequence, every
+    /// read is contended) or as it was (`false`).
+    #[cfg(test)]
+    pub(crate) fn freeze_mid_write(&self, frozen: bool) {
+        self.shared.seq.store(if frozen { self.seq | 1 } else { self.seq }, Ordering::Release);
+    }
 }
 
 /// A reader of a slot. Cloning gives an independent reader (its own "last seen" version).

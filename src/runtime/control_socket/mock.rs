@@ -94,6 +94,7 @@ impl ControlHandler for MockHandler {
                 prompt_sends: 7,
                 stale_commands: 0,
                 program_restarts: 0,
+                contended_reads: 0,
             },
             rest: RestStatus { resting: false, rests: 4, woken: 3, link_exchanges: 120, period_ms: 20 },
             params_version: self.slot.version(),

@@ -193,6 +193,10 @@ pub struct RtdeStatus {
     /// Robot programs uploaded again after their run watchdog ended them (skind had stalled).
     #[serde(default)]
     pub program_restarts: u64,
+    /// Robot-state reads of the control loop that overlapped the link's write on every attempt
+    /// (it kept the previous state, whose age is still checked).
+    #[serde(default)]
+    pub contended_reads: u64,
 }
 
 /// What `status` returns.

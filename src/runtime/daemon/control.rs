@@ -83,8 +83,6 @@ pub struct ControlLoop {
     was_resting: bool,
     /// The newest robot state this loop read (kept when a read is contended).
     last_robot: Option<Stamped<RobotState>>,
-    /// Robot-state reads that overlapped a write on every attempt.
-    pub contended_reads: u64,
     last_state: crate::pipeline::supervisor::SupervisorState,
 }
 
@@ -124,7 +122,6 @@ impl ControlLoop {
             stopped_ticks: 0,
             was_resting: false,
             last_robot: None,
-            contended_reads: 0,
             last_state: crate::pipeline::supervisor::SupervisorState::Starting,
         }
     }
@@ -161,7 +158,7 @@ impl ControlLoop {
                 Some(s)
             }
             Err(ReadError::Contended) => {
-                self.contended_reads += 1;
+                self.link.contended_reads.fetch_add(1, Ordering::Relaxed);
                 self.last_robot
             }
             Err(ReadError::Empty) => None,
@@ -296,6 +293,70 @@ fn link_must_send_now(c: &SendCheck) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config;
+    use crate::pipeline::supervisor::FaultReason;
+    use crate::runtime::control_socket::{BaselineSlot, Params, ParamsSlot};
+    use crate::runtime::queue::record_queue;
+    use crate::runtime::slot::slot;
+
+    /// A data-mode loop on the example config, with its robot-state writer and status reader.
+    fn data_loop() -> (ControlLoop, SlotWriter<RobotState>, SlotReader<PipelineStatus>, Arc<LinkFlags>) {
+        let cfg = config::load("config/tomm-right-arm.toml").unwrap();
+        let ids: Vec<u16> = cfg.skin.cells.iter().map(|c| c.id).collect();
+        let rows: Vec<[f64; 4]> = cfg.skin.cells.iter().map(|c| c.baseline).collect();
+        let (_producer, consumer) = record_queue::<SkinInput>(16);
+        let (robot_w, robot_r) = slot::<RobotState>();
+        let (command_w, _command_r) = slot::<OutputCommand>();
+        let (status_w, status_r) = slot::<PipelineStatus>();
+        let (_req_tx, req_rx) = crossbeam_channel::bounded(1);
+        let link = Arc::new(LinkFlags::default());
+        link.connected.store(true, Ordering::Relaxed);
+        let lp = ControlLoop::new(
+            Pipeline::new(&cfg, SkinMode::Data, false),
+            vec![consumer],
+            robot_r,
+            command_w,
+            status_w,
+            ParamsReader::new(Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds, gains: cfg.gains }))),
+            BaselineReader::new(Arc::new(BaselineSlot::new(&ids, &rows))),
+            req_rx,
+            link.clone(),
+            Arc::new(LoopStats::new()),
+            None,
+        );
+        (lp, robot_w, status_r, link)
+    }
+
+    fn tick_at(lp: &mut ControlLoop, now_ns: u64) {
+        lp.step(TickContext { now_ns, deadline_ns: now_ns, tick_index: 0, missed: 0, period_ns: PERIOD, woken: false });
+    }
+
+    fn robot_problem(status: &mut SlotReader<PipelineStatus>) -> Option<FaultReason> {
+        status.read().unwrap().value.problem.filter(|p| *p == FaultReason::StaleRobotState)
+    }
+
+    #[test]
+    fn a_contended_state_read_keeps_the_last_state_and_its_age_still_counts() {
+        let (mut lp, mut robot, mut status, link) = data_loop();
+        let state = RobotState { safety_mode: 1, runtime_state: 2, ..RobotState::default() };
+        let t0 = 1_000_000_000;
+        robot.write(state, t0);
+        tick_at(&mut lp, t0 + 500_000);
+        assert_eq!(robot_problem(&mut status), None, "a fresh state");
+        // The link stops mid-write: every read of the next ticks is contended.
+        robot.freeze_mid_write(true);
+        tick_at(&mut lp, t0 + 2_500_000);
+        assert_eq!(link.contended_reads.load(Ordering::Relaxed), 1);
+        assert_eq!(robot_problem(&mut status), None, "the state read before, 2.5 ms old, still counts");
+        // stale_after_ms = 50: the kept state's stamp ages like any other.
+        tick_at(&mut lp, t0 + 51_000_000);
+        assert_eq!(link.contended_reads.load(Ordering::Relaxed), 2);
+        assert_eq!(robot_problem(&mut status), Some(FaultReason::StaleRobotState), "51 ms old");
+        robot.freeze_mid_write(false);
+        robot.write(state, t0 + 52_000_000);
+        tick_at(&mut lp, t0 + 52_500_000);
+        assert_eq!(robot_problem(&mut status), None, "a fresh state again");
+    }
 
     const PERIOD: u64 = 2_000_000;
 

@@ -120,6 +120,7 @@ impl ControlHandler for DaemonHandler {
                 prompt_sends: sh.link.prompt_sends.load(Ordering::Relaxed),
                 stale_commands: sh.link.stale_commands.load(Ordering::Relaxed),
                 program_restarts: sh.link.program_restarts.load(Ordering::Relaxed),
+                contended_reads: sh.link.contended_reads.load(Ordering::Relaxed),
             },
             rest: RestStatus {
                 resting: p.is_some_and(|p| p.resting),

@@ -61,6 +61,9 @@ pub struct LinkFlags {
     /// Robot programs uploaded again on a live connection because their run watchdog had ended
     /// them (program status 4: skind's commands stalled).
     pub program_restarts: AtomicU64,
+    /// Robot-state reads of the control loop that overlapped this link's write on every attempt
+    /// (the wait-free read gave up); the loop kept the state it read before.
+    pub contended_reads: AtomicU64,
 }
 
 /// At most one program restart per this long: the ended program's status stays in its register

@@ -96,7 +96,7 @@ pub fn summary(s: &StatusReport) -> String {
     let r = &s.rtde;
     let _ = writeln!(
         o,
-        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz   prompt sends {}   stale commands zeroed {}   program restarts {}",
+        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz   prompt sends {}   stale commands zeroed {}   program restarts {}   contended state reads {}",
         if r.connected { "connected" } else { "DISCONNECTED" },
         if r.program_running { "running" } else { "STOPPED" },
         r.safety_mode,
@@ -104,7 +104,8 @@ pub fn summary(s: &StatusReport) -> String {
         r.frequency_hz,
         r.prompt_sends,
         r.stale_commands,
-        r.program_restarts
+        r.program_restarts,
+        r.contended_reads
     );
     for b in &s.boxes {
         let _ = writeln!(
