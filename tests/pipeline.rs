@@ -86,6 +86,43 @@ fn becomes_active_with_skin_and_robot_and_rests_without_touch() {
     assert_eq!(rig.state(), SupervisorState::Active);
 }
 
+/// Two interface boxes: the daemon waits for both before Ready, and one box falling silent is a
+/// fault even while the other keeps sending (the newest frame over both would hide it).
+#[test]
+fn every_box_must_be_heard_and_one_silent_box_faults() {
+    let mut cfg = config();
+    let mut second = cfg.skin.boxes[0].clone();
+    second.id = 2;
+    cfg.skin.boxes.push(second);
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    let frame_of = |rig: &mut Rig, box_id: u16| {
+        rig.p.on_skin(&SkinInput::Frame { box_id, arrival_ns: rig.now, gaps: 0 });
+        rig.p.on_skin(&SkinInput::Record(Record::Data(pressed(1, 4))));
+    };
+    // Only box 1 talks: connecting, waiting for box 2, for as long as it takes.
+    for _ in 0..500 {
+        frame_of(&mut rig, 1);
+        assert_eq!(norm(&rig.tick()), 0.0);
+    }
+    let st = rig.p.status();
+    assert_eq!((st.state, st.problem), (SupervisorState::Connecting, Some(FaultReason::SkinSilence)));
+    assert_eq!(st.problem_text().as_deref(), Some("skin silence (box 2, not heard yet)"));
+    // Box 2 speaks: Ready, and at once Active.
+    frame_of(&mut rig, 2);
+    rig.tick();
+    assert_eq!(rig.state(), SupervisorState::Active);
+    assert_eq!(rig.p.status().problem, None);
+    // Box 2 falls silent while box 1 keeps sending: skin_silence_ms later, a fault naming it.
+    let silence_ticks = cfg.runtime.skin_silence_ms * 1_000_000 / PERIOD_NS;
+    for _ in 0..=silence_ticks {
+        frame_of(&mut rig, 1);
+        rig.tick();
+    }
+    let st = rig.p.status();
+    assert_eq!(st.state, SupervisorState::Faulted(FaultReason::SkinSilence));
+    assert_eq!(st.problem_text().as_deref(), Some("skin silence (box 2)"));
+}
+
 #[test]
 fn a_touch_moves_the_arm_and_is_forgotten_on_release() {
     let cfg = config();

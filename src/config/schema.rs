@@ -269,9 +269,9 @@ pub struct RuntimeSection {
     pub rt_priority: i32,
     /// Capacity of the ingress -> control record queue, per box.
     pub queue_capacity: usize,
-    /// Data mode: no skin frame for this long is a fault [ms].
+    /// Data mode: no frame from one of the boxes for this long is a fault [ms].
     pub skin_silence_ms: u64,
-    /// Event mode: no heartbeat for this long is a fault [ms].
+    /// Event mode: no heartbeat from one of the boxes for this long is a fault [ms].
     pub heartbeat_timeout_ms: u64,
     /// Deceleration of the ramp to zero on a fault [rad/s^2].
     pub fault_deceleration: f64,

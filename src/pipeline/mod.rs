@@ -22,10 +22,12 @@
 //! had been ordinary ticks of a still arm. Data mode never rests: every frame carries samples
 //! that Alg. 3 must process, there is no idle to skip.
 
+mod freshness;
 mod input;
 mod skin_state;
 pub mod supervisor;
 
+pub use freshness::{SkinFreshness, Stalest};
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{SkinCounters, SkinState};
 
@@ -70,6 +72,23 @@ pub struct PipelineStatus {
     pub resting: bool,
     /// Rests entered so far.
     pub rests: u64,
+    /// The box heard from least recently in this mode's freshness signal (a frame in data mode,
+    /// a heartbeat in event mode): the one a skin-silence or missed-heartbeat problem is about.
+    pub stalest_box: Option<Stalest>,
+}
+
+impl PipelineStatus {
+    /// The failing check in words, naming the box for the skin checks ("skin silence (box 2, not
+    /// heard yet)"). For logs and `skinctl status`, not for the control thread (it allocates).
+    pub fn problem_text(&self) -> Option<String> {
+        let problem = self.problem?;
+        let skin = matches!(problem, FaultReason::SkinSilence | FaultReason::MissedHeartbeats);
+        Some(match self.stalest_box {
+            Some(b) if skin && b.last_ns.is_none() => format!("{problem} (box {}, not heard yet)", b.box_id),
+            Some(b) if skin => format!("{problem} (box {})", b.box_id),
+            _ => problem.to_string(),
+        })
+    }
 }
 
 /// When the pipeline may rest (from `[runtime]`).
@@ -92,10 +111,8 @@ pub struct Pipeline {
     /// Time of the first tick and of the previous tick [ns].
     start_ns: Option<u64>,
     last_tick_ns: u64,
-    last_frame_ns: Option<u64>,
-    last_heartbeat_ns: Option<u64>,
-    /// Arrival of the frame whose records are being applied.
-    frame_arrival_ns: u64,
+    /// When each box was last heard (the supervisor checks the stalest).
+    freshness: SkinFreshness,
     frames: u64,
     sequence_gaps: u64,
     ticks: u64,
@@ -127,9 +144,7 @@ impl Pipeline {
             dry_run,
             start_ns: None,
             last_tick_ns: 0,
-            last_frame_ns: None,
-            last_heartbeat_ns: None,
-            frame_arrival_ns: 0,
+            freshness: SkinFreshness::new(config.skin.boxes.iter().map(|b| b.id)),
             frames: 0,
             sequence_gaps: 0,
             ticks: 0,
@@ -155,16 +170,14 @@ impl Pipeline {
     /// One item from the ingress queue.
     pub fn on_skin(&mut self, item: &SkinInput) {
         match item {
-            SkinInput::Frame { arrival_ns, gaps, .. } => {
+            SkinInput::Frame { box_id, arrival_ns, gaps } => {
                 self.frames += 1;
                 self.sequence_gaps += u64::from(*gaps);
-                self.frame_arrival_ns = *arrival_ns;
-                self.last_frame_ns = Some(self.last_frame_ns.map_or(*arrival_ns, |t| t.max(*arrival_ns)));
+                self.freshness.on_frame(*box_id, *arrival_ns);
             }
             SkinInput::Record(r) => {
                 if self.skin.on_record(r) {
-                    let t = self.frame_arrival_ns;
-                    self.last_heartbeat_ns = Some(self.last_heartbeat_ns.map_or(t, |h| h.max(t)));
+                    self.freshness.on_heartbeat();
                 }
             }
         }
@@ -188,8 +201,8 @@ impl Pipeline {
         let inputs = Inputs {
             now_ns: now,
             mode: self.skin.mode(),
-            last_skin_frame_ns: self.last_frame_ns,
-            last_heartbeat_ns: self.last_heartbeat_ns,
+            last_skin_frame_ns: self.freshness.stalest(SkinMode::Data).and_then(|b| b.last_ns),
+            last_heartbeat_ns: self.freshness.stalest(SkinMode::Event).and_then(|b| b.last_ns),
             sequence_gaps: self.sequence_gaps,
             rtde_connected: input.rtde_connected,
             robot_state_ns: input.robot.map(|r| r.stamp_ns),
@@ -318,10 +331,10 @@ impl Pipeline {
     }
 
     pub fn set_mode(&mut self, mode: SkinMode) {
-        // Event mode's freshness signal (heartbeats) counts from the newest frame, so a switch
-        // does not fault on a heartbeat that data mode never needed.
+        // Event mode's freshness signal (heartbeats) counts from each box's newest frame, so a
+        // switch does not fault on a heartbeat that data mode never needed.
         if mode == SkinMode::Event && mode != self.skin.mode() {
-            self.last_heartbeat_ns = self.last_heartbeat_ns.max(self.last_frame_ns);
+            self.freshness.entering_event_mode();
         }
         self.skin.set_mode(mode);
         self.quiet_ticks = 0;
@@ -367,6 +380,7 @@ impl Pipeline {
             stopped: self.stopped,
             resting: self.resting,
             rests: self.rests,
+            stalest_box: self.freshness.stalest(self.skin.mode()),
         }
     }
 }

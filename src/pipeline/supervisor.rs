@@ -25,14 +25,16 @@
 //! | [`FaultReason::StaleRobotState`] | no robot state, or older than `stale_robot_ns` (+ `rest_stale_slack_ns` while resting) |
 //! | [`FaultReason::SafetyModeNotNormal`] | the robot's safety mode is not NORMAL |
 //! | [`FaultReason::ProgramNotPlaying`] | the robot program is not playing |
-//! | [`FaultReason::SkinSilence`] | data mode: no skin frame for `skin_silence_ns` |
-//! | [`FaultReason::MissedHeartbeats`] | event mode: no heartbeat for `heartbeat_timeout_ns` |
+//! | [`FaultReason::SkinSilence`] | data mode: no frame from one of the boxes for `skin_silence_ns` (while connecting: a box not heard yet) |
+//! | [`FaultReason::MissedHeartbeats`] | event mode: no heartbeat from one of the boxes for `heartbeat_timeout_ns` (while connecting: not yet) |
 //! | [`FaultReason::SequenceGapStorm`] | `gap_storm_limit` sequence gaps within one `gap_storm_window_ns` |
 //! | [`FaultReason::OverrunBurst`] | `overrun_burst_limit` overruns within one `overrun_burst_window_ns` |
 //!
 //! A single late wake-up (steal time on a shared VM) is one overrun and never a fault by itself;
-//! only a burst is. Before any skin frame or robot state arrived, silence is measured from the
-//! moment [`Supervisor::begin_connecting`] was called.
+//! only a burst is. The skin checks take the stalest box's signal (`pipeline::SkinFreshness`), so
+//! a silent box is not hidden by a talking one; `Connecting` only becomes `Ready` once every box
+//! has been heard. A signal missing later counts from the moment [`Supervisor::begin_connecting`]
+//! was called.
 //!
 //! On entering `Faulted` the caller starts a [`Ramp`] from the last commanded joint velocities,
 //! re-initialises the virtual robot, and commands the ramp's output (zero once it has stopped)
@@ -178,9 +180,10 @@ impl SupervisorConfig {
 pub struct Inputs {
     pub now_ns: u64,
     pub mode: SkinMode,
-    /// Arrival of the newest skin frame (data mode) [ns].
+    /// Data mode: arrival of the newest frame of the stalest box [ns]; None while a box has not
+    /// been heard yet (the supervisor stays Connecting).
     pub last_skin_frame_ns: Option<u64>,
-    /// Arrival of the newest heartbeat (event mode) [ns].
+    /// Event mode: arrival of the newest heartbeat of the stalest box [ns]; None as above.
     pub last_heartbeat_ns: Option<u64>,
     /// Sequence gaps counted so far (all boxes, cumulative).
     pub sequence_gaps: u64,
@@ -404,11 +407,16 @@ impl Supervisor {
         if !i.program_playing {
             return Some(FaultReason::ProgramNotPlaying);
         }
+        // A box not heard yet keeps the daemon Connecting: it must not command the arm with part
+        // of the skin blind. (Later, a missing signal counts from the start of connecting.)
+        let connecting = self.state == SupervisorState::Connecting;
+        let silent =
+            |t: Option<u64>, limit: u64| (connecting && t.is_none()) || age(t, self.connecting_since_ns) > limit;
         match i.mode {
-            SkinMode::Data if age(i.last_skin_frame_ns, self.connecting_since_ns) > c.skin_silence_ns => {
+            SkinMode::Data if silent(i.last_skin_frame_ns, c.skin_silence_ns) => {
                 return Some(FaultReason::SkinSilence);
             }
-            SkinMode::Event if age(i.last_heartbeat_ns, self.connecting_since_ns) > c.heartbeat_timeout_ns => {
+            SkinMode::Event if silent(i.last_heartbeat_ns, c.heartbeat_timeout_ns) => {
                 return Some(FaultReason::MissedHeartbeats);
             }
             _ => {}
@@ -578,15 +586,26 @@ mod tests {
     }
 
     #[test]
-    fn connecting_measures_silence_from_its_start() {
-        let mut s = Supervisor::new(cfg(Recovery::Auto));
-        s.begin_connecting(1000 * MS, 0, 0).unwrap();
-        let mut i = Inputs::healthy(1050 * MS, SkinMode::Data);
-        i.last_skin_frame_ns = None;
-        assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Ready), "50 ms of silence is fine");
-        i.now_ns = 1101 * MS;
-        i.robot_state_ns = Some(i.now_ns);
-        assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Faulted(FaultReason::SkinSilence)));
+    fn connecting_waits_until_every_box_was_heard() {
+        for (mode, reason) in
+            [(SkinMode::Data, FaultReason::SkinSilence), (SkinMode::Event, FaultReason::MissedHeartbeats)]
+        {
+            let mut s = Supervisor::new(cfg(Recovery::Auto));
+            s.begin_connecting(1000 * MS, 0, 0).unwrap();
+            let mut i = Inputs::healthy(1010 * MS, mode);
+            // A box not heard yet: no Ready, however young the silence is.
+            i.last_skin_frame_ns = None;
+            i.last_heartbeat_ns = None;
+            assert_eq!(s.step(&i), None, "{mode:?}");
+            assert_eq!((s.state(), s.last_problem()), (SupervisorState::Connecting, Some(reason)), "{mode:?}");
+            i.now_ns = 5000 * MS;
+            i.robot_state_ns = Some(i.now_ns);
+            assert_eq!(s.step(&i), None, "{mode:?}: still connecting, not faulted");
+            // Every box heard (the stalest one just now): Ready.
+            i.last_skin_frame_ns = Some(i.now_ns);
+            i.last_heartbeat_ns = Some(i.now_ns);
+            assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Ready), "{mode:?}");
+        }
     }
 
     /// Each fault reason, entered from Active, with the inputs that cause it.

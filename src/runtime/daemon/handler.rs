@@ -81,7 +81,7 @@ impl ControlHandler for DaemonHandler {
         let threads = self.cpu.lock().map(|mut c| c.sample()).unwrap_or_default();
         StatusReport {
             state: p.map_or("starting", |p| p.state.name()).to_string(),
-            reason: p.and_then(|p| p.problem).map(|r| r.to_string()),
+            reason: p.and_then(|p| p.problem_text()),
             mode: p.map_or(sh.initial_mode, |p| p.mode),
             behaviour: behaviour_of(p.map_or(sh.initial_preset, |p| p.preset)),
             uptime_s: now.saturating_sub(sh.started_ns) as f64 * 1e-9,

@@ -453,14 +453,18 @@ pub async fn run(
         }
         if !ready_sent && daemon.is_ready() {
             ready_sent = true;
-            tracing::info!("ready: sockets bound, robot program playing, control loop active");
+            tracing::info!(
+                "ready: sockets bound, robot program playing, every interface box heard, control loop active"
+            );
             if let Some(n) = notifier.as_ref() {
                 let _ = n.ready();
             }
         }
         if let Some(p) = daemon.status() {
+            let problem = p.problem_text().unwrap_or_default();
             let line = match p.state {
-                SupervisorState::Faulted(r) => format!("faulted: {r}"),
+                SupervisorState::Faulted(_) => format!("faulted: {problem}"),
+                SupervisorState::Connecting if !problem.is_empty() => format!("connecting, waiting: {problem}"),
                 s => s.name().to_string(),
             };
             if line != last_state {
