@@ -203,3 +203,33 @@ fn kinesthetic_holds_with_a_slower_robot() {
     println!("kinesthetic, 50 ms lag: stopped {stop:.3} s after release, drift {drift:.2e} rad");
     assert!(stop < 0.5 && drift < 1e-3);
 }
+
+/// A push that drives a joint into its limit, on ur-sim's own speedj model (acceleration bound
+/// `[rtde] acceleration`, the command one cycle late as over RTDE): the arm slows down and stops
+/// short of the robot's limit, where the real controller would protective-stop. The soft limit
+/// keeps `position_margin` from it, so the arm's lag cannot carry it across.
+#[test]
+fn a_push_into_a_joint_limit_stops_short_of_the_robots_limit() {
+    use skind::sim::ursim::arm::{Arm, JOINT_LIMIT};
+    let cfg = config();
+    let mut b = behaviour(&section("kinesthetic"));
+    let mut q = q0();
+    q[0] = JOINT_LIMIT - 0.15; // the base joint, 0.15 rad from the robot's limit
+    let mut arm = Arm { q, qd: [0.0; 6] };
+    b.reset(&arm.q, &arm.qd);
+    let mut sent = [0.0; 6];
+    let mut closest = f64::INFINITY;
+    for k in 0..5000 {
+        let t = k as f64 * DT;
+        // 30 N m on the base joint towards +q for 8 s: far more than enough to reach the limit.
+        let tau = if t < 8.0 { [30.0, 0.0, 0.0, 0.0, 0.0, 0.0] } else { [0.0; 6] };
+        let cmd = b.tick(t, DT, &arm.q, &arm.qd, &tau);
+        let out_of_range = arm.speedj_step(&sent, cfg.rtde.acceleration, 1.0, DT);
+        assert!(!out_of_range, "t = {t:.3} s: joint 1 reached the robot's limit (q = {:.5} rad)", arm.q[0]);
+        sent = cmd.qd_cmd;
+        closest = closest.min(JOINT_LIMIT - arm.q[0]);
+    }
+    let margin = cfg.control.limits.position_margin;
+    println!("closest approach to the robot's limit: {closest:.5} rad (margin {margin} rad)");
+    assert!(closest > 0.0 && closest < margin + 0.01, "the arm went up to the soft limit: {closest} rad left");
+}

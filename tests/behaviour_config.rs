@@ -20,7 +20,7 @@ fn minimal_config_gives_the_reactive_preset_with_its_defaults() {
     assert_eq!(p.damping, Preset::Reactive.damping());
     assert_eq!(p.resolver.friction, Preset::Reactive.friction());
     assert!((p.period - 0.002).abs() < 1e-15);
-    assert_eq!(p.limits.q_max, [2.0 * core::f64::consts::PI; 6]);
+    assert_eq!(p.limits.q_max, [2.0 * core::f64::consts::PI - 0.05; 6], "the robot's limits less position_margin");
     let _ = Behaviour::new(&cfg);
 }
 

@@ -93,6 +93,38 @@ fn a_hold_watchdog_faster_than_the_run_watchdog_is_located() {
     assert!(config::parse(&ok, MINIMAL).is_ok());
 }
 
+/// Soft limits keep `position_margin` from the robot's limits: by default (the robot's limits
+/// narrowed by it), and an explicit one closer than that is a located error.
+#[test]
+fn soft_limits_keep_the_position_margin_from_the_robots_limits() {
+    let cfg = config::parse(&minimal(), MINIMAL).unwrap();
+    let params = skind::control::behaviour::BehaviourParams::from_config(&cfg);
+    let two_pi = 2.0 * std::f64::consts::PI;
+    assert_eq!(cfg.control.limits.position_margin, 0.05);
+    assert_eq!((params.limits.q_min[0], params.limits.q_max[0]), (-two_pi + 0.05, two_pi - 0.05));
+
+    let too_close = "[control.limits]\nq_max = [6.26, 3.0, 3.0, 3.0, 3.0, 3.0]";
+    let (text, errs) = errors_with(
+        "[control]\nbehaviour = \"reactive\"",
+        &format!("[control]\nbehaviour = \"reactive\"\n{too_close}"),
+    );
+    let e = errs.iter().find(|e| e.key == "control.limits.q_max").expect("soft limit error");
+    assert_eq!(e.line, line_of(&text, "q_max = [6.26"), "{e:?}");
+    assert!(
+        e.message.contains("joint 1: soft limit 6.26 rad lies outside")
+            && e.message.contains("position_margin (0.05 rad)"),
+        "{}",
+        e.message
+    );
+
+    let (text, errs) = errors_with(
+        "[control]\nbehaviour = \"reactive\"",
+        "[control]\nbehaviour = \"reactive\"\n[control.limits]\nposition_margin = -0.1",
+    );
+    let e = errs.iter().find(|e| e.key == "control.limits.position_margin").expect("margin error");
+    assert_eq!(e.line, line_of(&text, "position_margin = -0.1"), "{e:?}");
+}
+
 /// Twice per rest period, at least three times per hold watchdog period, never below 1 ms.
 #[test]
 fn the_hold_exchange_feeds_the_hold_watchdog_and_halves_the_rest_period() {

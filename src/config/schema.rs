@@ -461,15 +461,18 @@ pub struct ControlLimits {
     pub accel_max: [f64; 6],
     /// Velocity clamp [rad/s]; it may not exceed the robot's limit.
     pub qd_max: [f64; 6],
-    /// Soft position limits [rad]; unset: the robot's limits.
+    /// Soft position limits [rad]; unset: the robot's limits narrowed by `position_margin`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub q_min: Option<[f64; 6]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub q_max: Option<[f64; 6]>,
+    /// Least distance of a soft limit from the robot's own limit [rad]: the real arm lags its
+    /// command, and a joint that reaches the robot's limit protective-stops the arm.
+    pub position_margin: f64,
 }
 
 impl Default for ControlLimits {
     fn default() -> Self {
-        Self { filter_hz: 25.0, accel_max: [4.0; 6], qd_max: [1.0; 6], q_min: None, q_max: None }
+        Self { filter_hz: 25.0, accel_max: [4.0; 6], qd_max: [1.0; 6], q_min: None, q_max: None, position_margin: 0.05 }
     }
 }

@@ -274,20 +274,32 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
             );
         }
     }
+    let margin = l.position_margin;
+    let margin_ok = margin.is_finite()
+        && margin >= 0.0
+        && robot_limits.is_none_or(|lim| lim.iter().all(|(lo, hi)| 2.0 * margin < hi - lo));
+    if !margin_ok {
+        problems.push(
+            at(&["limits", "position_margin"]),
+            format!(
+                "the margin to the robot's position limits must be >= 0 rad and leave each joint a range, got {margin}"
+            ),
+        );
+    }
     for (k, v) in [("q_min", &l.q_min), ("q_max", &l.q_max)] {
         if let Some(v) = v {
             if v.iter().any(|x| !x.is_finite()) {
                 problems.push(at(&["limits", k]), format!("{k} must be 6 finite joint angles [rad]"));
-            } else if let Some(lim) = robot_limits {
-                if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
+            } else if let Some(lim) = robot_limits.filter(|_| margin_ok) {
+                if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 + margin || v[j] > lim[j].1 - margin) {
                     problems.push(
                         at(&["limits", k]),
                         format!(
-                            "joint {}: soft limit {} rad lies outside the robot's [{}, {}]",
+                            "joint {}: soft limit {} rad lies outside [{}, {}], the robot's limits less position_margin ({margin} rad)",
                             j + 1,
                             v[j],
-                            lim[j].0,
-                            lim[j].1
+                            lim[j].0 + margin,
+                            lim[j].1 - margin
                         ),
                     );
                 }
