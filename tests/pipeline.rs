@@ -441,6 +441,77 @@ fn a_preset_or_mode_change_ends_the_rest() {
     assert!(!rig.tick_after(PERIOD_NS).resting, "data mode does not rest");
 }
 
+/// Resting, the link reads robot states in batches a rest exchange apart, so the newest state can
+/// be ~100 ms old when the rest ends (a mode switch, a touch). The ticks after the end keep the
+/// rest's slack until a state from after the end arrives; without one, the state still goes stale.
+#[test]
+fn leaving_a_rest_keeps_the_slack_until_a_fresh_robot_state_arrives() {
+    let cfg = config();
+    let tick_with_state = |rig: &mut Rig, dt_ns: u64, stamp_ns: u64| {
+        rig.now += dt_ns;
+        rig.p.tick(&TickInput {
+            now_ns: rig.now,
+            robot: Some(robot(stamp_ns, rig.q)),
+            rtde_connected: true,
+            overruns: 0,
+        })
+    };
+    for leave in ["mode switch", "touch"] {
+        let mut rig = Rig::new(&cfg, SkinMode::Event, false);
+        for _ in 0..200 {
+            rig.frame(&[Record::Status(Status::default())]);
+            rig.tick_after(PERIOD_NS);
+        }
+        assert!(rig.p.status().resting, "{leave}");
+        // The newest state is the last batch's, 90 ms old.
+        let batch = rig.now + 110_000_000;
+        rig.frame(&[Record::Status(Status::default())]);
+        assert!(tick_with_state(&mut rig, 200_000_000, batch).resting, "{leave}");
+        match leave {
+            "mode switch" => {
+                rig.p.set_mode(SkinMode::Data);
+                rig.frame(&[Record::Data(pressed(1, 4))]);
+            }
+            _ => rig.frame(&force_events(150)),
+        }
+        assert!(!tick_with_state(&mut rig, 1_000_000, batch).resting, "{leave}: the rest ends");
+        // 2 ms later the link has not published a fresh state yet: no stale-state fault.
+        let data = |rig: &mut Rig| rig.frame(&[Record::Data(pressed(1, 4)), Record::Status(Status::default())]);
+        data(&mut rig);
+        tick_with_state(&mut rig, PERIOD_NS, batch);
+        assert_eq!(rig.state(), SupervisorState::Active, "{leave}: {:?}", rig.p.status().problem);
+        // A fresh state, then the normal limit again: 51 ms without a new one is a fault.
+        data(&mut rig);
+        let fresh = rig.now + PERIOD_NS;
+        tick_with_state(&mut rig, PERIOD_NS, fresh);
+        assert_eq!(rig.state(), SupervisorState::Active, "{leave}");
+        for _ in 0..26 {
+            data(&mut rig);
+            tick_with_state(&mut rig, PERIOD_NS, fresh);
+        }
+        assert_eq!(rig.state(), SupervisorState::Faulted(FaultReason::StaleRobotState), "{leave}: 52 ms old");
+    }
+    // No fresh state after the rest: the slack runs out like a resting one's.
+    let mut rig = Rig::new(&cfg, SkinMode::Event, false);
+    for _ in 0..200 {
+        rig.frame(&[Record::Status(Status::default())]);
+        rig.tick_after(PERIOD_NS);
+    }
+    let batch = rig.now;
+    rig.p.set_mode(SkinMode::Data);
+    let mut faulted_at = None;
+    for k in 0..100u64 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        tick_with_state(&mut rig, PERIOD_NS, batch);
+        if faulted_at.is_none() && rig.state() == SupervisorState::Faulted(FaultReason::StaleRobotState) {
+            faulted_at = Some((k + 1) * PERIOD_NS / 1_000_000);
+        }
+    }
+    let slack_ms =
+        cfg.rtde.stale_after_ms + cfg.rtde.hold_exchange_period(cfg.runtime.rest_period_ms).as_millis() as u64;
+    assert_eq!(faulted_at, Some(slack_ms + 2), "stale once older than stale_after + the exchange period");
+}
+
 /// The tick that ends a rest integrates one nominal period, however long the rest tick was ago:
 /// woken 7 ms after the last rest tick, its command equals the first reaction of a pipeline that
 /// ticked every period.

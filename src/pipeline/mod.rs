@@ -127,6 +127,9 @@ pub struct Pipeline {
     rest_q: [f64; DOF],
     /// End the rest at the next tick (a request changed the behaviour).
     leave_rest: bool,
+    /// When the last rest ended, until a robot state from after that arrives: the newest state
+    /// may still be a rest batch's, so the supervisor keeps the rest's slack meanwhile.
+    rest_ended_ns: Option<u64>,
     rests: u64,
 }
 
@@ -163,6 +166,7 @@ impl Pipeline {
             resting: false,
             rest_q: [0.0; DOF],
             leave_rest: false,
+            rest_ended_ns: None,
             rests: 0,
         }
     }
@@ -196,6 +200,9 @@ impl Pipeline {
         self.ticks += 1;
 
         let robot = input.robot.filter(RobotInput::is_finite);
+        if self.rest_ended_ns.is_some_and(|t| input.robot.is_some_and(|r| r.stamp_ns >= t)) {
+            self.rest_ended_ns = None;
+        }
         let non_finite = input.robot.is_some_and(|r| !r.is_finite()) || self.untrusted_command;
         self.untrusted_command = false;
         let inputs = Inputs {
@@ -211,7 +218,7 @@ impl Pipeline {
             non_finite,
             overruns: input.overruns,
             command_stopped: self.last_cmd.iter().all(|v| *v == 0.0),
-            resting: self.resting,
+            resting: self.resting || self.rest_ended_ns.is_some(),
         };
         let mut entered_active = false;
         if let Some(t) = self.supervisor.step(&inputs) {
@@ -237,7 +244,7 @@ impl Pipeline {
                 if entered_active {
                     // The virtual robot starts from the real one (on start and after every fault).
                     self.behaviour.reset(&r.q, &r.qd);
-                    self.end_rest();
+                    self.end_rest(now);
                 }
                 let t = now.saturating_sub(start) as f64 * 1e-9;
                 let touched = self.skin.torque_stats().active_cells > 0;
@@ -251,7 +258,7 @@ impl Pipeline {
                         || !self.behaviour.reference_settled(t)
                     {
                         // The rest ends: the behaviour goes on as if it had ticked a still arm.
-                        self.end_rest();
+                        self.end_rest(now);
                         dt = self.period_s;
                     }
                 }
@@ -278,7 +285,7 @@ impl Pipeline {
                 }
             }
             _ => {
-                self.end_rest();
+                self.end_rest(now);
                 if self.last_cmd.iter().any(|v| *v != 0.0) && self.ramp.is_holding() {
                     // Leaving Active without a fault transition (a stop request): ramp from here.
                     self.ramp.start(self.last_cmd);
@@ -305,7 +312,10 @@ impl Pipeline {
         self.rest.enabled && self.skin.mode() == SkinMode::Event
     }
 
-    fn end_rest(&mut self) {
+    fn end_rest(&mut self, now_ns: u64) {
+        if self.resting {
+            self.rest_ended_ns = Some(now_ns);
+        }
         self.resting = false;
         self.leave_rest = false;
         self.quiet_ticks = 0;

@@ -199,8 +199,9 @@ pub struct Inputs {
     /// The command being sent is zero (the fault [`Ramp`] holds). `Recovering` only hands back
     /// to the controller once it is, so a recovery never cuts a ramp short.
     pub command_stopped: bool,
-    /// The pipeline rests (zero command, robot states arrive in batches): the stale-state limit
-    /// grows by `rest_stale_slack_ns`.
+    /// The pipeline rests (zero command, robot states arrive in batches), or its rest ended and
+    /// no robot state from after the end has arrived yet: the stale-state limit grows by
+    /// `rest_stale_slack_ns`.
     pub resting: bool,
 }
 
