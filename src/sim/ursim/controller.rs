@@ -582,7 +582,10 @@ impl Controller {
                 let quiet = (self.cycle - self.run_counter.1.min(self.cycle)) as f64 * dt;
                 if mode == 1 && quiet > 1.0 / p.watchdog_hz + 1e-9 {
                     let last_change = self.at(self.run_counter.1);
-                    tracing::warn!("ur-sim: the program's run watchdog fired: no new command since {last_change:.3} s");
+                    tracing::warn!(
+                        "ur-sim: the program's run watchdog fired: no new command for {:.0} ms (the last at t = {last_change:.3} s)",
+                        quiet * 1e3
+                    );
                     self.events.push(SimEvent::RunWatchdogStop { timestamp: self.timestamp(), last_change });
                     self.phase =
                         ProgramPhase::Stopping { a: p.stop_deceleration, status: program_status::STOPPED_BY_WATCHDOG };
