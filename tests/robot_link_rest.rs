@@ -107,3 +107,57 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         drop(ur);
     });
 }
+
+/// The control loop may enter its rest just after the link sent a per-package command (mode Run)
+/// and before the link looks at the rest flag again. The link's first resting act must be a Hold
+/// command: otherwise the program runs on in mode Run with a counter that no longer moves until
+/// the first batch, 100 ms later, and its 50 ms run watchdog ends it (seen once in a 20-minute
+/// soak run). Here the rest flag is set right after a send, many times over.
+#[test]
+fn entering_a_rest_right_after_a_send_holds_the_program_at_once() {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let ur = rt.block_on(UrSim::start(SimConfig::loopback(Flavour::ESeries))).unwrap();
+    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+    let config = loopback_config(&config, &ur).unwrap();
+    let (state_w, _state_r) = slot::<RobotState>();
+    let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
+    let flags = Arc::new(LinkFlags::default());
+    let bell = Arc::new(TaskBell::new().unwrap());
+    let link = RobotLink {
+        rtde: config.rtde.clone(),
+        state: state_w,
+        command: cmd_r,
+        flags: flags.clone(),
+        bell: bell.clone(),
+        rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+    };
+    let (_shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
+    let task = rt.spawn(link.run(shutdown_rx));
+    let t0 = Instant::now();
+    while !flags.playing.load(Ordering::Relaxed) {
+        assert!(t0.elapsed() < Duration::from_secs(10), "the robot program never played");
+        cmd_w.write(OutputCommand::default(), monotonic_ns());
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let run_watchdog = |ur: &UrSim| ur.events().iter().any(|e| matches!(e, SimEvent::RunWatchdogStop { .. }));
+    for round in 0..30 {
+        // Awake: per-package Run commands.
+        flags.resting.store(false, Ordering::Relaxed);
+        bell.ring();
+        for _ in 0..10 {
+            cmd_w.write(OutputCommand::default(), monotonic_ns());
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        // Rest, the moment the link has sent a command.
+        let sent = flags.commands.load(Ordering::Relaxed);
+        while flags.commands.load(Ordering::Relaxed) == sent {
+            std::hint::spin_loop();
+        }
+        flags.resting.store(true, Ordering::Relaxed);
+        // Longer than the run watchdog (50 ms), shorter than the exchange period (100 ms).
+        std::thread::sleep(Duration::from_millis(75));
+        assert!(!run_watchdog(&ur), "round {round}: the run watchdog ended the program after a rest began");
+    }
+    task.abort();
+    drop(rt);
+}

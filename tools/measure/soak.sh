@@ -10,9 +10,10 @@
 #   tools/measure/soak.sh [ROUNDS] [SCENARIO]     # 90 rounds of paper-push: about 21 minutes
 #
 # Between rounds the skin is silent for about 0.3 s (skin-sim restarting), within the heartbeat
-# timeout (500 ms) but beyond data mode's skin silence (100 ms): the end of every data-mode round
-# is one skin-silence fault (the skin really went away; recovered in the next round), an
-# event-mode round's end is none. Any other fault is a finding.
+# timeout (500 ms) but beyond data mode's skin silence (100 ms): a data-mode round begins and
+# ends with one skin-silence fault each (the daemon is in data mode while no skin-sim sends; it
+# recovers once frames come), an event-mode round with none: one a round on average, all
+# "skin silence". Any other fault is a finding.
 source "$(dirname "$0")/common.sh"
 ROUNDS=${1:-90}
 SCENARIO=${2:-$ROOT/config/scenarios/paper-push.toml}

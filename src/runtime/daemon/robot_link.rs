@@ -199,6 +199,12 @@ impl RobotLink {
                 if resting && !was_resting {
                     // A ring left over from an earlier rest's end must not cut this one short.
                     bell.take();
+                    // The rest may have begun after the last per-package send, which then went
+                    // out in mode Run: hold the program now, or its run watchdog ends it before
+                    // the first batch (the exchange period is longer than stale_after_ms).
+                    if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
+                        break e;
+                    }
                 }
                 was_resting = resting;
                 // Resting: the kernel wakes this task once a rest period's worth of packages has
