@@ -22,7 +22,7 @@
 //! |---|---|
 //! | [`FaultReason::NonFinite`] | a NaN/Inf was seen in robot state or command this tick |
 //! | [`FaultReason::RtdeLost`] | the RTDE connection is down |
-//! | [`FaultReason::StaleRobotState`] | no robot state, or older than `stale_robot_ns` (+ `rest_stale_slack_ns` while resting) |
+//! | [`FaultReason::StaleRobotState`] | no robot state, or older than `stale_robot_ns` (+ `rest_stale_slack_ns` while resting, and after a rest until a state from after it arrives) |
 //! | [`FaultReason::SafetyModeNotNormal`] | the robot's safety mode is not NORMAL |
 //! | [`FaultReason::ProgramNotPlaying`] | the robot program is not playing |
 //! | [`FaultReason::SkinSilence`] | data mode: no frame from one of the boxes for `skin_silence_ns` (while connecting: a box not heard yet) |
