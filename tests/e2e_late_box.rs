@@ -25,6 +25,9 @@ fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
         let daemon = Daemon::start(&config, &opts).await.expect("daemon");
         // The first SET_MODE attempts (300 ms) find nobody.
         tokio::time::sleep(Duration::from_millis(1500)).await;
+        use skind::runtime::control_socket::ControlHandler;
+        let report = daemon.handler.status();
+        assert_eq!(report.boxes[0].last_heard_ms, None, "no frame yet: {:?}", report.boxes[0]);
         let cfg = config.clone();
         let stats = tokio::task::spawn_blocking(move || {
             let mut t = Transport::udp(&cfg.skin.boxes, Some(listen.parse().unwrap())).unwrap();
@@ -36,6 +39,8 @@ fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
         .await
         .unwrap();
         assert!(stats.ack_records >= 1, "the late box was never commanded: {stats:?}");
+        let heard = daemon.handler.status().boxes[0].last_heard_ms.expect("the box was heard");
+        assert!((0.0..2000.0).contains(&heard), "its newest frame is {heard} ms old");
         // After the switch the samples go out as events (none on an idle skin), not as DATA.
         assert!(stats.data_records < stats.samples / 2, "{stats:?}");
         let _ = daemon.stop(Duration::from_millis(200)).await;

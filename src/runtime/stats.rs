@@ -28,6 +28,8 @@ pub struct BoxCounters {
     pub queue_drops: AtomicU64,
     /// Keyframe requests sent after queue drops (event mode).
     pub keyframe_requests: AtomicU64,
+    /// Arrival of the newest frame counted in `frames` [ns, monotonic]; 0: none yet.
+    pub last_frame_ns: AtomicU64,
 }
 
 impl BoxCounters {
@@ -68,6 +70,7 @@ impl BoxCounters {
             restarts: l(&self.restarts),
             queue_drops: l(&self.queue_drops),
             keyframe_requests: l(&self.keyframe_requests),
+            last_frame_ns: l(&self.last_frame_ns),
         }
     }
 }
@@ -88,6 +91,8 @@ pub struct BoxCountersSnapshot {
     pub restarts: u64,
     pub queue_drops: u64,
     pub keyframe_requests: u64,
+    /// Arrival of the newest frame [ns, monotonic]; 0: none yet.
+    pub last_frame_ns: u64,
 }
 
 /// How one sequence number relates to the newest seen before it.

@@ -80,7 +80,14 @@ impl ControlHandler for MockHandler {
             lateness_us: Percentiles { p50: 31.0, p99: 48.0, p999: 210.0, max: 950.0 },
             compute_us: Percentiles { p50: 12.0, p99: 20.0, p999: 41.0, max: 77.0 },
             compute_total_us: 75_000.0,
-            boxes: vec![BoxCounters { id: 1, frames: 1000, records: 25300, bytes: 404800, ..BoxCounters::default() }],
+            boxes: vec![BoxCounters {
+                id: 1,
+                frames: 1000,
+                records: 25300,
+                bytes: 404800,
+                last_heard_ms: Some(3.0),
+                ..BoxCounters::default()
+            }],
             threads: vec![
                 ThreadCpu { name: "skind-control".into(), cpu_percent: 2.5 },
                 ThreadCpu { name: "skind-ingress-1".into(), cpu_percent: 1.25 },

@@ -148,6 +148,9 @@ pub struct BoxCounters {
     pub unknown_cells: u64,
     pub sequence_gaps: u64,
     pub queue_drops: u64,
+    /// How long ago the box's newest frame arrived [ms]; absent: not heard yet.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_heard_ms: Option<f64>,
 }
 
 /// CPU use of one thread (user + sys per second of wall time, percent of one core).

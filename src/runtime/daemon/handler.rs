@@ -107,6 +107,7 @@ impl ControlHandler for DaemonHandler {
                         unknown_cells: s.unknown_cells,
                         sequence_gaps: s.sequence_gaps,
                         queue_drops: s.queue_drops,
+                        last_heard_ms: (s.last_frame_ns > 0).then(|| now.saturating_sub(s.last_frame_ns) as f64 * 1e-6),
                     }
                 })
                 .collect(),

@@ -124,6 +124,7 @@ impl FrameHandler {
             return;
         }
         BoxCounters::add(&self.counters.frames, 1);
+        self.counters.last_frame_ns.store(arrival_ns, Ordering::Relaxed);
         let event = self.seq.observe(header.sequence);
         self.counters.count_seq(event);
         if matches!(event, SeqEvent::Duplicate) {

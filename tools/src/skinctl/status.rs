@@ -108,9 +108,14 @@ pub fn summary(s: &StatusReport) -> String {
         r.contended_reads
     );
     for b in &s.boxes {
+        let heard = match b.last_heard_ms {
+            Some(ms) if ms < 10_000.0 => format!("heard {ms:.0} ms ago"),
+            Some(ms) => format!("heard {:.0} s ago", ms * 1e-3),
+            None => "NOT HEARD YET".to_string(),
+        };
         let _ = writeln!(
             o,
-            "box {:<5}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {}",
+            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {}",
             b.id,
             b.frames,
             b.records,
