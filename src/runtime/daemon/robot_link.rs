@@ -195,7 +195,7 @@ impl RobotLink {
             // Packages per rest period at this session's frequency (at least one).
             let per_rest = ((self.rest_period.as_secs_f64() * info.frequency).floor() as usize).max(1);
             let err = loop {
-                let resting = self.flags.resting.load(Ordering::Relaxed);
+                let mut resting = self.flags.resting.load(Ordering::Relaxed);
                 if resting && !was_resting {
                     // A ring left over from an earlier rest's end must not cut this one short.
                     bell.take();
@@ -205,6 +205,11 @@ impl RobotLink {
                     if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
                         break e;
                     }
+                    // The ring just taken may have been this very rest's end (the control loop
+                    // can preempt this thread between its first look at the flag and the take):
+                    // look again, or the link would wait a whole exchange period with the
+                    // program in mode Run.
+                    resting = self.flags.resting.load(Ordering::Relaxed);
                 }
                 was_resting = resting;
                 // Resting: the kernel wakes this task once a rest period's worth of packages has
