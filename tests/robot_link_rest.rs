@@ -7,36 +7,44 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use skind::config::load;
+use skind::config::{Config, load};
 use skind::rtde::{CommandMode, RobotState};
 use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
-use skind::runtime::slot::slot;
+use skind::runtime::slot::{SlotReader, SlotWriter, slot};
 use skind::sim::demo::loopback_config;
 use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+
+/// A link against `ur` with the example config's rest settings, and the control loop's ends of
+/// its hand-overs: (link, state reader, command writer, flags, bell, config).
+fn link_for(
+    ur: &UrSim,
+) -> (RobotLink, SlotReader<RobotState>, SlotWriter<OutputCommand>, Arc<LinkFlags>, Arc<TaskBell>, Config) {
+    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+    let config = loopback_config(&config, ur).unwrap();
+    let (state_w, state_r) = slot::<RobotState>();
+    let (cmd_w, cmd_r) = slot::<OutputCommand>();
+    let flags = Arc::new(LinkFlags::default());
+    let bell = Arc::new(TaskBell::new().unwrap());
+    let link = RobotLink {
+        rtde: config.rtde.clone(),
+        state: state_w,
+        command: cmd_r,
+        flags: flags.clone(),
+        bell: bell.clone(),
+        rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+    };
+    (link, state_r, cmd_w, flags, bell, config)
+}
 
 #[test]
 fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
-        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        let config = loopback_config(&config, &ur).unwrap();
-        let (state_w, mut state_r) = slot::<RobotState>();
-        let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
-        let flags = Arc::new(LinkFlags::default());
-        let bell = Arc::new(TaskBell::new().unwrap());
-        let period = config.rtde.hold_exchange_period(config.runtime.rest_period_ms);
-        assert_eq!(period, Duration::from_millis(100), "half of the example's 200 ms rest period");
-        let link = RobotLink {
-            rtde: config.rtde.clone(),
-            state: state_w,
-            command: cmd_r,
-            flags: flags.clone(),
-            bell: bell.clone(),
-            rest_period: period,
-        };
+        let (link, mut state_r, mut cmd_w, flags, bell, config) = link_for(&ur);
+        assert_eq!(link.rest_period, Duration::from_millis(100), "half of the example's 200 ms rest period");
         let (_shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
         let task = tokio::spawn(link.run(shutdown_rx));
 
@@ -117,20 +125,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
 fn entering_a_rest_right_after_a_send_holds_the_program_at_once() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
     let ur = rt.block_on(UrSim::start(SimConfig::loopback(Flavour::ESeries))).unwrap();
-    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-    let config = loopback_config(&config, &ur).unwrap();
-    let (state_w, _state_r) = slot::<RobotState>();
-    let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
-    let flags = Arc::new(LinkFlags::default());
-    let bell = Arc::new(TaskBell::new().unwrap());
-    let link = RobotLink {
-        rtde: config.rtde.clone(),
-        state: state_w,
-        command: cmd_r,
-        flags: flags.clone(),
-        bell: bell.clone(),
-        rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
-    };
+    let (link, _state_r, mut cmd_w, flags, bell, _config) = link_for(&ur);
     let (_shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
     let task = rt.spawn(link.run(shutdown_rx));
     let t0 = Instant::now();
