@@ -32,6 +32,7 @@ fn collect(sock: &mut IngressSocket, want: usize) -> (Vec<(Vec<u8>, Source)>, Ba
         total.rejected += r.rejected;
         total.malformed += r.malformed;
         total.bytes += r.bytes;
+        total.kernel_drops += r.kernel_drops;
     }
     (got, total, calls)
 }
@@ -74,6 +75,43 @@ fn udp_truncated_datagram_is_malformed() {
     let (got, total, _) = collect(&mut sock, 2);
     assert_eq!((total.received, total.accepted, total.malformed), (2, 1, 1));
     assert_eq!(got[0].0, vec![2; 200]);
+}
+
+/// Reads whatever is queued now (until a read finds nothing).
+fn drain(sock: &mut IngressSocket) -> BatchResult {
+    let mut total = BatchResult::default();
+    loop {
+        let r = sock.recv_batch(|_, _| {}).unwrap();
+        if r.received == 0 {
+            return total;
+        }
+        total.received += r.received;
+        total.kernel_drops += r.kernel_drops;
+    }
+}
+
+#[test]
+fn udp_counts_the_datagrams_the_kernel_dropped() {
+    // A receive buffer far too small for a burst of 300 datagrams.
+    let mut sock = IngressSocket::udp("127.0.0.1:0".parse().unwrap(), None, 4096, local_filter(), 16, 2048).unwrap();
+    let addr = sock.local_addr().unwrap();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    for k in 0..300u16 {
+        tx.send_to(&k.to_be_bytes().repeat(50), addr).unwrap();
+    }
+    let burst = drain(&mut sock);
+    assert!(burst.received > 0 && burst.received < 300, "the buffer overflowed: {burst:?}");
+    // Drops after the last queued datagram are told by the next one.
+    tx.send_to(b"after", addr).unwrap();
+    let (_, after, _) = collect(&mut sock, 1);
+    assert_eq!(after.received, 1);
+    let drops = burst.kernel_drops + after.kernel_drops;
+    assert_eq!(burst.received as u64 + drops, 300, "every datagram read or counted as dropped");
+    assert_eq!(sock.kernel_drops_total(), drops);
+    // Nothing more is dropped: the next datagrams report no new drops.
+    tx.send_to(b"calm", addr).unwrap();
+    let (_, calm, _) = collect(&mut sock, 1);
+    assert_eq!((calm.received, calm.kernel_drops), (1, 0));
 }
 
 #[test]
@@ -139,4 +177,19 @@ fn ethernet_on_loopback() {
     std::thread::sleep(Duration::from_millis(20));
     assert_eq!(rx.recv_batch(|b, _| panic!("unexpected frame {b:?}")).unwrap().received, 0);
     assert!(tx.send_to(&[0], "127.0.0.1:9".parse().unwrap()).is_err(), "no UDP send on a packet socket");
+
+    // A burst into a tiny receive buffer: what was not read was counted as dropped. (On lo a
+    // packet socket also queues the host's outgoing copy of each frame, which it skips: the
+    // drops count copies of both kinds, so only the sum's lower bound is exact.)
+    let mut small = IngressSocket::ethernet("lo", SKIN_ETHERTYPE, 4096, SourceFilter::Mac(BOX_MAC), 16, 1500).unwrap();
+    for k in 0..300u16 {
+        tx.send_frame([0; 6], BOX_MAC, &k.to_be_bytes().repeat(30)).unwrap();
+    }
+    let burst = drain(&mut small);
+    tx.send_frame([0; 6], BOX_MAC, &[7; 60]).unwrap();
+    let (_, after, _) = collect(&mut small, 1);
+    let drops = burst.kernel_drops + after.kernel_drops;
+    assert!(burst.received < 300 && drops > 0, "{burst:?} {after:?}");
+    assert!(burst.received as u64 + drops >= 300, "every frame read or counted: {burst:?}, {drops} drops");
+    assert_eq!(small.kernel_drops_total(), drops);
 }

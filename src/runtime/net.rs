@@ -13,6 +13,11 @@
 //! datagram is checked against a [`SourceFilter`] (the box's configured IP or MAC); rejects are
 //! counted, accepted ones are handed to the caller's closure as `(&[u8], Source)`.
 //!
+//! Datagrams the kernel dropped before they were read (the receive buffer was full) are counted
+//! too: both kinds enable SO_RXQ_OVFL, so every datagram carries the socket's cumulative drop
+//! count as a control message; [`BatchResult::kernel_drops`] is what grew since the previous one.
+//! (The count comes with the next datagram read: a drop after the last one shows with the next.)
+//!
 //! [`AsyncIngress`] registers the socket with tokio (`AsyncFd`) so an ingress task can
 //! `recv(...).await` a batch.
 
@@ -167,6 +172,9 @@ pub struct BatchResult {
     pub malformed: usize,
     /// Bytes handed to the closure.
     pub bytes: usize,
+    /// Datagrams the kernel dropped (receive buffer full) since the previous batch, from any
+    /// source: counted from SO_RXQ_OVFL, whose count the datagrams read carry.
+    pub kernel_drops: u64,
 }
 
 /// Preallocated recvmmsg state: `batch` buffers of `max_len` bytes and their headers.
@@ -176,7 +184,12 @@ struct RecvBatch {
     addrs: Box<[libc::sockaddr_storage]>,
     iovecs: Box<[libc::iovec]>,
     msgs: Box<[libc::mmsghdr]>,
+    /// Control-message space per datagram (u64 words: cmsghdr alignment).
+    control: Box<[u64]>,
 }
+
+/// Control-message space per datagram [u64 words]: one SO_RXQ_OVFL (a u32) with room to spare.
+const CONTROL_WORDS: usize = 8;
 
 // SAFETY: the raw pointers in `iovecs`/`msgs` point only into this struct's own heap buffers
 // (`data`, `addrs`, `iovecs`), which move with it; nothing is shared.
@@ -198,7 +211,14 @@ impl RecvBatch {
                 (0..batch).map(|_| zeroed::<libc::mmsghdr>()).collect::<Box<[_]>>(),
             )
         };
-        Self { data: vec![0u8; batch * max_len].into_boxed_slice(), max_len, addrs, iovecs, msgs }
+        Self {
+            data: vec![0u8; batch * max_len].into_boxed_slice(),
+            max_len,
+            addrs,
+            iovecs,
+            msgs,
+            control: vec![0u64; batch * CONTROL_WORDS].into_boxed_slice(),
+        }
     }
 
     fn batch(&self) -> usize {
@@ -209,6 +229,7 @@ impl RecvBatch {
     fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
         let n = self.batch();
         let base = self.data.as_mut_ptr();
+        let control = self.control.as_mut_ptr();
         for i in 0..n {
             // SAFETY: i * max_len + max_len <= data.len().
             self.iovecs[i] =
@@ -218,8 +239,9 @@ impl RecvBatch {
             h.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
             h.msg_iov = &mut self.iovecs[i];
             h.msg_iovlen = 1;
-            h.msg_control = std::ptr::null_mut();
-            h.msg_controllen = 0;
+            // SAFETY: (i + 1) * CONTROL_WORDS <= control.len().
+            h.msg_control = unsafe { control.add(i * CONTROL_WORDS) }.cast();
+            h.msg_controllen = CONTROL_WORDS * size_of::<u64>();
             h.msg_flags = 0;
             self.msgs[i].msg_len = 0;
         }
@@ -244,6 +266,41 @@ impl RecvBatch {
         let truncated = self.msgs[i].msg_hdr.msg_flags & libc::MSG_TRUNC != 0;
         (&self.data[start..start + len], &self.addrs[i], truncated)
     }
+
+    /// The socket's cumulative drop count that datagram i of the last recv carried
+    /// (SO_RXQ_OVFL); `None` when it carried none (the kernel omits a zero count).
+    fn drop_count(&self, i: usize) -> Option<u32> {
+        let h = &self.msgs[i].msg_hdr;
+        // SAFETY: the header's control pointer and length were set by `recv` to this datagram's
+        // slot of `control`, and the kernel wrote at most msg_controllen bytes there; the CMSG_*
+        // helpers stay within msg_controllen.
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(h);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SO_RXQ_OVFL {
+                    return Some(std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>()));
+                }
+                c = libc::CMSG_NXTHDR(h, c);
+            }
+        }
+        None
+    }
+}
+
+/// Turns on SO_RXQ_OVFL: every datagram read carries the socket's cumulative drop count.
+fn enable_drop_count(socket: &Socket) -> io::Result<()> {
+    let on: libc::c_int = 1;
+    // SAFETY: setsockopt with a valid int option on an open socket.
+    let r = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RXQ_OVFL,
+            (&on as *const libc::c_int).cast(),
+            size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r < 0 { Err(io::Error::last_os_error()) } else { Ok(()) }
 }
 
 fn udp_source(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
@@ -292,6 +349,9 @@ pub struct IngressSocket {
     filter: SourceFilter,
     batch: RecvBatch,
     rejected_total: u64,
+    /// The newest SO_RXQ_OVFL count seen (the kernel's count wraps at 2^32).
+    drop_count: u32,
+    kernel_drops_total: u64,
 }
 
 impl std::fmt::Debug for IngressSocket {
@@ -359,6 +419,7 @@ impl IngressSocket {
     ) -> io::Result<Self> {
         let socket = Socket::new(Domain::for_address(bind), Type::DGRAM.cloexec(), Some(Protocol::UDP))?;
         set_recv_buffer(&socket, recv_buffer)?;
+        enable_drop_count(&socket)?;
         if let Some(dev) = interface {
             socket.bind_device(Some(dev.as_bytes()))?;
         }
@@ -370,6 +431,8 @@ impl IngressSocket {
             filter: source,
             batch: RecvBatch::new(batch, max_datagram),
             rejected_total: 0,
+            drop_count: 0,
+            kernel_drops_total: 0,
         })
     }
 
@@ -394,6 +457,7 @@ impl IngressSocket {
         // SAFETY: fd is a fresh, valid socket we own.
         let socket = unsafe { Socket::from_raw_fd(fd) };
         set_recv_buffer(&socket, recv_buffer)?;
+        enable_drop_count(&socket)?;
         // SAFETY: sockaddr_ll is plain data.
         let mut sll: libc::sockaddr_ll = unsafe { zeroed() };
         sll.sll_family = libc::AF_PACKET as u16;
@@ -412,6 +476,8 @@ impl IngressSocket {
             filter: source,
             batch: RecvBatch::new(batch, max_frame + ETH_HEADER_LEN),
             rejected_total: 0,
+            drop_count: 0,
+            kernel_drops_total: 0,
         })
     }
 
@@ -433,6 +499,12 @@ impl IngressSocket {
         self.rejected_total
     }
 
+    /// Datagrams the kernel dropped since the socket was opened, as far as the datagrams read so
+    /// far told (see the module documentation).
+    pub fn kernel_drops_total(&self) -> u64 {
+        self.kernel_drops_total
+    }
+
     pub fn filter(&self) -> SourceFilter {
         self.filter
     }
@@ -448,6 +520,14 @@ impl IngressSocket {
         let n = self.batch.recv(self.socket.as_raw_fd())?;
         let mut res = BatchResult { received: n, ..BatchResult::default() };
         for i in 0..n {
+            if let Some(count) = self.batch.drop_count(i) {
+                // Cumulative and non-decreasing in queue order, modulo 2^32.
+                let grew = count.wrapping_sub(self.drop_count);
+                if grew != 0 && grew < 1 << 31 {
+                    res.kernel_drops += u64::from(grew);
+                    self.drop_count = count;
+                }
+            }
             let (bytes, addr, truncated) = self.batch.get(i);
             let (payload, source) = match self.kind {
                 Kind::Udp => match udp_source(addr) {
@@ -484,6 +564,7 @@ impl IngressSocket {
             f(payload, source);
         }
         self.rejected_total += res.rejected as u64;
+        self.kernel_drops_total += res.kernel_drops;
         Ok(res)
     }
 

@@ -26,7 +26,13 @@ pub struct BoxCounters {
     pub reordered: AtomicU64,
     pub restarts: AtomicU64,
     pub queue_drops: AtomicU64,
-    /// Keyframe requests sent after queue drops (event mode).
+    /// Datagrams the kernel dropped on this box's socket before skind read them (receive buffer
+    /// full; from any source, SO_RXQ_OVFL).
+    pub kernel_drops: AtomicU64,
+    /// Frames in which the box flagged OVERFLOW (it dropped records itself).
+    pub box_overflows: AtomicU64,
+    /// Keyframe requests sent because event-mode state may have been lost (a sequence gap, a
+    /// box overflow, a kernel or queue drop).
     pub keyframe_requests: AtomicU64,
     /// Arrival of the newest frame counted in `frames` [ns, monotonic]; 0: none yet.
     pub last_frame_ns: AtomicU64,
@@ -69,6 +75,8 @@ impl BoxCounters {
             reordered: l(&self.reordered),
             restarts: l(&self.restarts),
             queue_drops: l(&self.queue_drops),
+            kernel_drops: l(&self.kernel_drops),
+            box_overflows: l(&self.box_overflows),
             keyframe_requests: l(&self.keyframe_requests),
             last_frame_ns: l(&self.last_frame_ns),
         }
@@ -90,6 +98,10 @@ pub struct BoxCountersSnapshot {
     pub reordered: u64,
     pub restarts: u64,
     pub queue_drops: u64,
+    #[serde(default)]
+    pub kernel_drops: u64,
+    #[serde(default)]
+    pub box_overflows: u64,
     pub keyframe_requests: u64,
     /// Arrival of the newest frame [ns, monotonic]; 0: none yet.
     pub last_frame_ns: u64,

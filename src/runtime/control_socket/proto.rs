@@ -148,6 +148,15 @@ pub struct BoxCounters {
     pub unknown_cells: u64,
     pub sequence_gaps: u64,
     pub queue_drops: u64,
+    /// Datagrams the kernel dropped before skind read them (receive buffer full, any source).
+    #[serde(default)]
+    pub kernel_drops: u64,
+    /// Frames the box flagged OVERFLOW (it dropped records itself).
+    #[serde(default)]
+    pub box_overflows: u64,
+    /// Keyframes asked for because event-mode frames may have been lost.
+    #[serde(default)]
+    pub keyframe_requests: u64,
     /// How long ago the box's newest frame arrived [ms]; absent: not heard yet.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_heard_ms: Option<f64>,

@@ -1,14 +1,14 @@
 //! COMMAND frames to the interface boxes (SPEC.md: PC -> box, each acknowledged).
 //!
 //! The daemon sends SET_MODE to every box at start and on a mode switch, and REQUEST_KEYFRAME
-//! after an event-mode queue drop. A command is retransmitted every 100 ms until the box ACKs
+//! whenever an event-mode box may have lost frames (docs/runtime.md, "Lost events"). A command is retransmitted every 100 ms until the box ACKs
 //! its frame sequence, at most 3 times (SPEC.md's retransmission rule); an unacknowledged
 //! command is logged, never fatal.
 
 use std::net::SocketAddr;
 use std::os::fd::AsRawFd;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 use skin_protocol::{ALL_CELLS, Command, EventMask, Flags, FrameHeader, MAX_FRAME, Mode, Record};
@@ -41,6 +41,8 @@ pub struct BoxCommander {
     sequence: AtomicU32,
     /// Newest ACKed sequence (written by the ingress).
     pub acked: Arc<AtomicU64>,
+    /// The box was last commanded into event mode (lost frames then lose skin state).
+    event_mode: AtomicBool,
 }
 
 impl BoxCommander {
@@ -59,7 +61,13 @@ impl BoxCommander {
                 Link::Ethernet { socket, ifindex: interface_index(&iface)?, dst, src }
             }
         };
-        Ok(Self { box_id: b.id, link, sequence: AtomicU32::new(1), acked: Arc::new(AtomicU64::new(0)) })
+        Ok(Self {
+            box_id: b.id,
+            link,
+            sequence: AtomicU32::new(1),
+            acked: Arc::new(AtomicU64::new(0)),
+            event_mode: AtomicBool::new(false),
+        })
     }
 
     /// Sends one frame with `commands`; returns its sequence number.
@@ -108,11 +116,22 @@ impl BoxCommander {
 
     /// SET_MODE for all cells of the box, acknowledged.
     pub async fn set_mode(&self, mode: SkinMode) -> std::io::Result<bool> {
+        self.mark_mode(mode);
         let mode = match mode {
             SkinMode::Data => Mode::Data,
             SkinMode::Event => Mode::Event,
         };
         self.send_acked(&[Command::SetMode { cell: ALL_CELLS, mode, event_mask: EventMask::ALL }]).await
+    }
+
+    /// Notes the mode the box is being commanded into ([`Self::set_mode`] does this first).
+    pub fn mark_mode(&self, mode: SkinMode) {
+        self.event_mode.store(mode == SkinMode::Event, Ordering::Relaxed);
+    }
+
+    /// The mode this box was last commanded into is event mode.
+    pub fn in_event_mode(&self) -> bool {
+        self.event_mode.load(Ordering::Relaxed)
     }
 
     /// REQUEST_KEYFRAME for all cells; fire and forget (the ingress asks again after the next

@@ -107,6 +107,9 @@ impl ControlHandler for DaemonHandler {
                         unknown_cells: s.unknown_cells,
                         sequence_gaps: s.sequence_gaps,
                         queue_drops: s.queue_drops,
+                        kernel_drops: s.kernel_drops,
+                        box_overflows: s.box_overflows,
+                        keyframe_requests: s.keyframe_requests,
                         last_heard_ms: (s.last_frame_ns > 0).then(|| now.saturating_sub(s.last_frame_ns) as f64 * 1e-6),
                     }
                 })

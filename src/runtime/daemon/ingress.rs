@@ -2,15 +2,18 @@
 //! bounded SPSC queue to the control thread.
 //!
 //! Full-queue policy: the producer drops the newest item and counts it (`queue_drops`); the
-//! control thread never waits. In event mode a dropped record is lost state, so after a drop the
-//! ingress asks the box for a KEYFRAME (at most once per 100 ms) and the snapshot restores every
-//! cell. A frame's records are queued only if the whole frame fits, so a drop never leaves half
-//! a frame behind.
+//! control thread never waits. A frame's records are queued only if the whole frame fits, so a
+//! drop never leaves half a frame behind.
+//!
+//! Lost events: in event mode a lost frame is lost skin state (a release that never arrives
+//! leaves a cell pushing). Whenever frames may have been lost on the way (a sequence gap, a frame
+//! the box flagged OVERFLOW, a datagram the kernel dropped, a queue drop), the ingress asks the
+//! box for a KEYFRAME (at most once per 100 ms) and the snapshot restores every cell.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skin_protocol::Record;
+use skin_protocol::{Flags, Record};
 
 use super::commands::BoxCommander;
 use crate::pipeline::SkinInput;
@@ -21,6 +24,10 @@ use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::stats::{BoxCounters, SeqEvent, SeqTracker};
 use crate::skin::CellIndex;
+
+/// At most one keyframe request per this long: a snapshot of 253 cells is 4 frames, and one
+/// request answers every loss before it [ns].
+pub const KEYFRAME_REQUEST_INTERVAL_NS: u64 = 100_000_000;
 
 /// Records decoded from one frame at most (a 1500-byte frame holds at most 92 DATA records).
 const MAX_RECORDS: usize = 160;
@@ -41,6 +48,10 @@ impl Ingress {
                 Ok(batch) => {
                     BoxCounters::add(&self.frames.counters.foreign_sources, batch.rejected as u64);
                     BoxCounters::add(&self.frames.counters.malformed_frames, batch.malformed as u64);
+                    if batch.kernel_drops > 0 {
+                        BoxCounters::add(&self.frames.counters.kernel_drops, batch.kernel_drops);
+                        self.frames.frames_lost(monotonic_ns());
+                    }
                 }
                 Err(e) => {
                     tracing::error!(box_id, "skin ingress receive failed: {e}");
@@ -131,6 +142,13 @@ impl FrameHandler {
             return;
         }
         let gaps = if let SeqEvent::Gap(g) = event { g } else { 0 };
+        let overflow = header.flags.contains(Flags::OVERFLOW);
+        if overflow {
+            BoxCounters::add(&self.counters.box_overflows, 1);
+        }
+        if gaps > 0 || overflow {
+            self.frames_lost(arrival_ns);
+        }
 
         // Only records the control thread uses are queued; ACKs and unknown records end here.
         let mut queued = 0usize;
@@ -147,7 +165,7 @@ impl FrameHandler {
         if self.queue.free() < queued + 1 {
             // The whole frame (its marker and its records) is dropped and counted.
             BoxCounters::add(&self.counters.queue_drops, queued as u64 + 1);
-            self.request_keyframe(arrival_ns);
+            self.frames_lost(arrival_ns);
             return;
         }
         self.queue.push(SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps });
@@ -185,15 +203,130 @@ impl FrameHandler {
             self.noise.push_batch(arrival_ns, self.noise_batch.iter().copied());
         }
         if self.queue.take_dropped() {
-            self.request_keyframe(arrival_ns);
+            self.frames_lost(arrival_ns);
         }
     }
 
-    fn request_keyframe(&mut self, now_ns: u64) {
-        if now_ns.saturating_sub(self.last_keyframe_request_ns) >= 100_000_000 {
+    /// Some of this box's frames may have been lost: in event mode that is lost skin state, so
+    /// ask for a keyframe (at most one request per [`KEYFRAME_REQUEST_INTERVAL_NS`]). In data
+    /// mode the next samples replace what was lost.
+    pub fn frames_lost(&mut self, now_ns: u64) {
+        if self.commander.in_event_mode()
+            && now_ns.saturating_sub(self.last_keyframe_request_ns) >= KEYFRAME_REQUEST_INTERVAL_NS
+        {
             self.last_keyframe_request_ns = now_ns;
             BoxCounters::add(&self.counters.keyframe_requests, 1);
             self.commander.request_keyframe();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::net::UdpSocket;
+    use std::time::Duration;
+
+    use skin_protocol::{Command, FrameHeader, Status};
+
+    use super::*;
+    use crate::config::{BoxEntry, SkinMode, Transport};
+    use crate::runtime::queue::{RecordConsumer, record_queue};
+
+    /// A frame handler whose box's command address is `box_rx` (to see its requests).
+    fn handler(box_rx: &UdpSocket) -> (FrameHandler, RecordConsumer<SkinInput>) {
+        let b = BoxEntry {
+            id: 1,
+            transport: Transport::Udp,
+            listen: Some("127.0.0.1:0".into()),
+            source: "127.0.0.1".into(),
+            command: Some(box_rx.local_addr().unwrap().to_string()),
+            interface: None,
+            recv_buffer: 1 << 16,
+        };
+        let socket = socket2::Socket::from(UdpSocket::bind("127.0.0.1:0").unwrap());
+        let commander = Arc::new(BoxCommander::new(&b, socket).unwrap());
+        let (producer, consumer) = record_queue::<SkinInput>(64);
+        let frames = FrameHandler::new(
+            1,
+            producer,
+            Arc::new(BoxCounters::new()),
+            Arc::new(CellIndex::from_ids([1, 2]).unwrap()),
+            Arc::new(SharedNoise::new(&[1, 2])),
+            commander.clone(),
+            commander.acked.clone(),
+            Arc::new(Doorbell::new()),
+        );
+        (frames, consumer)
+    }
+
+    /// A heartbeat frame of box 1.
+    fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
+        let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
+        let mut buf = [0u8; 256];
+        let n = skin_protocol::emit_frame(&header, &[Record::Status(Status::default())], &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    /// The keyframe requests that reached the box.
+    fn requests_received(box_rx: &UdpSocket) -> usize {
+        let mut n = 0;
+        let mut buf = [0u8; 1500];
+        while let Ok(len) = box_rx.recv(&mut buf) {
+            let (_, records) = skin_protocol::decode(&buf[..len]).unwrap();
+            n += records.filter(|r| matches!(r, Record::Command(Command::RequestKeyframe { .. }))).count();
+        }
+        n
+    }
+
+    fn box_socket() -> UdpSocket {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+        s
+    }
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn event_mode_asks_for_a_keyframe_after_a_gap_an_overflow_or_a_kernel_drop() {
+        let rx = box_socket();
+        let (mut h, _queue) = handler(&rx);
+        h.commander.mark_mode(SkinMode::Event);
+        let t0 = 1_000 * MS;
+        h.on_frame(&heartbeat(10, Flags::NONE), t0);
+        h.on_frame(&heartbeat(11, Flags::NONE), t0 + 10 * MS);
+        assert_eq!(requests_received(&rx), 0, "in order: nothing lost");
+        // Frames 12 and 13 lost: the state of any cell they carried is gone.
+        h.on_frame(&heartbeat(14, Flags::NONE), t0 + 200 * MS);
+        assert_eq!(requests_received(&rx), 1, "a gap");
+        // The box dropped records itself.
+        h.on_frame(&heartbeat(15, Flags::OVERFLOW), t0 + 400 * MS);
+        assert_eq!(requests_received(&rx), 1, "an overflow");
+        assert_eq!(h.counters.box_overflows.load(Ordering::Relaxed), 1);
+        // The kernel dropped datagrams (reported by the socket layer).
+        h.frames_lost(t0 + 600 * MS);
+        assert_eq!(requests_received(&rx), 1, "a kernel drop");
+        // Losses closer together than the interval share one request.
+        h.on_frame(&heartbeat(20, Flags::NONE), t0 + 650 * MS);
+        h.on_frame(&heartbeat(22, Flags::OVERFLOW), t0 + 690 * MS);
+        assert_eq!(requests_received(&rx), 0, "within 100 ms of the last request");
+        h.on_frame(&heartbeat(24, Flags::NONE), t0 + 700 * MS);
+        assert_eq!(requests_received(&rx), 1, "100 ms after the last request");
+        assert_eq!(h.counters.keyframe_requests.load(Ordering::Relaxed), 4);
+        assert_eq!(h.counters.sequence_gaps.load(Ordering::Relaxed), 2 + 4 + 1 + 1);
+        assert_eq!(h.counters.box_overflows.load(Ordering::Relaxed), 2);
+    }
+
+    #[test]
+    fn data_mode_does_not_ask_for_keyframes() {
+        // In data mode the next samples replace whatever was lost.
+        let rx = box_socket();
+        let (mut h, _queue) = handler(&rx);
+        h.commander.mark_mode(SkinMode::Data);
+        h.on_frame(&heartbeat(1, Flags::NONE), 1_000 * MS);
+        h.on_frame(&heartbeat(5, Flags::OVERFLOW), 1_200 * MS);
+        h.frames_lost(1_400 * MS);
+        assert_eq!(requests_received(&rx), 0);
+        assert_eq!(h.counters.keyframe_requests.load(Ordering::Relaxed), 0);
+        assert_eq!(h.counters.sequence_gaps.load(Ordering::Relaxed), 3);
     }
 }

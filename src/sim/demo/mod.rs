@@ -127,11 +127,12 @@ pub fn summary_text(demo: &Demo) -> String {
         let c = &r.counters;
         let _ = writeln!(
             s,
-            "  counters: frames {} (sent {}), records {}, queue drops {}, sequence gaps {}, malformed {}, unknown cells {}, keyframe requests {}",
+            "  counters: frames {} (sent {}), records {}, queue drops {}, kernel drops {}, sequence gaps {}, malformed {}, unknown cells {}, keyframe requests {}",
             c.frames,
             r.sim.frames_sent,
             c.records,
             c.queue_drops,
+            c.kernel_drops,
             c.sequence_gaps,
             c.malformed_frames,
             c.unknown_cells,

@@ -355,6 +355,8 @@ fn add_counters(sum: &mut BoxCountersSnapshot, b: &BoxCountersSnapshot) {
     sum.reordered += b.reordered;
     sum.restarts += b.restarts;
     sum.queue_drops += b.queue_drops;
+    sum.kernel_drops += b.kernel_drops;
+    sum.box_overflows += b.box_overflows;
     sum.keyframe_requests += b.keyframe_requests;
 }
 

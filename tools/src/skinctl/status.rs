@@ -115,7 +115,7 @@ pub fn summary(s: &StatusReport) -> String {
         };
         let _ = writeln!(
             o,
-            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {}",
+            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {} (kernel {})  box overflows {}  keyframes asked {}",
             b.id,
             b.frames,
             b.records,
@@ -124,7 +124,10 @@ pub fn summary(s: &StatusReport) -> String {
             b.foreign_sources,
             b.unknown_cells,
             b.sequence_gaps,
-            b.queue_drops
+            b.queue_drops,
+            b.kernel_drops,
+            b.box_overflows,
+            b.keyframe_requests
         );
     }
     if !s.threads.is_empty() {

@@ -1,0 +1,145 @@
+//! Event mode over real sockets: the frame that carried a release is lost on the way. Send-on-delta
+//! sends nothing more for a cell that stays released, so without help the daemon would go on
+//! seeing the touch (a phantom push that keeps the arm moving). The ingress sees the sequence gap
+//! and asks the box for a KEYFRAME; the snapshot ends the touch.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use skin_protocol::{
+    Ack, AckStatus, CellSample, Command, Event, EventMask, FrameHeader, FrameWriter, KeyframeEntry, MAX_FRAME,
+    Modality, Record, Status,
+};
+use skind::config::{SkinMode, load};
+use skind::runtime::control_socket::{ControlHandler, StatusReport};
+use skind::runtime::daemon::{Daemon, Options};
+use skind::sim::demo::loopback_config;
+use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+
+/// A hand-driven event-mode box: frames to the daemon from `socket`, whose address is also the
+/// box's command address (the daemon's SET_MODE and REQUEST_KEYFRAME arrive there).
+struct EventBox {
+    socket: UdpSocket,
+    to: SocketAddr,
+    sequence: u32,
+    keyframe_requests: usize,
+}
+
+impl EventBox {
+    fn send(&mut self, records: &[Record]) {
+        let mut buf = [0u8; MAX_FRAME];
+        let header = FrameHeader { box_id: 1, sequence: self.sequence, ..Default::default() };
+        let mut w = FrameWriter::new(&mut buf, header).unwrap();
+        w.push(&Record::Status(Status::default())).unwrap();
+        for r in records {
+            w.push(r).unwrap();
+        }
+        self.socket.send_to(w.finish(), self.to).unwrap();
+        self.sequence += 1;
+    }
+
+    /// Answers the daemon's commands: ACKs them, and counts keyframe requests.
+    fn serve_commands(&mut self) {
+        let mut buf = [0u8; MAX_FRAME];
+        while let Ok(n) = self.socket.recv(&mut buf) {
+            let (header, records) = skin_protocol::decode(&buf[..n]).expect("a COMMAND frame");
+            let mut acks = Vec::new();
+            for (index, r) in records.enumerate() {
+                if let Record::Command(c) = r {
+                    self.keyframe_requests += usize::from(matches!(c, Command::RequestKeyframe { .. }));
+                    acks.push(Record::Ack(Ack {
+                        sequence: header.sequence,
+                        index: index as u8,
+                        command: u8::from(c.kind()),
+                        cell: skin_protocol::ALL_CELLS,
+                        status: AckStatus::Ok,
+                    }));
+                }
+            }
+            self.send(&acks);
+        }
+    }
+}
+
+fn force(cell: u16, value: u16) -> Vec<Record> {
+    (0..3)
+        .map(|channel| Record::Event(Event { cell, modality: Modality::Force, channel, value, time_offset_us: 0 }))
+        .collect()
+}
+
+/// Heartbeats every 20 ms (and the commands served) until `done` holds (at most 10 s).
+async fn until(
+    daemon: &Daemon,
+    b: &mut EventBox,
+    what: &str,
+    done: impl Fn(&StatusReport, &EventBox) -> bool,
+) -> StatusReport {
+    let t0 = Instant::now();
+    loop {
+        b.serve_commands();
+        b.send(&[]);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let s = daemon.handler.status();
+        if done(&s, b) {
+            return s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{what}: not within 10 s: {s:?}");
+    }
+}
+
+#[test]
+fn a_lost_release_is_recovered_by_a_keyframe() {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
+        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+        let mut config = loopback_config(&config, &ur).unwrap();
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        socket.set_nonblocking(true).unwrap();
+        config.skin.boxes[0].command = Some(socket.local_addr().unwrap().to_string());
+        let daemon = Daemon::start(&config, &Options { mode: Some(SkinMode::Event), ..Options::default() })
+            .await
+            .expect("daemon");
+        let mut b = EventBox { socket, to: daemon.listen[0].expect("UDP box"), sequence: 0, keyframe_requests: 0 };
+        until(&daemon, &mut b, "active", |s, _| s.state == "active").await;
+
+        let cell = &config.skin.cells[0];
+        let rest: [u16; 3] = std::array::from_fn(|ch| (cell.baseline[ch] * 1023.0).round() as u16);
+        b.send(&force(cell.id, rest[0] + 150));
+        let s = until(&daemon, &mut b, "touch seen", |s, _| s.cells_active == 1).await;
+        assert_eq!(s.boxes[0].sequence_gaps, 0);
+
+        // The release is lost on the way: its sequence number is skipped.
+        b.sequence += 1;
+        let s = until(&daemon, &mut b, "keyframe asked for", |_, b| b.keyframe_requests > 0).await;
+        assert_eq!(s.cells_active, 1, "the daemon still sees the touch");
+        assert_eq!((s.boxes[0].sequence_gaps, s.boxes[0].keyframe_requests), (1, 1), "{:?}", s.boxes[0]);
+
+        // The box answers with its snapshot: the cell at rest (and every other cell).
+        let snapshot: Vec<Record> = config
+            .skin
+            .cells
+            .iter()
+            .take(20)
+            .map(|c| {
+                let f = if c.id == cell.id {
+                    rest
+                } else {
+                    std::array::from_fn(|ch| (c.baseline[ch] * 1023.0).round() as u16)
+                };
+                Record::Keyframe(KeyframeEntry {
+                    snapshot: 1,
+                    cells_total: 20,
+                    mode: skin_protocol::Mode::Event,
+                    event_mask: EventMask::ALL,
+                    sample: CellSample { cell: c.id, force: f, ..Default::default() },
+                })
+            })
+            .collect();
+        b.send(&snapshot);
+        let s = until(&daemon, &mut b, "touch ended", |s, _| s.cells_active == 0).await;
+        assert_eq!(s.boxes[0].keyframe_requests, 1, "one loss, one request");
+        let _ = daemon.stop(Duration::from_millis(500)).await;
+        drop(ur);
+    });
+}
