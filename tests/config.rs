@@ -82,6 +82,38 @@ fn rest_settings_out_of_range_are_located() {
     assert!(config::parse(&ok, MINIMAL).is_ok());
 }
 
+/// The RTDE link thread's priority: a SCHED_FIFO priority below the control thread's, or 0.
+#[test]
+fn the_link_priority_is_below_the_control_threads() {
+    assert_eq!(config::parse(&minimal(), MINIMAL).unwrap().runtime.link_priority, 70, "default");
+    let (text, errs) = errors_with(
+        "period_us = 2000",
+        "period_us = 2000
+rt_priority = 60
+link_priority = 60",
+    );
+    let e = errs.iter().find(|e| e.key == "runtime.link_priority").expect("link priority error");
+    assert_eq!(e.line, line_of(&text, "link_priority = 60"), "{e:?}");
+    assert!(e.message.contains("below the control thread's rt_priority 60"), "{}", e.message);
+    let (_, errs) = errors_with(
+        "period_us = 2000",
+        "period_us = 2000
+link_priority = 100",
+    );
+    let e = errs.iter().find(|e| e.key == "runtime.link_priority").expect("range error");
+    assert!(e.message.contains("1..=99 (0: normal scheduling), got 100"), "{}", e.message);
+    for ok in ["link_priority = 0", "link_priority = 1", "link_priority = 79"] {
+        let text = minimal().replace(
+            "period_us = 2000",
+            &format!(
+                "period_us = 2000
+{ok}"
+            ),
+        );
+        assert!(config::parse(&text, MINIMAL).is_ok(), "{ok}");
+    }
+}
+
 /// The hold watchdog may not be faster than the run watchdog (stale_after_ms).
 #[test]
 fn a_hold_watchdog_faster_than_the_run_watchdog_is_located() {

@@ -267,6 +267,8 @@ pub struct RuntimeSection {
     pub core: Option<usize>,
     /// SCHED_FIFO priority of the control thread (1..=99).
     pub rt_priority: i32,
+    /// SCHED_FIFO priority of the RTDE link thread, below `rt_priority`; 0: SCHED_OTHER.
+    pub link_priority: i32,
     /// Capacity of the ingress -> control record queue, per box.
     pub queue_capacity: usize,
     /// Data mode: no frame from one of the boxes for this long is a fault [ms].
@@ -296,6 +298,7 @@ impl Default for RuntimeSection {
             period_us: 2000,
             core: None,
             rt_priority: 80,
+            link_priority: 70,
             queue_capacity: 65536,
             skin_silence_ms: 100,
             heartbeat_timeout_ms: 500,

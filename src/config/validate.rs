@@ -118,6 +118,20 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
             format!("SCHED_FIFO priorities are 1..=99, got {}", rt.rt_priority),
         );
     }
+    if rt.link_priority != 0 && !(1..=99).contains(&rt.link_priority) {
+        problems.push(
+            p(&[Key("runtime"), Key("link_priority")]),
+            format!("SCHED_FIFO priorities are 1..=99 (0: normal scheduling), got {}", rt.link_priority),
+        );
+    } else if rt.link_priority >= rt.rt_priority && (1..=99).contains(&rt.rt_priority) {
+        problems.push(
+            p(&[Key("runtime"), Key("link_priority")]),
+            format!(
+                "must be below the control thread's rt_priority {} (the tick must preempt the link), got {}",
+                rt.rt_priority, rt.link_priority
+            ),
+        );
+    }
     if rt.queue_capacity < 16 {
         problems.push(
             p(&[Key("runtime"), Key("queue_capacity")]),

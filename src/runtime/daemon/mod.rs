@@ -3,13 +3,14 @@
 //! ```text
 //! boxes --UDP/Ethernet--> [ingress task per box] --SPSC queue--> [control thread, 500 Hz]
 //!                                                                   |  ^ latest-value slots
-//!                               [RTDE task] <--command slot---------+  |
+//!                  [RTDE link thread] <--command slot---------+  |
 //!                                    +-------robot-state slot----------+
 //! ```
 //!
 //! [`run`] builds everything from the configuration, commands the boxes into the skin mode,
-//! starts the control thread (pinned, SCHED_FIFO, absolute deadlines), the RTDE task and the
-//! control socket, and reports readiness. On shutdown it asks the control thread for a
+//! starts the control thread (pinned, SCHED_FIFO, absolute deadlines), the RTDE link on its own
+//! thread (SCHED_FIFO below the control thread: [`link_thread`]) and the control socket, and
+//! reports readiness. On shutdown it asks the control thread for a
 //! controlled stop (ramp to zero, then `stopj` in the robot program) and waits for it.
 
 pub mod commands;
@@ -17,6 +18,7 @@ pub mod control;
 pub mod cpu;
 pub mod handler;
 pub mod ingress;
+pub mod link_thread;
 pub mod phase;
 pub mod robot_link;
 
@@ -103,11 +105,15 @@ pub struct Daemon {
     /// Rung after every request so that a resting control loop takes it at once.
     pub doorbell: Arc<Doorbell>,
     control: Option<rt::ControlThread>,
+    link: Option<link_thread::LinkThread>,
     finished: Arc<AtomicBool>,
     shutdown: tokio::sync::watch::Sender<bool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     trace: Option<RecordConsumer<TraceSample>>,
     pub rt_applied: rt::RtApplied,
+    /// The RTDE link thread's SCHED_FIFO priority (`None`: SCHED_OTHER) and its fall-backs.
+    pub link_fifo_priority: Option<i32>,
+    pub link_warnings: Vec<String>,
     /// Local addresses the UDP boxes are received on.
     pub listen: Vec<Option<std::net::SocketAddr>>,
 }
@@ -127,6 +133,7 @@ pub struct RunSummary {
 pub enum DaemonError {
     Socket { box_id: u16, what: String },
     Control(rt::RtError),
+    Link(String),
     ControlSocket(String),
 }
 
@@ -135,6 +142,7 @@ impl std::fmt::Display for DaemonError {
         match self {
             DaemonError::Socket { box_id, what } => write!(f, "interface box {box_id}: {what}"),
             DaemonError::Control(e) => write!(f, "control thread: {e}"),
+            DaemonError::Link(e) => write!(f, "{e}"),
             DaemonError::ControlSocket(e) => write!(f, "control socket: {e}"),
         }
     }
@@ -298,7 +306,9 @@ impl Daemon {
             bell: link_bell,
             rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
         };
-        tasks.push(tokio::spawn(robot.run(shutdown_rx)));
+        let link_priority = (config.runtime.link_priority > 0).then_some(config.runtime.link_priority);
+        let link_thread =
+            link_thread::spawn(robot, shutdown_rx, link_priority, opts.require_rt).map_err(DaemonError::Link)?;
 
         let handler = Arc::new(handler::DaemonHandler {
             shared: shared.clone(),
@@ -335,6 +345,9 @@ impl Daemon {
             status_bell,
             doorbell,
             control: Some(control_thread),
+            link_fifo_priority: link_thread.fifo_priority,
+            link_warnings: link_thread.warnings.clone(),
+            link: Some(link_thread),
             finished,
             shutdown: shutdown_tx,
             tasks,
@@ -393,6 +406,10 @@ impl Daemon {
             let _ = tokio::task::spawn_blocking(move || c.join()).await;
         }
         self.drain_trace(&mut trace);
+        if let Some(mut l) = self.link.take() {
+            l.abort();
+            let _ = tokio::task::spawn_blocking(move || l.join()).await;
+        }
         for t in &self.tasks {
             t.abort();
         }

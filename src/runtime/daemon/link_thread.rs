@@ -1,0 +1,110 @@
+//! The RTDE link's own OS thread ("skind-rtde"): a current-thread tokio runtime that runs
+//! [`RobotLink::run`] and nothing else, at SCHED_FIFO `runtime.link_priority` (below the control
+//! thread's).
+//!
+//! Why not the shared I/O thread: the link is part of the real-time chain (robot state in, the
+//! tick's command out, every 2 ms, and the robot program's run watchdog ends the program after
+//! `stale_after_ms` without a new command), while the skin ingress on the I/O thread reads
+//! untrusted input. A flood of datagrams at the skin port, or any busy process on the robot PC,
+//! must not delay the exchange with the robot. Measured: two processes flooding the skin port
+//! starved the shared thread's RTDE task into repeated stale-state faults and run-watchdog stops
+//! (docs/bench/daemon.md, "A flood at the skin port"). The ingress stays SCHED_OTHER on purpose: at
+//! a real-time priority a flood would take a whole core from everything else.
+
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+
+use super::robot_link::RobotLink;
+use crate::runtime::rt::set_fifo;
+
+/// OS thread name of the link (at most 15 bytes are visible in `ps`).
+pub const LINK_THREAD_NAME: &str = "skind-rtde";
+
+/// The running link thread. Dropping it ends the link at its next await (as [`Self::abort`]).
+pub struct LinkThread {
+    handle: Option<JoinHandle<()>>,
+    abort: Option<tokio::sync::oneshot::Sender<()>>,
+    /// The SCHED_FIFO priority it runs at (`None`: SCHED_OTHER).
+    pub fifo_priority: Option<i32>,
+    /// Set-up steps that fell back (logged by [`spawn`] too).
+    pub warnings: Vec<String>,
+}
+
+impl LinkThread {
+    /// Ends the link now, wherever it is (even while it still streams for a controlled stop).
+    pub fn abort(&mut self) {
+        if let Some(a) = self.abort.take() {
+            let _ = a.send(());
+        }
+    }
+
+    /// Waits for the thread to end (call [`Self::abort`] first, or let the link end by itself).
+    pub fn join(mut self) {
+        if let Some(h) = self.handle.take() {
+            if h.join().is_err() {
+                tracing::error!("RTDE link thread panicked");
+            }
+        }
+    }
+}
+
+/// Starts the link thread. `priority`: SCHED_FIFO priority, `None` for SCHED_OTHER. When it
+/// cannot be raised: a warning and SCHED_OTHER, or with `require_rt` an error.
+pub fn spawn(
+    link: RobotLink,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+    priority: Option<i32>,
+    require_rt: bool,
+) -> Result<LinkThread, String> {
+    let (abort_tx, abort_rx) = tokio::sync::oneshot::channel::<()>();
+    let (setup_tx, setup_rx) = mpsc::sync_channel::<Result<(Option<i32>, Vec<String>), String>>(1);
+    let handle = std::thread::Builder::new()
+        .name(LINK_THREAD_NAME.into())
+        .spawn(move || {
+            let mut warnings = Vec::new();
+            let mut applied = None;
+            if let Some(p) = priority {
+                match set_fifo(p) {
+                    Ok(()) => applied = Some(p),
+                    Err(m) if require_rt => {
+                        let _ = setup_tx.send(Err(format!("RTDE link thread: {m}")));
+                        return;
+                    }
+                    Err(m) => warnings.push(format!("{m} (SCHED_OTHER is used); continuing without it")),
+                }
+            }
+            let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+                Ok(rt) => rt,
+                Err(e) => {
+                    let _ = setup_tx.send(Err(format!("RTDE link thread: cannot build its runtime: {e}")));
+                    return;
+                }
+            };
+            for w in &warnings {
+                tracing::warn!(thread = LINK_THREAD_NAME, "{w}");
+            }
+            let _ = setup_tx.send(Ok((applied, warnings)));
+            drop(setup_tx);
+            rt.block_on(async move {
+                tokio::select! {
+                    _ = link.run(shutdown) => {}
+                    // Sent or dropped: either way the daemon is done with the link.
+                    _ = abort_rx => {}
+                }
+            });
+        })
+        .map_err(|e| format!("cannot spawn the RTDE link thread: {e}"))?;
+    match setup_rx.recv() {
+        Ok(Ok((fifo_priority, warnings))) => {
+            Ok(LinkThread { handle: Some(handle), abort: Some(abort_tx), fifo_priority, warnings })
+        }
+        Ok(Err(e)) => {
+            let _ = handle.join();
+            Err(e)
+        }
+        Err(_) => {
+            let _ = handle.join();
+            Err("RTDE link thread ended during its set-up".into())
+        }
+    }
+}

@@ -1,0 +1,77 @@
+//! The RTDE link runs on its own thread ("skind-rtde") at SCHED_FIFO `runtime.link_priority`,
+//! exchanges with the robot there, and ends with the daemon's stop.
+
+use std::time::{Duration, Instant};
+
+use skind::config::{SkinMode, load};
+use skind::runtime::control_socket::ControlHandler;
+use skind::runtime::daemon::link_thread::LINK_THREAD_NAME;
+use skind::runtime::daemon::{Daemon, Options};
+use skind::sim::demo::loopback_config;
+use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+
+/// The ids of this process's threads named `name`.
+fn threads_named(name: &str) -> Vec<String> {
+    std::fs::read_dir("/proc/self/task")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|tid| std::fs::read_to_string(format!("/proc/self/task/{tid}/comm")).is_ok_and(|c| c.trim() == name))
+        .collect()
+}
+
+/// (rt_priority, policy) of a thread: fields 40 and 41 of its stat (proc(5)).
+fn scheduling(tid: &str) -> (u32, u32) {
+    let stat = std::fs::read_to_string(format!("/proc/self/task/{tid}/stat")).unwrap();
+    // Fields after the command name's closing parenthesis start at field 3.
+    let rest: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split(' ').collect();
+    (rest[40 - 3].parse().unwrap(), rest[41 - 3].parse().unwrap())
+}
+
+fn voluntary_switches(tid: &str) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("voluntary_ctxt_switches")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn the_rtde_link_runs_on_its_own_real_time_thread() {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
+        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+        let config = loopback_config(&config, &ur).unwrap();
+        assert_eq!(config.runtime.link_priority, 70);
+        let daemon = Daemon::start(&config, &Options { mode: Some(SkinMode::Data), ..Options::default() })
+            .await
+            .expect("daemon");
+        let tids = threads_named(LINK_THREAD_NAME);
+        assert_eq!(tids.len(), 1, "one link thread");
+        match daemon.link_fifo_priority {
+            Some(p) => {
+                assert_eq!(p, 70);
+                assert_eq!(scheduling(&tids[0]), (70, libc::SCHED_FIFO as u32), "SCHED_FIFO 70");
+            }
+            // Without CAP_SYS_NICE: SCHED_OTHER, and a warning that says so.
+            None => {
+                assert!(daemon.link_warnings.iter().any(|w| w.contains("SCHED_OTHER")), "{:?}", daemon.link_warnings)
+            }
+        }
+        let t0 = Instant::now();
+        while !daemon.handler.status().rtde.program_running {
+            assert!(t0.elapsed() < Duration::from_secs(10), "the robot program did not start");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        // The 500 Hz exchange wakes this thread (no skin: the data-mode daemon is not resting).
+        let before = voluntary_switches(&tids[0]);
+        let states_before = daemon.handler.status();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let wakeups = voluntary_switches(&tids[0]) - before;
+        assert!(wakeups > 100, "the link thread woke {wakeups} times in 0.5 s at 500 Hz");
+        assert!(states_before.rtde.connected);
+
+        let _ = daemon.stop(Duration::from_millis(500)).await;
+        assert!(threads_named(LINK_THREAD_NAME).is_empty(), "the link thread ended with the daemon");
+        drop(ur);
+    });
+}
