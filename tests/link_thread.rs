@@ -1,5 +1,6 @@
 //! The RTDE link runs on its own thread ("skind-rtde") at SCHED_FIFO `runtime.link_priority`,
-//! exchanges with the robot there, and ends with the daemon's stop.
+//! pinned to the control thread's core, exchanges with the robot there, and ends with the
+//! daemon's stop.
 
 use std::time::{Duration, Instant};
 
@@ -28,10 +29,15 @@ fn scheduling(tid: &str) -> (u32, u32) {
     (rest[40 - 3].parse().unwrap(), rest[41 - 3].parse().unwrap())
 }
 
-fn voluntary_switches(tid: &str) -> u64 {
+/// A field of a thread's status file.
+fn status_field(tid: &str, key: &str) -> String {
     let status = std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).unwrap();
-    let line = status.lines().find(|l| l.starts_with("voluntary_ctxt_switches")).unwrap();
-    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    let line = status.lines().find(|l| l.starts_with(key)).unwrap();
+    line.split_whitespace().nth(1).unwrap().to_string()
+}
+
+fn voluntary_switches(tid: &str) -> u64 {
+    status_field(tid, "voluntary_ctxt_switches").parse().unwrap()
 }
 
 #[test]
@@ -41,12 +47,15 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
         let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
         let config = loopback_config(&config, &ur).unwrap();
-        assert_eq!(config.runtime.link_priority, 70);
+        assert_eq!((config.runtime.link_priority, config.runtime.core), (70, Some(1)));
         let daemon = Daemon::start(&config, &Options { mode: Some(SkinMode::Data), ..Options::default() })
             .await
             .expect("daemon");
         let tids = threads_named(LINK_THREAD_NAME);
         assert_eq!(tids.len(), 1, "one link thread");
+        if daemon.link_warnings.iter().all(|w| !w.contains("sched_setaffinity")) {
+            assert_eq!(status_field(&tids[0], "Cpus_allowed_list:"), "1", "on the control thread's core");
+        }
         match daemon.link_fifo_priority {
             Some(p) => {
                 assert_eq!(p, 70);

@@ -267,7 +267,8 @@ pub struct RuntimeSection {
     pub core: Option<usize>,
     /// SCHED_FIFO priority of the control thread (1..=99).
     pub rt_priority: i32,
-    /// SCHED_FIFO priority of the RTDE link thread, below `rt_priority`; 0: SCHED_OTHER.
+    /// SCHED_FIFO priority of the RTDE link thread, below `rt_priority`; 0: SCHED_OTHER. The link
+    /// thread shares the control thread's `core`.
     pub link_priority: i32,
     /// Capacity of the ingress -> control record queue, per box.
     pub queue_capacity: usize,

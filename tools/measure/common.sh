@@ -34,9 +34,21 @@ start_daemon() {
         > "$WORK/ur-sim.log" 2>&1 &
     UR_PID=$!
     sleep 0.5
+    # A left-over ur-sim on the same ports would answer instead, with its own state: stop here.
+    if ! kill -0 "$UR_PID" 2>/dev/null; then
+        echo "ur-sim did not start (ports $P_SCRIPT/$P_RTDE in use? BASE_PORT=... picks others):" >&2
+        cat "$WORK/ur-sim.log" >&2
+        exit 1
+    fi
     "$BIN/skind" --config "$WORK/arm.toml" --mode "$1" > "$WORK/skind-$1.log" 2>&1 &
     SKIND_PID=$!
     sleep 2
+    if ! kill -0 "$SKIND_PID" 2>/dev/null; then
+        echo "skind did not start:" >&2
+        cat "$WORK/skind-$1.log" >&2
+        kill "$UR_PID" 2>/dev/null || true
+        exit 1
+    fi
 }
 
 stop_daemon() {

@@ -1,6 +1,12 @@
 //! The RTDE link's own OS thread ("skind-rtde"): a current-thread tokio runtime that runs
 //! [`RobotLink::run`] and nothing else, at SCHED_FIFO `runtime.link_priority` (below the control
-//! thread's).
+//! thread's), pinned to the control thread's core (`runtime.core`).
+//!
+//! Why that core: the tick's prompt send rings the link right after the tick, on the control
+//! core. Sharing it, the link wakes there as soon as the tick sleeps, with no cross-core wake-up;
+//! unpinned, the kernel woke the real-time link on the other core (the control core was busy with
+//! the higher-priority tick), and event mode's touch-to-command p50 went from 150 to 240 us
+//! (docs/bench/daemon.md). The tick always preempts the link there (higher priority).
 //!
 //! Why not the shared I/O thread: the link is part of the real-time chain (robot state in, the
 //! tick's command out, every 2 ms, and the robot program's run watchdog ends the program after
@@ -15,7 +21,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 
 use super::robot_link::RobotLink;
-use crate::runtime::rt::set_fifo;
+use crate::runtime::rt::{pin_to_core, set_fifo};
 
 /// OS thread name of the link (at most 15 bytes are visible in `ps`).
 pub const LINK_THREAD_NAME: &str = "skind-rtde";
@@ -48,13 +54,22 @@ impl LinkThread {
     }
 }
 
-/// Starts the link thread. `priority`: SCHED_FIFO priority, `None` for SCHED_OTHER. When it
-/// cannot be raised: a warning and SCHED_OTHER, or with `require_rt` an error.
+/// How the link thread is set up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinkSetup {
+    /// SCHED_FIFO priority, `None` for SCHED_OTHER.
+    pub priority: Option<i32>,
+    /// Core to pin to (the control thread's), `None` leaves the affinity alone.
+    pub core: Option<usize>,
+    /// Refuse to start when a step fails (`--require-rt`); otherwise a warning and on without it.
+    pub require_rt: bool,
+}
+
+/// Starts the link thread.
 pub fn spawn(
     link: RobotLink,
     shutdown: tokio::sync::watch::Receiver<bool>,
-    priority: Option<i32>,
-    require_rt: bool,
+    setup: LinkSetup,
 ) -> Result<LinkThread, String> {
     let (abort_tx, abort_rx) = tokio::sync::oneshot::channel::<()>();
     let (setup_tx, setup_rx) = mpsc::sync_channel::<Result<(Option<i32>, Vec<String>), String>>(1);
@@ -63,10 +78,20 @@ pub fn spawn(
         .spawn(move || {
             let mut warnings = Vec::new();
             let mut applied = None;
-            if let Some(p) = priority {
+            if let Some(core) = setup.core {
+                match pin_to_core(core) {
+                    Ok(()) => {}
+                    Err(m) if setup.require_rt => {
+                        let _ = setup_tx.send(Err(format!("RTDE link thread: {m}")));
+                        return;
+                    }
+                    Err(m) => warnings.push(format!("{m}; continuing without it")),
+                }
+            }
+            if let Some(p) = setup.priority {
                 match set_fifo(p) {
                     Ok(()) => applied = Some(p),
-                    Err(m) if require_rt => {
+                    Err(m) if setup.require_rt => {
                         let _ = setup_tx.send(Err(format!("RTDE link thread: {m}")));
                         return;
                     }

@@ -306,9 +306,12 @@ impl Daemon {
             bell: link_bell,
             rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
         };
-        let link_priority = (config.runtime.link_priority > 0).then_some(config.runtime.link_priority);
-        let link_thread =
-            link_thread::spawn(robot, shutdown_rx, link_priority, opts.require_rt).map_err(DaemonError::Link)?;
+        let link_setup = link_thread::LinkSetup {
+            priority: (config.runtime.link_priority > 0).then_some(config.runtime.link_priority),
+            core: config.runtime.core,
+            require_rt: opts.require_rt,
+        };
+        let link_thread = link_thread::spawn(robot, shutdown_rx, link_setup).map_err(DaemonError::Link)?;
 
         let handler = Arc::new(handler::DaemonHandler {
             shared: shared.clone(),
