@@ -56,6 +56,27 @@ fn error_for(extra: &str, key: &str) -> (String, usize) {
     (e.message.clone(), e.line)
 }
 
+/// q_d and q_g must lie inside the soft limits the arm is held within, not only the robot's: a
+/// target inside the margin band, or beyond an explicit soft limit, could never be reached.
+#[test]
+fn targets_beyond_the_soft_limits_are_located() {
+    // The robot's limit is 2 pi; the default soft limit 2 pi - 0.05.
+    let (m, _) =
+        error_for("[control]\nbehaviour = \"joint-compliant\"\nq_d = [6.26, 0.0, 0.0, 0.0, 0.0, 0.0]\n", "control.q_d");
+    assert!(m.contains("joint 1 of q_d is 6.26 rad, outside the soft limits"), "{m}");
+    assert!(m.contains("the robot's limits less position_margin"), "{m}");
+    let (m, _) = error_for(
+        "[control]\nbehaviour = \"joint-spline\"\nq_g = [0.0, -1.5, 1.2, -1.0, -1.5, 0.0]\n\
+         [control.limits]\nq_min = [-3.0, -1.0, -3.0, -3.0, -3.0, -3.0]\n",
+        "control.q_g",
+    );
+    assert!(m.contains("joint 2 of q_g is -1.5 rad, outside the soft limits [-1, "), "{m}");
+    assert!(m.contains("q_min / q_max"), "{m}");
+    // Just inside is fine.
+    let ok = with_control("[control]\nbehaviour = \"joint-compliant\"\nq_d = [6.2, 0.0, 0.0, 0.0, 0.0, 0.0]\n");
+    assert!(skind::config::parse(&ok, "config/minimal.toml").is_ok());
+}
+
 #[test]
 fn bad_values_are_located_with_what_is_allowed() {
     let (m, _) = error_for("[control]\nbehaviour = \"joint-spline\"\n", "control.behaviour");

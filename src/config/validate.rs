@@ -194,33 +194,8 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
         }
         _ => None,
     };
-    let joint_positions = |problems: &mut Problems, key: &'static str, v: &[f64; 6]| {
-        if v.iter().any(|x| !x.is_finite()) {
-            problems.push(at(&[key]), format!("{key} must be 6 finite joint angles [rad]"));
-        } else if let Some(lim) = robot_limits {
-            if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
-                problems.push(
-                    at(&[key]),
-                    format!(
-                        "joint {} of {key} is {} rad, outside the robot's [{}, {}]",
-                        j + 1,
-                        v[j],
-                        lim[j].0,
-                        lim[j].1
-                    ),
-                );
-            }
-        }
-    };
-    if let Some(q_d) = &c.q_d {
-        joint_positions(problems, "q_d", q_d);
-    }
-    match &c.q_g {
-        Some(q_g) => joint_positions(problems, "q_g", q_g),
-        None if c.behaviour == "joint-spline" => {
-            problems.push(at(&["behaviour"]), "`joint-spline` needs a goal: set `q_g = [..6 angles..]` in [control]")
-        }
-        None => {}
+    if c.q_g.is_none() && c.behaviour == "joint-spline" {
+        problems.push(at(&["behaviour"]), "`joint-spline` needs a goal: set `q_g = [..6 angles..]` in [control]")
     }
     problems.positive(at(&["t_f"]), c.t_f, "the spline duration t_f");
     let w = &c.weights;
@@ -320,12 +295,48 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
             }
         }
     }
+    let mut soft_ok = true;
     if let (Some(lo), Some(hi)) = (&l.q_min, &l.q_max) {
         if let Some(j) = (0..6).find(|&j| lo[j] >= hi[j]) {
+            soft_ok = false;
             problems.push(
                 at(&["limits", "q_min"]),
                 format!("joint {}: need q_min < q_max, got {} and {}", j + 1, lo[j], hi[j]),
             );
+        }
+    }
+    // q_d (eq. 14) and q_g (eq. 15) must lie inside the soft limits the arm is held within:
+    // `q_min` / `q_max` where given, else the robot's limits less position_margin. A target
+    // beyond them would be chased forever against the limit.
+    let soft_limits: Option<[(f64, f64); 6]> = robot_limits.filter(|_| margin_ok && soft_ok).map(|lim| {
+        core::array::from_fn(|j| {
+            let lo = l.q_min.map_or(lim[j].0 + margin, |v| v[j]);
+            let hi = l.q_max.map_or(lim[j].1 - margin, |v| v[j]);
+            (lo, hi)
+        })
+    });
+    for (key, v) in [("q_d", &c.q_d), ("q_g", &c.q_g)] {
+        let Some(v) = v else { continue };
+        if v.iter().any(|x| !x.is_finite()) {
+            problems.push(at(&[key]), format!("{key} must be 6 finite joint angles [rad]"));
+        } else if let Some(lim) = soft_limits {
+            if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
+                let whose = if l.q_min.is_some() || l.q_max.is_some() {
+                    "[control.limits] q_min / q_max"
+                } else {
+                    "the robot's limits less position_margin"
+                };
+                problems.push(
+                    at(&[key]),
+                    format!(
+                        "joint {} of {key} is {} rad, outside the soft limits [{}, {}] ({whose}): the arm could never reach it",
+                        j + 1,
+                        v[j],
+                        lim[j].0,
+                        lim[j].1
+                    ),
+                );
+            }
         }
     }
 }
