@@ -4,17 +4,18 @@
 //! and asks the box for a KEYFRAME; the snapshot ends the touch.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use skin_protocol::{
     Ack, AckStatus, CellSample, Command, Event, EventMask, FrameHeader, FrameWriter, KeyframeEntry, MAX_FRAME,
     Modality, Record, Status,
 };
-use skind::config::{SkinMode, load};
+use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::runtime::daemon::Daemon;
+
+mod daemon_common;
+use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
 
 /// A hand-driven event-mode box: frames to the daemon from `socket`, whose address is also the
 /// box's command address (the daemon's SET_MODE and REQUEST_KEYFRAME arrive there).
@@ -67,39 +68,32 @@ fn force(cell: u16, value: u16) -> Vec<Record> {
         .collect()
 }
 
-/// Heartbeats every 20 ms (and the commands served) until `done` holds (at most 10 s).
+/// Heartbeats every 20 ms (and the commands served) until `done` holds; returns the status.
 async fn until(
     daemon: &Daemon,
     b: &mut EventBox,
     what: &str,
     done: impl Fn(&StatusReport, &EventBox) -> bool,
 ) -> StatusReport {
-    let t0 = Instant::now();
-    loop {
+    poll_until(what, Duration::from_millis(20), || {
         b.serve_commands();
         b.send(&[]);
-        tokio::time::sleep(Duration::from_millis(20)).await;
         let s = daemon.handler.status();
-        if done(&s, b) {
-            return s;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "{what}: not within 10 s: {s:?}");
-    }
+        if done(&s, b) { Ok(s) } else { Err(format!("{s:?}")) }
+    })
+    .await
 }
 
 #[test]
 fn a_lost_release_is_recovered_by_a_keyframe() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
-        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
-        let mut config = loopback_config(&config, &ur).unwrap();
         let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
         socket.set_nonblocking(true).unwrap();
+        let (ur, mut config) = example_arm_on_ursim(|_| {}).await;
+        // After the loopback rewrite (it picks its own ports): the daemon commands this socket.
         config.skin.boxes[0].command = Some(socket.local_addr().unwrap().to_string());
-        let daemon = Daemon::start(&config, &Options { mode: Some(SkinMode::Event), ..Options::default() })
-            .await
-            .expect("daemon");
+        let daemon = start_daemon(&config, SkinMode::Event).await;
         let mut b = EventBox { socket, to: daemon.listen[0].expect("UDP box"), sequence: 0, keyframe_requests: 0 };
         until(&daemon, &mut b, "active", |s, _| s.state == "active").await;
 

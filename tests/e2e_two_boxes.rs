@@ -6,11 +6,12 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
 use skin_protocol::{FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
-use skind::config::{SkinMode, load};
+use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::runtime::daemon::Daemon;
+
+mod daemon_common;
+use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
 
 /// A box that only sends heartbeats (event mode, nothing touched).
 struct HeartbeatBox {
@@ -31,42 +32,35 @@ impl HeartbeatBox {
     }
 }
 
-/// Heartbeats every 50 ms from `boxes` until `done` holds for the daemon's status (at most 10 s,
-/// generous for a loaded machine); returns that status.
+/// Heartbeats every 50 ms from `boxes` until `done` holds for the daemon's status; returns it.
 async fn beat_until(
     daemon: &Daemon,
     boxes: &mut [&mut HeartbeatBox],
     what: &str,
     done: impl Fn(&StatusReport) -> bool,
 ) -> StatusReport {
-    let t0 = Instant::now();
-    loop {
+    poll_until(what, Duration::from_millis(50), || {
         for b in boxes.iter_mut() {
             b.beat();
         }
-        tokio::time::sleep(Duration::from_millis(50)).await;
         let s = daemon.handler.status();
-        if done(&s) {
-            return s;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "{what}: not within 10 s: {s:?}");
-    }
+        if done(&s) { Ok(s) } else { Err(format!("{s:?}")) }
+    })
+    .await
 }
 
 #[test]
 fn a_second_box_is_waited_for_and_its_silence_is_a_fault_that_names_it() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
-        let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
-        let mut second = config.skin.boxes[0].clone();
-        second.id = 2;
-        config.skin.boxes.push(second);
-        let config = loopback_config(&config, &ur).unwrap();
+        let (ur, config) = example_arm_on_ursim(|config| {
+            let mut second = config.skin.boxes[0].clone();
+            second.id = 2;
+            config.skin.boxes.push(second);
+        })
+        .await;
         assert_eq!(config.runtime.heartbeat_timeout_ms, 500);
-        let daemon = Daemon::start(&config, &Options { mode: Some(SkinMode::Event), ..Options::default() })
-            .await
-            .expect("daemon");
+        let daemon = start_daemon(&config, SkinMode::Event).await;
         let to = |i: usize| daemon.listen[i].expect("UDP box");
         let new_box = |i: usize| HeartbeatBox {
             id: config.skin.boxes[i].id,

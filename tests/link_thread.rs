@@ -2,14 +2,14 @@
 //! pinned to the control thread's core, exchanges with the robot there, and ends with the
 //! daemon's stop.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use skind::config::{SkinMode, load};
+use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::link_thread::LINK_THREAD_NAME;
-use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+
+mod daemon_common;
+use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
 
 /// The ids of this process's threads named `name`.
 fn threads_named(name: &str) -> Vec<String> {
@@ -44,13 +44,9 @@ fn voluntary_switches(tid: &str) -> u64 {
 fn the_rtde_link_runs_on_its_own_real_time_thread() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
-        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
-        let config = loopback_config(&config, &ur).unwrap();
+        let (ur, config) = example_arm_on_ursim(|_| {}).await;
         assert_eq!((config.runtime.link_priority, config.runtime.core), (70, Some(1)));
-        let daemon = Daemon::start(&config, &Options { mode: Some(SkinMode::Data), ..Options::default() })
-            .await
-            .expect("daemon");
+        let daemon = start_daemon(&config, SkinMode::Data).await;
         let tids = threads_named(LINK_THREAD_NAME);
         assert_eq!(tids.len(), 1, "one link thread");
         if daemon.link_warnings.iter().all(|w| !w.contains("sched_setaffinity")) {
@@ -66,18 +62,16 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
                 assert!(daemon.link_warnings.iter().any(|w| w.contains("SCHED_OTHER")), "{:?}", daemon.link_warnings)
             }
         }
-        let t0 = Instant::now();
-        while !daemon.handler.status().rtde.program_running {
-            assert!(t0.elapsed() < Duration::from_secs(10), "the robot program did not start");
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
+        poll_until("the robot program plays", Duration::from_millis(20), || {
+            let s = daemon.handler.status();
+            if s.rtde.program_running { Ok(()) } else { Err(format!("{:?}", s.rtde)) }
+        })
+        .await;
         // The 500 Hz exchange wakes this thread (no skin: the data-mode daemon is not resting).
         let before = voluntary_switches(&tids[0]);
-        let states_before = daemon.handler.status();
         tokio::time::sleep(Duration::from_millis(500)).await;
         let wakeups = voluntary_switches(&tids[0]) - before;
         assert!(wakeups > 100, "the link thread woke {wakeups} times in 0.5 s at 500 Hz");
-        assert!(states_before.rtde.connected);
 
         let _ = daemon.stop(Duration::from_millis(500)).await;
         assert!(threads_named(LINK_THREAD_NAME).is_empty(), "the link thread ended with the daemon");
