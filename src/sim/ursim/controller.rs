@@ -652,7 +652,9 @@ impl Controller {
             let c = self.conns.get_mut(&id).expect("present");
             match c.tx.try_send(Outbound { bytes, created: Instant::now() }) {
                 Ok(()) => c.sent += 1,
-                Err(_) => {
+                // The client closed the connection; its task is about to drop it. Not an overflow.
+                Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => {}
+                Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
                     c.overflows += 1;
                     if c.overflows == 1 || c.overflows.is_power_of_two() {
                         tracing::warn!(connection = id, "ur-sim: Pipeline producer overflowed");
@@ -674,6 +676,43 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A streaming connection over a channel of `capacity` packages.
+    fn connect(c: &mut Controller, id: u64, capacity: usize) -> tokio::sync::mpsc::Receiver<Outbound> {
+        let (tx, rx) = tokio::sync::mpsc::channel(capacity);
+        let output = OutputStream { id: 1, sources: vec![OutSource::Timestamp], decimation: 1 };
+        let conn = ConnStream {
+            version: Default::default(),
+            started: true,
+            output: Some(output),
+            output_invalid: false,
+            tx,
+            sent: 0,
+            overflows: 0,
+        };
+        c.conns.insert(id, conn);
+        rx
+    }
+
+    /// A client that does not read overflows its queue (a real controller logs "Pipeline
+    /// producer overflowed"); one that has closed its connection is not an overflow.
+    #[test]
+    fn only_a_client_that_stops_reading_overflows() {
+        let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
+        let _slow = connect(&mut c, 1, 2);
+        drop(connect(&mut c, 2, 2));
+        for _ in 0..5 {
+            c.tick();
+        }
+        assert_eq!((c.conns[&1].sent, c.conns[&1].overflows), (2, 3));
+        assert_eq!((c.conns[&2].sent, c.conns[&2].overflows), (0, 0));
+        let overflows: Vec<u64> = c
+            .events
+            .iter()
+            .filter_map(|e| if let SimEvent::Overflow { connection, .. } = e { Some(*connection) } else { None })
+            .collect();
+        assert_eq!(overflows, [1, 1], "the first overflow and the second (powers of two)");
+    }
 
     #[test]
     fn speed_slider_scales_speedj() {
