@@ -32,6 +32,31 @@ pub const KEYFRAME_REQUEST_INTERVAL_NS: u64 = 100_000_000;
 /// Records decoded from one frame at most (a 1500-byte frame holds at most 92 DATA records).
 const MAX_RECORDS: usize = 160;
 
+/// Kernel drops are logged at most once per this long (they are counted always) [ns].
+pub const KERNEL_DROP_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
+
+/// At most one event per interval: the first is due at once.
+#[derive(Debug, Clone, Copy)]
+pub struct Throttle {
+    interval_ns: u64,
+    last_ns: Option<u64>,
+}
+
+impl Throttle {
+    pub const fn new(interval_ns: u64) -> Self {
+        Self { interval_ns, last_ns: None }
+    }
+
+    /// True (and remembered) when nothing was due within the interval before `now_ns`.
+    pub fn due(&mut self, now_ns: u64) -> bool {
+        if self.last_ns.is_some_and(|t| now_ns.saturating_sub(t) < self.interval_ns) {
+            return false;
+        }
+        self.last_ns = Some(now_ns);
+        true
+    }
+}
+
 /// The ingress task of one box: its socket and its frame handler.
 pub struct Ingress {
     pub socket: AsyncIngress,
@@ -39,9 +64,11 @@ pub struct Ingress {
 }
 
 impl Ingress {
-    /// Receives until the control thread is gone. Receive errors are logged and retried.
+    /// Receives until the control thread is gone. Receive errors are logged and retried; kernel
+    /// drops are logged too, at most every [`KERNEL_DROP_WARNING_INTERVAL_NS`].
     pub async fn run(mut self) {
         let box_id = self.frames.box_id;
+        let mut drop_warning = Throttle::new(KERNEL_DROP_WARNING_INTERVAL_NS);
         loop {
             let frames = &mut self.frames;
             match self.socket.recv(|bytes, _source: Source| frames.on_frame(bytes, monotonic_ns())).await {
@@ -50,7 +77,16 @@ impl Ingress {
                     BoxCounters::add(&self.frames.counters.malformed_frames, batch.malformed as u64);
                     if batch.kernel_drops > 0 {
                         BoxCounters::add(&self.frames.counters.kernel_drops, batch.kernel_drops);
-                        self.frames.frames_lost(monotonic_ns());
+                        let now = monotonic_ns();
+                        self.frames.frames_lost(now);
+                        if drop_warning.due(now) {
+                            tracing::warn!(
+                                box_id,
+                                dropped_so_far = self.socket.get_ref().kernel_drops_total(),
+                                "the kernel dropped skin datagrams (the socket's receive buffer was full): \
+                                 a flood on the skin network, or recv_buffer too small for the box's traffic"
+                            );
+                        }
                     }
                 }
                 Err(e) => {
@@ -314,6 +350,17 @@ mod tests {
         assert_eq!(h.counters.keyframe_requests.load(Ordering::Relaxed), 4);
         assert_eq!(h.counters.sequence_gaps.load(Ordering::Relaxed), 2 + 4 + 1 + 1);
         assert_eq!(h.counters.box_overflows.load(Ordering::Relaxed), 2);
+    }
+
+    #[test]
+    fn throttle_lets_one_event_through_per_interval() {
+        let mut t = Throttle::new(10 * MS);
+        assert!(t.due(5 * MS), "the first is due at once");
+        assert!(!t.due(6 * MS));
+        assert!(!t.due(14 * MS));
+        assert!(t.due(15 * MS), "one interval after the last");
+        assert!(!t.due(24 * MS));
+        assert!(t.due(40 * MS));
     }
 
     #[test]
