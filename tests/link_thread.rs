@@ -49,17 +49,30 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
         let daemon = start_daemon(&config, SkinMode::Data).await;
         let tids = threads_named(LINK_THREAD_NAME);
         assert_eq!(tids.len(), 1, "one link thread");
-        if daemon.link_warnings.iter().all(|w| !w.contains("sched_setaffinity")) {
-            assert_eq!(status_field(&tids[0], "Cpus_allowed_list:"), "1", "on the control thread's core");
+        match daemon.link_applied.core {
+            Some(core) => {
+                assert_eq!(core, 1);
+                assert_eq!(status_field(&tids[0], "Cpus_allowed_list:"), "1", "on the control thread's core");
+            }
+            // Pinning refused: a warning says so.
+            None => assert!(
+                daemon.link_applied.warnings.iter().any(|w| w.contains("sched_setaffinity")),
+                "{:?}",
+                daemon.link_applied
+            ),
         }
-        match daemon.link_fifo_priority {
+        match daemon.link_applied.fifo_priority {
             Some(p) => {
                 assert_eq!(p, 70);
                 assert_eq!(scheduling(&tids[0]), (70, libc::SCHED_FIFO as u32), "SCHED_FIFO 70");
             }
             // Without CAP_SYS_NICE: SCHED_OTHER, and a warning that says so.
             None => {
-                assert!(daemon.link_warnings.iter().any(|w| w.contains("SCHED_OTHER")), "{:?}", daemon.link_warnings)
+                assert!(
+                    daemon.link_applied.warnings.iter().any(|w| w.contains("SCHED_OTHER")),
+                    "{:?}",
+                    daemon.link_applied
+                )
             }
         }
         poll_until("the robot program plays", Duration::from_millis(20), || {

@@ -437,7 +437,7 @@ where
         .name(cfg.name.clone())
         .stack_size(cfg.stack_size)
         .spawn(move || {
-            let applied = match setup(&cfg) {
+            let applied = match prepare_current_thread(&cfg) {
                 Ok(a) => a,
                 Err(e) => {
                     let _ = tx.send(Err(e));
@@ -469,8 +469,10 @@ fn os_error(what: &str, errno: i32) -> String {
     format!("{what}: {}", std::io::Error::from_raw_os_error(errno))
 }
 
-/// The real-time steps, in order; collects warnings or refuses with `require_rt`.
-fn setup(cfg: &RtConfig) -> Result<RtApplied, RtError> {
+/// The real-time steps for the calling thread, in order (pin, mlockall, stack pre-fault,
+/// SCHED_FIFO, as `cfg` asks); collects warnings or refuses with `require_rt`. The control
+/// thread runs it before its loop, the RTDE link thread before its runtime.
+pub fn prepare_current_thread(cfg: &RtConfig) -> Result<RtApplied, RtError> {
     let mut applied = RtApplied::default();
     let fail = |applied: &mut RtApplied, msg: String| -> Result<(), RtError> {
         if cfg.require_rt {

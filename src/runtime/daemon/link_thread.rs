@@ -21,7 +21,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 
 use super::robot_link::RobotLink;
-use crate::runtime::rt::{pin_to_core, set_fifo};
+use crate::runtime::rt::{RtApplied, RtConfig, prepare_current_thread};
 
 /// OS thread name of the link (at most 15 bytes are visible in `ps`).
 pub const LINK_THREAD_NAME: &str = "skind-rtde";
@@ -30,10 +30,9 @@ pub const LINK_THREAD_NAME: &str = "skind-rtde";
 pub struct LinkThread {
     handle: Option<JoinHandle<()>>,
     abort: Option<tokio::sync::oneshot::Sender<()>>,
-    /// The SCHED_FIFO priority it runs at (`None`: SCHED_OTHER).
-    pub fifo_priority: Option<i32>,
-    /// Set-up steps that fell back (logged by [`spawn`] too).
-    pub warnings: Vec<String>,
+    /// What the set-up achieved: core, SCHED_FIFO priority, the steps that fell back (logged by
+    /// [`spawn`] too).
+    pub applied: RtApplied,
 }
 
 impl LinkThread {
@@ -72,32 +71,28 @@ pub fn spawn(
     setup: LinkSetup,
 ) -> Result<LinkThread, String> {
     let (abort_tx, abort_rx) = tokio::sync::oneshot::channel::<()>();
-    let (setup_tx, setup_rx) = mpsc::sync_channel::<Result<(Option<i32>, Vec<String>), String>>(1);
+    let (setup_tx, setup_rx) = mpsc::sync_channel::<Result<RtApplied, String>>(1);
+    // The control thread's steps, less the process-wide ones it has done already (mlockall) and
+    // the stack pre-fault (the link's futures live on the heap).
+    let cfg = RtConfig {
+        name: LINK_THREAD_NAME.into(),
+        core: setup.core,
+        priority: setup.priority,
+        require_rt: setup.require_rt,
+        lock_memory: false,
+        prefault_stack: 0,
+        ..RtConfig::default()
+    };
     let handle = std::thread::Builder::new()
         .name(LINK_THREAD_NAME.into())
         .spawn(move || {
-            let mut warnings = Vec::new();
-            let mut applied = None;
-            if let Some(core) = setup.core {
-                match pin_to_core(core) {
-                    Ok(()) => {}
-                    Err(m) if setup.require_rt => {
-                        let _ = setup_tx.send(Err(format!("RTDE link thread: {m}")));
-                        return;
-                    }
-                    Err(m) => warnings.push(format!("{m}; continuing without it")),
+            let applied = match prepare_current_thread(&cfg) {
+                Ok(a) => a,
+                Err(e) => {
+                    let _ = setup_tx.send(Err(format!("RTDE link thread: {e}")));
+                    return;
                 }
-            }
-            if let Some(p) = setup.priority {
-                match set_fifo(p) {
-                    Ok(()) => applied = Some(p),
-                    Err(m) if setup.require_rt => {
-                        let _ = setup_tx.send(Err(format!("RTDE link thread: {m}")));
-                        return;
-                    }
-                    Err(m) => warnings.push(format!("{m} (SCHED_OTHER is used); continuing without it")),
-                }
-            }
+            };
             let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
                 Ok(rt) => rt,
                 Err(e) => {
@@ -105,10 +100,10 @@ pub fn spawn(
                     return;
                 }
             };
-            for w in &warnings {
+            for w in &applied.warnings {
                 tracing::warn!(thread = LINK_THREAD_NAME, "{w}");
             }
-            let _ = setup_tx.send(Ok((applied, warnings)));
+            let _ = setup_tx.send(Ok(applied));
             drop(setup_tx);
             rt.block_on(async move {
                 tokio::select! {
@@ -120,9 +115,7 @@ pub fn spawn(
         })
         .map_err(|e| format!("cannot spawn the RTDE link thread: {e}"))?;
     match setup_rx.recv() {
-        Ok(Ok((fifo_priority, warnings))) => {
-            Ok(LinkThread { handle: Some(handle), abort: Some(abort_tx), fifo_priority, warnings })
-        }
+        Ok(Ok(applied)) => Ok(LinkThread { handle: Some(handle), abort: Some(abort_tx), applied }),
         Ok(Err(e)) => {
             let _ = handle.join();
             Err(e)

@@ -111,9 +111,8 @@ pub struct Daemon {
     tasks: Vec<tokio::task::JoinHandle<()>>,
     trace: Option<RecordConsumer<TraceSample>>,
     pub rt_applied: rt::RtApplied,
-    /// The RTDE link thread's SCHED_FIFO priority (`None`: SCHED_OTHER) and its fall-backs.
-    pub link_fifo_priority: Option<i32>,
-    pub link_warnings: Vec<String>,
+    /// What the RTDE link thread's real-time set-up achieved (core, priority, fall-backs).
+    pub link_applied: rt::RtApplied,
     /// Local addresses the UDP boxes are received on.
     pub listen: Vec<Option<std::net::SocketAddr>>,
 }
@@ -348,8 +347,7 @@ impl Daemon {
             status_bell,
             doorbell,
             control: Some(control_thread),
-            link_fifo_priority: link_thread.fifo_priority,
-            link_warnings: link_thread.warnings.clone(),
+            link_applied: link_thread.applied.clone(),
             link: Some(link_thread),
             finished,
             shutdown: shutdown_tx,

@@ -150,7 +150,8 @@ pub async fn run_mode(
     let cfg = loopback_config(config, &ursim)?;
     let opts = Options { mode: Some(mode), dry_run: false, require_rt: false, control_socket: false, trace: true };
     let mut daemon = Daemon::start(&cfg, &opts).await.map_err(|e| format!("daemon: {e}"))?;
-    let rt_warnings: Vec<String> = daemon.rt_applied.warnings.iter().chain(&daemon.link_warnings).cloned().collect();
+    let rt_warnings: Vec<String> =
+        daemon.rt_applied.warnings.iter().chain(&daemon.link_applied.warnings).cloned().collect();
 
     // The robot program plays before the skin starts (phase I is idle anyway).
     let mut states_seen: Vec<String> = Vec::new();
