@@ -480,3 +480,15 @@ impl Default for ControlLimits {
         Self { filter_hz: 25.0, accel_max: [4.0; 6], qd_max: [1.0; 6], q_min: None, q_max: None, position_margin: 0.05 }
     }
 }
+
+impl ControlLimits {
+    /// The soft position limits (q_min, q_max) the arm is held within, given the robot's own
+    /// (q_min, q_max) per joint: `q_min` / `q_max` where set, else the robot's narrowed by
+    /// `position_margin`.
+    pub fn soft_position_limits(&self, robot: [(f64, f64); 6]) -> ([f64; 6], [f64; 6]) {
+        (
+            self.q_min.unwrap_or(core::array::from_fn(|j| robot[j].0 + self.position_margin)),
+            self.q_max.unwrap_or(core::array::from_fn(|j| robot[j].1 - self.position_margin)),
+        )
+    }
+}

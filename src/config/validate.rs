@@ -305,22 +305,15 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
             );
         }
     }
-    // q_d (eq. 14) and q_g (eq. 15) must lie inside the soft limits the arm is held within:
-    // `q_min` / `q_max` where given, else the robot's limits less position_margin. A target
-    // beyond them would be chased forever against the limit.
-    let soft_limits: Option<[(f64, f64); 6]> = robot_limits.filter(|_| margin_ok && soft_ok).map(|lim| {
-        core::array::from_fn(|j| {
-            let lo = l.q_min.map_or(lim[j].0 + margin, |v| v[j]);
-            let hi = l.q_max.map_or(lim[j].1 - margin, |v| v[j]);
-            (lo, hi)
-        })
-    });
+    // q_d (eq. 14) and q_g (eq. 15) must lie inside the soft limits the arm is held within. A
+    // target beyond them would be chased forever against the limit.
+    let soft_limits = robot_limits.filter(|_| margin_ok && soft_ok).map(|lim| l.soft_position_limits(lim));
     for (key, v) in [("q_d", &c.q_d), ("q_g", &c.q_g)] {
         let Some(v) = v else { continue };
         if v.iter().any(|x| !x.is_finite()) {
             problems.push(at(&[key]), format!("{key} must be 6 finite joint angles [rad]"));
-        } else if let Some(lim) = soft_limits {
-            if let Some(j) = (0..6).find(|&j| v[j] < lim[j].0 || v[j] > lim[j].1) {
+        } else if let Some((lo, hi)) = soft_limits {
+            if let Some(j) = (0..6).find(|&j| v[j] < lo[j] || v[j] > hi[j]) {
                 let whose = if l.q_min.is_some() || l.q_max.is_some() {
                     "[control.limits] q_min / q_max"
                 } else {
@@ -332,8 +325,8 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
                         "joint {} of {key} is {} rad, outside the soft limits [{}, {}] ({whose}): the arm could never reach it",
                         j + 1,
                         v[j],
-                        lim[j].0,
-                        lim[j].1
+                        lo[j],
+                        hi[j]
                     ),
                 );
             }

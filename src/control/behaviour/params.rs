@@ -177,6 +177,7 @@ impl BehaviourParams {
         let g = &c.gains;
         let r = &c.resolver;
         let l = &c.limits;
+        let soft = l.soft_position_limits(core::array::from_fn(|j| (robot.limits[j].q_min, robot.limits[j].q_max)));
         Self {
             preset,
             weights: preset.weights().merged(&c.weights),
@@ -198,8 +199,8 @@ impl BehaviourParams {
                 filter_hz: l.filter_hz,
                 accel_max: l.accel_max,
                 qd_max: core::array::from_fn(|j| l.qd_max[j].min(robot.limits[j].qd_max)),
-                q_min: l.q_min.unwrap_or(core::array::from_fn(|j| robot.limits[j].q_min + l.position_margin)),
-                q_max: l.q_max.unwrap_or(core::array::from_fn(|j| robot.limits[j].q_max - l.position_margin)),
+                q_min: soft.0,
+                q_max: soft.1,
                 tau_max: core::array::from_fn(|j| robot.limits[j].tau_max),
             },
             period,
