@@ -114,7 +114,7 @@ pub struct FrameHandler {
     pub acked: Arc<AtomicU64>,
     /// Rung after records that can change the skin state were queued (ends a rest at once).
     pub doorbell: Arc<Doorbell>,
-    last_keyframe_request_ns: u64,
+    keyframe_requests: Throttle,
     records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
@@ -141,7 +141,7 @@ impl FrameHandler {
             commander,
             acked,
             doorbell,
-            last_keyframe_request_ns: 0,
+            keyframe_requests: Throttle::new(KEYFRAME_REQUEST_INTERVAL_NS),
             records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
@@ -247,10 +247,7 @@ impl FrameHandler {
     /// ask for a keyframe (at most one request per [`KEYFRAME_REQUEST_INTERVAL_NS`]). In data
     /// mode the next samples replace what was lost.
     pub fn frames_lost(&mut self, now_ns: u64) {
-        if self.commander.in_event_mode()
-            && now_ns.saturating_sub(self.last_keyframe_request_ns) >= KEYFRAME_REQUEST_INTERVAL_NS
-        {
-            self.last_keyframe_request_ns = now_ns;
+        if self.commander.in_event_mode() && self.keyframe_requests.due(now_ns) {
             BoxCounters::add(&self.counters.keyframe_requests, 1);
             self.commander.request_keyframe();
         }
