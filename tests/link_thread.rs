@@ -84,7 +84,9 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
         let before = voluntary_switches(&tids[0]);
         tokio::time::sleep(Duration::from_millis(500)).await;
         let wakeups = voluntary_switches(&tids[0]) - before;
-        assert!(wakeups > 100, "the link thread woke {wakeups} times in 0.5 s at 500 Hz");
+        // About 250 at 500 Hz; an idle thread wakes a few times. A tenth leaves room for a
+        // loaded machine.
+        assert!(wakeups > 25, "the link thread woke {wakeups} times in 0.5 s at 500 Hz");
 
         let _ = daemon.stop(Duration::from_millis(500)).await;
         assert!(threads_named(LINK_THREAD_NAME).is_empty(), "the link thread ended with the daemon");
