@@ -4,8 +4,14 @@
 //! `cargo run --release --example runtime_latency -- --seconds 60 --period-us 2000 --core 1 --priority 80`
 //!
 //! See docs/bench/runtime.md for the comparison with cyclictest.
+//!
+//! It also prints what the bare loop costs: the control thread's own CPU time (all of it, user
+//! and kernel, `CLOCK_THREAD_CPUTIME_ID`) from its 250th tick to its last, as a percentage of one
+//! core and per tick. With the empty step that is the price of waking 1/period times a second on
+//! this machine, the floor under any 500 Hz loop (docs/bench/daemon.md, "The 500 Hz floor").
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig};
@@ -38,8 +44,18 @@ fn main() {
     let _qos = if args.iter().any(|a| a == "--no-dma-latency") { None } else { rt::CpuDmaLatency::request(0).ok() };
     let ticks = (seconds * 1e6 / period_us as f64).round() as u64;
     let stats = Arc::new(LoopStats::new());
+    // The thread's CPU time and CLOCK_MONOTONIC at the window's first and last tick.
+    const WINDOW_START: u64 = 250;
+    let window = Arc::new([(); 4].map(|_| AtomicU64::new(0)));
+    let w = window.clone();
     let t = rt::spawn(cfg, stats.clone(), move |c| {
-        if c.tick_index + 1 >= ticks { LoopControl::Stop } else { LoopControl::Continue }
+        let last = c.tick_index + 1 >= ticks;
+        if c.tick_index == WINDOW_START || (last && c.tick_index > WINDOW_START) {
+            let at = if last { 2 } else { 0 };
+            w[at].store(thread_cpu_ns(), Ordering::Relaxed);
+            w[at + 1].store(c.now_ns, Ordering::Relaxed);
+        }
+        if last { LoopControl::Stop } else { LoopControl::Continue }
     })
     .unwrap_or_else(|e| {
         eprintln!("{e}");
@@ -53,6 +69,15 @@ fn main() {
     let lat = stats.lateness.snapshot();
     let s = stats.snapshot();
     let period_ns = period_us * 1000;
+    let [cpu0, wall0, cpu1, wall1] = window.each_ref().map(|v| v.load(Ordering::Relaxed));
+    let window_ticks = ticks.saturating_sub(WINDOW_START + 1);
+    let thread_cpu = (wall1 > wall0 && window_ticks > 0).then(|| {
+        serde_json::json!({
+            "pct_of_core": (cpu1 - cpu0) as f64 / (wall1 - wall0) as f64 * 100.0,
+            "per_tick_us": (cpu1 - cpu0) as f64 / window_ticks as f64 / 1e3,
+            "ticks": window_ticks,
+        })
+    });
     let line = serde_json::json!({
         "label": label,
         "seconds": seconds,
@@ -69,6 +94,7 @@ fn main() {
             "p99_9": s.lateness.p999_ns as f64 / 1e3,
             "max": s.lateness.max_ns as f64 / 1e3,
         },
+        "thread_cpu": thread_cpu,
         "compute_us": {
             "p50": s.compute.p50_ns as f64 / 1e3,
             "p99": s.compute.p99_ns as f64 / 1e3,
@@ -76,4 +102,15 @@ fn main() {
         },
     });
     println!("{line}");
+}
+
+/// CPU time of the calling thread [ns].
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
