@@ -1,6 +1,7 @@
 //! skind: the daemon. `skind --config FILE` runs it against the arm in the file; `skind demo`
 //! runs it against the built-in simulators.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -51,8 +52,13 @@ enum LogFormat {
 fn init_logging(format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    // Under systemd standard error is the journal: it stamps every line itself, and escape
+    // codes there are noise. Colours only on a terminal.
+    let journal = skind::runtime::notify::stderr_is_journal();
+    let ansi = !journal && std::io::stderr().is_terminal();
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi);
     match format {
+        LogFormat::Text if journal => builder.without_time().init(),
         LogFormat::Text => builder.init(),
         LogFormat::Json => builder.json().init(),
     }

@@ -75,7 +75,7 @@ impl FaultReason {
             FaultReason::SkinSilence => "skin silence",
             FaultReason::MissedHeartbeats => "missed heartbeats",
             FaultReason::SequenceGapStorm => "sequence-gap storm",
-            FaultReason::RtdeLost => "RTDE connection lost",
+            FaultReason::RtdeLost => "no RTDE connection",
             FaultReason::StaleRobotState => "stale robot state",
             FaultReason::SafetyModeNotNormal => "safety mode not normal",
             FaultReason::ProgramNotPlaying => "robot program not playing",

@@ -106,9 +106,48 @@ pub fn watchdog_interval_from(usec: Option<&str>, pid: Option<&str>, my_pid: u32
     Some(Duration::from_micros(us / 2))
 }
 
+/// Whether standard error is systemd's journal: `$JOURNAL_STREAM` (`DEVICE:INODE`, set by
+/// systemd for a service whose output goes to the journal) names the file standard error is.
+/// The daemon's log then leaves out its own timestamps (the journal stamps every line) and
+/// colours.
+pub fn stderr_is_journal() -> bool {
+    let Some(value) = std::env::var_os("JOURNAL_STREAM") else {
+        return false;
+    };
+    let mut st = std::mem::MaybeUninit::<libc::stat>::uninit();
+    // SAFETY: fstat fills the stat buffer for a valid descriptor, or fails without touching it.
+    if unsafe { libc::fstat(libc::STDERR_FILENO, st.as_mut_ptr()) } != 0 {
+        return false;
+    }
+    // SAFETY: fstat returned 0, so it wrote the whole buffer.
+    let st = unsafe { st.assume_init() };
+    journal_stream_is(&value.to_string_lossy(), st.st_dev, st.st_ino)
+}
+
+/// [`stderr_is_journal`] as a pure function: `value` is `$JOURNAL_STREAM`, `dev`/`ino` those of
+/// standard error.
+pub fn journal_stream_is(value: &str, dev: u64, ino: u64) -> bool {
+    let Some((d, i)) = value.trim().split_once(':') else {
+        return false;
+    };
+    d.parse::<u64>().is_ok_and(|d| d == dev) && i.parse::<u64>().is_ok_and(|i| i == ino)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn journal_stream_names_device_and_inode() {
+        assert!(journal_stream_is("8:1234", 8, 1234));
+        assert!(journal_stream_is("8:1234\n", 8, 1234), "surrounding white space is ignored");
+        assert!(!journal_stream_is("8:12x4", 8, 1234), "not a number");
+        assert!(!journal_stream_is("8:1234", 8, 1235), "another file: stderr was redirected");
+        assert!(!journal_stream_is("9:1234", 8, 1234));
+        assert!(!journal_stream_is("8", 8, 1234));
+        assert!(!journal_stream_is("", 8, 1234));
+        assert!(!journal_stream_is("x:y", 8, 1234));
+    }
 
     #[test]
     fn watchdog_interval_is_half() {

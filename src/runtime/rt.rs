@@ -142,6 +142,28 @@ pub struct RtApplied {
     pub warnings: Vec<String>,
 }
 
+/// One line for the start-up log: `core 1, SCHED_FIFO 80, memory locked, 512 KiB of stack
+/// pre-faulted` (what fell back is in [`RtApplied::warnings`], logged as warnings).
+impl std::fmt::Display for RtApplied {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.core {
+            Some(c) => write!(f, "core {c}")?,
+            None => write!(f, "not pinned")?,
+        }
+        match self.fifo_priority {
+            Some(p) => write!(f, ", SCHED_FIFO {p}")?,
+            None => write!(f, ", SCHED_OTHER")?,
+        }
+        if self.memory_locked {
+            write!(f, ", memory locked")?;
+        }
+        if self.stack_prefaulted > 0 {
+            write!(f, ", {} KiB of stack pre-faulted", self.stack_prefaulted >> 10)?;
+        }
+        Ok(())
+    }
+}
+
 /// Why the control thread did not start.
 #[derive(Debug)]
 pub enum RtError {
@@ -686,6 +708,19 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn applied_reads_as_one_log_line() {
+        let full = RtApplied {
+            core: Some(1),
+            fifo_priority: Some(80),
+            memory_locked: true,
+            stack_prefaulted: 512 << 10,
+            warnings: vec![],
+        };
+        assert_eq!(full.to_string(), "core 1, SCHED_FIFO 80, memory locked, 512 KiB of stack pre-faulted");
+        assert_eq!(RtApplied::default().to_string(), "not pinned, SCHED_OTHER");
+    }
 
     #[test]
     fn pacer_shift_moves_the_phase_by_at_most_a_quarter_period() {

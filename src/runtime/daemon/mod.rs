@@ -295,6 +295,7 @@ impl Daemon {
         for w in &rt_applied.warnings {
             tracing::warn!("control thread: {w}");
         }
+        tracing::info!("control thread: {rt_applied}, period {} us", config.runtime.period_us);
 
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
         let robot = RobotLink {
@@ -311,6 +312,7 @@ impl Daemon {
             require_rt: opts.require_rt,
         };
         let link_thread = link_thread::spawn(robot, shutdown_rx, link_setup).map_err(DaemonError::Link)?;
+        tracing::info!("RTDE link thread: {}", link_thread.applied);
 
         let handler = Arc::new(handler::DaemonHandler {
             shared: shared.clone(),
