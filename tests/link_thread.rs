@@ -80,6 +80,17 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
             if s.rtde.program_running { Ok(()) } else { Err(format!("{:?}", s.rtde)) }
         })
         .await;
+        // The status report reads each thread's scheduling back from the kernel: it agrees with
+        // what the set-up says it achieved (SCHED_FIFO 80 / 70 on core 1 where permitted).
+        let threads = daemon.handler.status().threads;
+        let thread = |name: &str| threads.iter().find(|t| t.name == name).cloned();
+        let link = thread(LINK_THREAD_NAME).expect("the link thread in the status report");
+        assert_eq!((link.fifo_priority, link.core), (daemon.link_applied.fifo_priority, daemon.link_applied.core));
+        let control = thread("skind-control").expect("the control thread in the status report");
+        assert_eq!((control.fifo_priority, control.core), (daemon.rt_applied.fifo_priority, daemon.rt_applied.core));
+        if daemon.rt_applied.fifo_priority.is_some() {
+            assert_eq!(control.fifo_priority, Some(80));
+        }
         // The 500 Hz exchange wakes this thread (no skin: the data-mode daemon is not resting).
         let before = voluntary_switches(&tids[0]);
         tokio::time::sleep(Duration::from_millis(500)).await;

@@ -89,8 +89,8 @@ impl ControlHandler for MockHandler {
                 ..BoxCounters::default()
             }],
             threads: vec![
-                ThreadCpu { name: "skind-control".into(), cpu_percent: 2.5 },
-                ThreadCpu { name: "skind-ingress-1".into(), cpu_percent: 1.25 },
+                ThreadCpu { name: "skind".into(), cpu_percent: 1.25, ..ThreadCpu::default() },
+                ThreadCpu { name: "skind-control".into(), cpu_percent: 2.5, fifo_priority: Some(80), core: Some(1) },
             ],
             rtde: RtdeStatus {
                 connected: true,

@@ -167,6 +167,12 @@ pub struct BoxCounters {
 pub struct ThreadCpu {
     pub name: String,
     pub cpu_percent: f64,
+    /// SCHED_FIFO priority as the kernel reports it (`None`: normal scheduling).
+    #[serde(default)]
+    pub fifo_priority: Option<i32>,
+    /// The core the thread is pinned to (`None`: it may run on several).
+    #[serde(default)]
+    pub core: Option<usize>,
 }
 
 /// Event-mode rest: the control loop and the RTDE link slow down while nothing touches the skin

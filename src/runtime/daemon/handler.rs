@@ -114,7 +114,15 @@ impl ControlHandler for DaemonHandler {
                     }
                 })
                 .collect(),
-            threads: threads.into_iter().map(|(name, cpu_percent)| ThreadCpu { name, cpu_percent }).collect(),
+            threads: threads
+                .into_iter()
+                .map(|t| ThreadCpu {
+                    name: t.name,
+                    cpu_percent: t.cpu_percent,
+                    fifo_priority: t.fifo_priority,
+                    core: t.core,
+                })
+                .collect(),
             rtde: RtdeStatus {
                 connected: sh.link.connected.load(Ordering::Relaxed),
                 program_running: sh.link.playing.load(Ordering::Relaxed),

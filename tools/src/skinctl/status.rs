@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::runtime::control_socket::{Request, StatusReport};
+use skind::runtime::control_socket::{Request, StatusReport, ThreadCpu};
 
 use super::ctl::{SocketArgs, finish, mode_name};
 
@@ -131,8 +131,19 @@ pub fn summary(s: &StatusReport) -> String {
         );
     }
     if !s.threads.is_empty() {
-        let t: Vec<String> = s.threads.iter().map(|t| format!("{} {:.1} %", t.name, t.cpu_percent)).collect();
+        let t: Vec<String> = s.threads.iter().map(thread_line).collect();
         let _ = writeln!(o, "cpu        {}", t.join("   "));
     }
     o
+}
+
+/// `skind-control 0.7 % (FIFO 80, core 1)`: CPU share and the scheduling the kernel reports.
+fn thread_line(t: &ThreadCpu) -> String {
+    let sched = match (t.fifo_priority, t.core) {
+        (Some(p), Some(c)) => format!(" (FIFO {p}, core {c})"),
+        (Some(p), None) => format!(" (FIFO {p})"),
+        (None, Some(c)) => format!(" (core {c})"),
+        (None, None) => String::new(),
+    };
+    format!("{} {:.1} %{sched}", t.name, t.cpu_percent)
 }
