@@ -92,8 +92,16 @@ fn a_second_box_is_waited_for_and_its_silence_is_a_fault_that_names_it() {
         let silent_ms = s.boxes[1].last_heard_ms.expect("box 2 was heard");
         assert!(silent_ms > 500.0, "box 2 last heard {silent_ms} ms ago");
 
+        // The fault is in the log the status carries: the only one since the start.
+        let faults: Vec<(&str, u64)> = s.faults.iter().map(|f| (f.reason.as_str(), f.count)).collect();
+        assert_eq!(faults, [("missed heartbeats", 1)], "{s:?}");
+        let last = s.last_fault.as_ref().expect("the newest fault");
+        assert_eq!(last.reason, "missed heartbeats");
+        assert!(last.ago_s >= 0.0 && last.ago_s < 1.0, "entered just now: {last:?}");
+
         // It comes back: recovery is automatic in the example config.
-        beat_until(&daemon, &mut [&mut one, &mut two], "box 2 back: active", |s| s.state == "active").await;
+        let s = beat_until(&daemon, &mut [&mut one, &mut two], "box 2 back: active", |s| s.state == "active").await;
+        assert_eq!(s.faults.iter().map(|f| f.count).sum::<u64>(), 1, "recovering is not a fault: {s:?}");
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);
     });

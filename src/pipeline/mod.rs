@@ -31,7 +31,7 @@ pub use freshness::{SkinFreshness, Stalest};
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{SkinCounters, SkinState};
 
-use self::supervisor::{FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
+use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use crate::config::{Config, Gains, SkinMode, Thresholds};
 use crate::control::behaviour::{Behaviour, Flags, Preset};
 use crate::control::torque::TorqueStats;
@@ -75,6 +75,8 @@ pub struct PipelineStatus {
     /// The box heard from least recently in this mode's freshness signal (a frame in data mode,
     /// a heartbeat in event mode): the one a skin-silence or missed-heartbeat problem is about.
     pub stalest_box: Option<Stalest>,
+    /// Faults since the start, per reason, and the newest.
+    pub faults: FaultLog,
 }
 
 impl PipelineStatus {
@@ -391,6 +393,7 @@ impl Pipeline {
             resting: self.resting,
             rests: self.rests,
             stalest_box: self.freshness.stalest(self.skin.mode()),
+            faults: *self.supervisor.faults(),
         }
     }
 }

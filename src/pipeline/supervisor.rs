@@ -70,6 +70,19 @@ pub enum FaultReason {
 }
 
 impl FaultReason {
+    /// Every reason, in declaration order ([`FaultLog`]'s index).
+    pub const ALL: [FaultReason; 9] = [
+        FaultReason::SkinSilence,
+        FaultReason::MissedHeartbeats,
+        FaultReason::SequenceGapStorm,
+        FaultReason::RtdeLost,
+        FaultReason::StaleRobotState,
+        FaultReason::SafetyModeNotNormal,
+        FaultReason::ProgramNotPlaying,
+        FaultReason::NonFinite,
+        FaultReason::OverrunBurst,
+    ];
+
     pub fn as_str(&self) -> &'static str {
         match self {
             FaultReason::SkinSilence => "skin silence",
@@ -88,6 +101,43 @@ impl FaultReason {
 impl std::fmt::Display for FaultReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+/// How often each reason has faulted the supervisor, and the newest fault: for operators who
+/// run the arm for hours (`skinctl status`). Fixed size, kept on the control thread without
+/// allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FaultLog {
+    counts: [u64; FaultReason::ALL.len()],
+    newest: Option<(FaultReason, u64)>,
+}
+
+impl FaultLog {
+    /// One more fault for `reason`, entered at `at_ns`.
+    pub fn record(&mut self, reason: FaultReason, at_ns: u64) {
+        self.counts[reason as usize] += 1;
+        self.newest = Some((reason, at_ns));
+    }
+
+    /// Faults for `reason` so far.
+    pub fn count(&self, reason: FaultReason) -> u64 {
+        self.counts[reason as usize]
+    }
+
+    /// Faults so far, every reason.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+
+    /// The newest fault's reason and when it was entered [ns].
+    pub fn newest(&self) -> Option<(FaultReason, u64)> {
+        self.newest
+    }
+
+    /// The reasons that have faulted, with their counts, in [`FaultReason::ALL`] order.
+    pub fn counts(&self) -> impl Iterator<Item = (FaultReason, u64)> + '_ {
+        FaultReason::ALL.iter().map(|&r| (r, self.count(r))).filter(|&(_, n)| n > 0)
     }
 }
 
@@ -290,6 +340,7 @@ pub struct Supervisor {
     checked: bool,
     gaps: RateWindow,
     overruns: RateWindow,
+    faults: FaultLog,
 }
 
 impl Supervisor {
@@ -304,7 +355,13 @@ impl Supervisor {
             checked: false,
             gaps: RateWindow::new(),
             overruns: RateWindow::new(),
+            faults: FaultLog::default(),
         }
+    }
+
+    /// Every fault entered so far.
+    pub fn faults(&self) -> &FaultLog {
+        &self.faults
     }
 
     pub fn state(&self) -> SupervisorState {
@@ -337,6 +394,9 @@ impl Supervisor {
         self.since_ns = now_ns;
         if to == SupervisorState::Active {
             self.was_active = true;
+        }
+        if let SupervisorState::Faulted(reason) = to {
+            self.faults.record(reason, now_ns);
         }
         t
     }
@@ -723,6 +783,33 @@ mod tests {
         i.now_ns += 10 * MS;
         i.robot_state_ns = Some(i.now_ns - 60 * MS);
         assert_eq!(s.step(&i).map(|t| t.to), Some(SupervisorState::Faulted(FaultReason::StaleRobotState)));
+    }
+
+    /// Every entry into Faulted is counted under its reason; staying faulted is not a new fault.
+    #[test]
+    fn the_fault_log_counts_each_entry_by_reason() {
+        let mut s = active(Recovery::Auto, SkinMode::Data);
+        assert_eq!((s.faults().total(), s.faults().newest()), (0, None));
+        let mut i = Inputs::healthy(1000 * MS, SkinMode::Data);
+        i.rtde_connected = false;
+        s.step(&i);
+        i.now_ns += 2 * MS;
+        s.step(&i);
+        assert_eq!(s.faults().count(FaultReason::RtdeLost), 1, "still the same fault");
+        i.rtde_connected = true;
+        s.step(&i);
+        i.now_ns += 10 * MS;
+        i.robot_state_ns = Some(i.now_ns - 60 * MS);
+        s.step(&i);
+        assert_eq!(s.state(), SupervisorState::Faulted(FaultReason::StaleRobotState));
+        let log = s.faults();
+        assert_eq!(log.total(), 2);
+        assert_eq!(
+            log.counts().collect::<Vec<_>>(),
+            [(FaultReason::RtdeLost, 1), (FaultReason::StaleRobotState, 1)]
+        );
+        assert_eq!(log.newest(), Some((FaultReason::StaleRobotState, i.now_ns)));
+        assert!(FaultReason::ALL.iter().enumerate().all(|(k, &r)| r as usize == k), "ALL is in index order");
     }
 
     #[test]

@@ -58,6 +58,10 @@ fn status_summary_and_json() {
     assert!(t.contains("state      active"), "{t}");
     assert!(t.contains("mode       data   behaviour reactive"), "{t}");
     assert!(t.contains("cells      3 active of 3"), "{t}");
+    assert!(
+        t.contains("faults     3 since start: skin silence 2, stale robot state 1; newest 12 s ago (skin silence)"),
+        "{t}"
+    );
     assert!(t.contains("lateness   p50 31  p99 48  p99.9 210  max 950 us"), "{t}");
     assert!(t.contains("rtde       connected   program running   safety normal"), "{t}");
     assert!(t.contains("box 1      heard 3 ms ago  frames 1000  records 25300"), "{t}");

@@ -7,7 +7,8 @@ use std::sync::{Arc, Mutex};
 
 use super::params::{Params, ParamsSlot};
 use super::proto::{
-    Behaviour, BoxCounters, CellBaseline, Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    Behaviour, BoxCounters, CellBaseline, FaultCount, LastFault, Percentiles, RestStatus, RtdeStatus, StatusReport,
+    ThreadCpu,
 };
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
@@ -105,6 +106,11 @@ impl ControlHandler for MockHandler {
             },
             rest: RestStatus { resting: false, rests: 4, woken: 3, link_exchanges: 120, period_ms: 20 },
             params_version: self.slot.version(),
+            faults: vec![
+                FaultCount { reason: "skin silence".into(), count: 2 },
+                FaultCount { reason: "stale robot state".into(), count: 1 },
+            ],
+            last_fault: Some(LastFault { reason: "skin silence".into(), ago_s: 12.5 }),
         }
     }
 

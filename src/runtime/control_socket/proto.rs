@@ -245,6 +245,29 @@ pub struct StatusReport {
     pub rest: RestStatus,
     /// Version of the parameter set the control thread runs with.
     pub params_version: u64,
+    /// Faults since the daemon started, per reason (only reasons that faulted), in the
+    /// supervisor's order.
+    #[serde(default)]
+    pub faults: Vec<FaultCount>,
+    /// The newest fault, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_fault: Option<LastFault>,
+}
+
+/// How often one reason has faulted the daemon.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FaultCount {
+    /// The reason as the supervisor names it (`skin silence`, `stale robot state`, ...).
+    pub reason: String,
+    pub count: u64,
+}
+
+/// The newest fault.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LastFault {
+    pub reason: String,
+    /// How long ago it was entered [s].
+    pub ago_s: f64,
 }
 
 #[cfg(test)]

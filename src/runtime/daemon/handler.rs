@@ -14,8 +14,8 @@ use crate::config::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
-    Behaviour, BoxCounters as WireBoxCounters, CellBaseline, ControlHandler, Params, Percentiles, RestStatus,
-    RtdeStatus, StatusReport, ThreadCpu,
+    Behaviour, BoxCounters as WireBoxCounters, CellBaseline, ControlHandler, FaultCount, LastFault, Params,
+    Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
@@ -142,6 +142,15 @@ impl ControlHandler for DaemonHandler {
                 period_ms: sh.rest_period_ms,
             },
             params_version: sh.params.version(),
+            faults: p
+                .iter()
+                .flat_map(|p| p.faults.counts())
+                .map(|(r, count)| FaultCount { reason: r.as_str().to_string(), count })
+                .collect(),
+            last_fault: p.and_then(|p| p.faults.newest()).map(|(r, at_ns)| LastFault {
+                reason: r.as_str().to_string(),
+                ago_s: now.saturating_sub(at_ns) as f64 * 1e-9,
+            }),
         }
     }
 

@@ -76,6 +76,7 @@ pub fn summary(s: &StatusReport) -> String {
     );
     let _ = writeln!(o, "cells      {} active of {}", s.cells_active, s.cells_total);
     let _ = writeln!(o, "ticks      {}   overruns {}", s.ticks, s.overruns);
+    let _ = writeln!(o, "faults     {}", faults_line(s));
     let rest = &s.rest;
     if rest.period_ms > 0 {
         let _ = writeln!(
@@ -146,4 +147,20 @@ fn thread_line(t: &ThreadCpu) -> String {
         (None, None) => String::new(),
     };
     format!("{} {:.1} %{sched}", t.name, t.cpu_percent)
+}
+
+/// `3 since start: skin silence 2, stale robot state 1; newest 12 s ago (skin silence)`, or
+/// `none since start`.
+fn faults_line(s: &StatusReport) -> String {
+    let total: u64 = s.faults.iter().map(|f| f.count).sum();
+    if total == 0 {
+        return "none since start".into();
+    }
+    let each: Vec<String> = s.faults.iter().map(|f| format!("{} {}", f.reason, f.count)).collect();
+    let mut line = format!("{total} since start: {}", each.join(", "));
+    if let Some(l) = &s.last_fault {
+        let ago = if l.ago_s < 120.0 { format!("{:.0} s", l.ago_s) } else { format!("{:.0} min", l.ago_s / 60.0) };
+        let _ = write!(line, "; newest {ago} ago ({})", l.reason);
+    }
+    line
 }
