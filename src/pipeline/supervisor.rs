@@ -804,10 +804,7 @@ mod tests {
         assert_eq!(s.state(), SupervisorState::Faulted(FaultReason::StaleRobotState));
         let log = s.faults();
         assert_eq!(log.total(), 2);
-        assert_eq!(
-            log.counts().collect::<Vec<_>>(),
-            [(FaultReason::RtdeLost, 1), (FaultReason::StaleRobotState, 1)]
-        );
+        assert_eq!(log.counts().collect::<Vec<_>>(), [(FaultReason::RtdeLost, 1), (FaultReason::StaleRobotState, 1)]);
         assert_eq!(log.newest(), Some((FaultReason::StaleRobotState, i.now_ns)));
         assert!(FaultReason::ALL.iter().enumerate().all(|(k, &r)| r as usize == k), "ALL is in index order");
     }

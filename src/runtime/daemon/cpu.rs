@@ -7,7 +7,7 @@ use std::collections::HashMap;
 /// utime + stime of a /proc stat line, in clock ticks.
 pub fn stat_ticks(stat: &str) -> Option<u64> {
     // The command name is in parentheses and may hold spaces: fields start after the last ')'.
-    let rest = &stat[stat.rfind(')')? + 2..];
+    let rest = stat.get(stat.rfind(')')? + 2..)?;
     let mut f = rest.split_ascii_whitespace();
     let utime: u64 = f.nth(11)?.parse().ok()?;
     let stime: u64 = f.next()?.parse().ok()?;
@@ -17,7 +17,7 @@ pub fn stat_ticks(stat: &str) -> Option<u64> {
 /// The SCHED_FIFO priority of a /proc stat line (fields 40 `rt_priority` and 41 `policy`);
 /// `None` for any other policy.
 pub fn stat_fifo_priority(stat: &str) -> Option<i32> {
-    let rest = &stat[stat.rfind(')')? + 2..];
+    let rest = stat.get(stat.rfind(')')? + 2..)?;
     let mut f = rest.split_ascii_whitespace();
     let rt_priority: i32 = f.nth(37)?.parse().ok()?;
     let policy: i32 = f.next()?.parse().ok()?;
@@ -114,7 +114,7 @@ mod tests {
         assert_eq!(super::stat_ticks(line), Some(300));
     }
 
-    /// Fields 39-41 of a real line of the control thread: processor 1, rt_priority 80, policy 1.
+    /// A control thread's stat line; fields 39-41: processor 1, rt_priority 80, policy 1 (SCHED_FIFO).
     const CONTROL_STAT: &str = "4242 (skind-control) S 1 4240 4240 0 -1 4194624 76 0 0 0 21 95 0 0 -81 0 \
         7 0 12345 1000000 900 18446744073709551615 1 1 0 0 0 0 0 0 0 0 0 0 -1 1 80 1 0 0 0";
 
@@ -124,6 +124,8 @@ mod tests {
         let other = CONTROL_STAT.replace(" 80 1 0 0 0", " 0 0 0 0 0");
         assert_eq!(super::stat_fifo_priority(&other), None, "SCHED_OTHER");
         assert_eq!(super::stat_fifo_priority("1 (x) S 1 2"), None, "a short line is no priority");
+        assert_eq!(super::stat_fifo_priority("1 (x)"), None, "nothing after the name");
+        assert_eq!(super::stat_ticks("1 (x)"), None);
     }
 
     #[test]
@@ -134,7 +136,7 @@ mod tests {
         assert_eq!(super::pinned_core("Name:\tskind\n"), None);
     }
 
-    /// This very thread, read back from /proc: SCHED_OTHER in a test, so no priority.
+    /// The test process's own threads, read back from /proc.
     #[test]
     fn samples_the_calling_process() {
         let mut s = super::CpuSampler::new(0);
