@@ -11,6 +11,7 @@ P_LISTEN=$((BASE_PORT + 100)); P_CMD=$((BASE_PORT + 101))
 # make_config CELLS: $WORK/arm.toml, 253 cells (the example's table) or a dense layout of CELLS;
 # STALE_AFTER_MS overrides [rtde] stale_after_ms (the robot program's run watchdog and the
 # stale-state limit; at most hold_watchdog_ms, 500 ms).
+# SKIN_SILENCE_MS overrides [runtime] skin_silence_ms (data mode: no frame for this long is a fault).
 make_config() {
     local cells=$1 table="$ROOT/config/tomm-right-arm.cells.toml"
     if [ "$cells" != 253 ]; then
@@ -24,6 +25,7 @@ make_config() {
         -e "s|^script_port = 30002|script_port = $P_SCRIPT|" \
         -e "s|^dashboard_port = 29999|dashboard_port = $P_DASH|" \
         -e "s|^stale_after_ms = 50 |stale_after_ms = ${STALE_AFTER_MS:-50} |" \
+        -e "s|^skin_silence_ms = 100 |skin_silence_ms = ${SKIN_SILENCE_MS:-100} |" \
         -e "s|^\[runtime\]|[runtime]\ncontrol_socket = \"$WORK/skind.sock\"|" \
         "$ROOT/config/tomm-right-arm.toml" > "$WORK/arm.toml"
 }

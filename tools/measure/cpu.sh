@@ -19,6 +19,12 @@
 #   MODES=data tools/measure/cpu.sh     # one mode only (default: data event)
 source "$(dirname "$0")/common.sh"
 CELLS=${1:-253}
+# Between the warm-up's skin-sim and the scenario's no frame comes for more than 100 ms (one process
+# ends, the next starts and waits for its first RTDE q): with the example's 100 ms that was a
+# skin-silence fault in data mode at the scenario's start, and phase I measured a recovery. A
+# longer limit keeps the daemon Active through the seam; it changes no work per tick. The JSON
+# line's status carries the faults since the start (none expected).
+export SKIN_SILENCE_MS=${SKIN_SILENCE_MS:-1000}
 make_config "$CELLS"
 for mode in ${MODES:-data event}; do
     start_daemon "$mode"

@@ -12,6 +12,8 @@ source "$(dirname "$0")/common.sh"
 MODE=${1:-event}
 START=${2:-}
 LENGTH=${3:-5}
+# As in cpu.sh: the seam between the warm-up's skin-sim and the scenario's is no skin-silence fault.
+export SKIN_SILENCE_MS=${SKIN_SILENCE_MS:-1000}
 make_config 253
 start_daemon "$MODE"
 if [ -z "$START" ]; then
