@@ -95,7 +95,7 @@ pub struct RtConfig {
     pub require_rt: bool,
     /// mlockall(MCL_CURRENT | MCL_FUTURE). Process-wide.
     pub lock_memory: bool,
-    /// Stack of the thread [bytes].
+    /// Stack of the thread [bytes]. Under `mlockall` every page of it is resident and locked.
     pub stack_size: usize,
     /// Stack bytes touched before the first tick so that no page fault happens on first use.
     pub prefault_stack: usize,
@@ -110,7 +110,11 @@ impl Default for RtConfig {
             priority: Some(80),
             require_rt: false,
             lock_memory: true,
-            stack_size: 8 << 20,
+            // 2 MiB, the size of every test thread: the test suite runs each path of the tick
+            // (the pipeline's tests on test threads, the end-to-end tests on this thread) in a
+            // debug build, whose frames are several times larger than release's. 8 MiB, as
+            // before, kept 6 MiB more locked in memory for nothing.
+            stack_size: 2 << 20,
             prefault_stack: 512 << 10,
         }
     }
