@@ -22,6 +22,7 @@
 //! had been ordinary ticks of a still arm. Data mode never rests: every frame carries samples
 //! that Alg. 3 must process, there is no idle to skip.
 
+pub mod fault_log;
 mod freshness;
 mod input;
 mod skin_state;

@@ -42,6 +42,7 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use super::fault_log::FaultLog;
 use crate::config::{Recovery, RtdeSection, RuntimeSection, SkinMode};
 use crate::model::DOF;
 
@@ -101,43 +102,6 @@ impl FaultReason {
 impl std::fmt::Display for FaultReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
-    }
-}
-
-/// How often each reason has faulted the supervisor, and the newest fault: for operators who
-/// run the arm for hours (`skinctl status`). Fixed size, kept on the control thread without
-/// allocating.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct FaultLog {
-    counts: [u64; FaultReason::ALL.len()],
-    newest: Option<(FaultReason, u64)>,
-}
-
-impl FaultLog {
-    /// One more fault for `reason`, entered at `at_ns`.
-    pub fn record(&mut self, reason: FaultReason, at_ns: u64) {
-        self.counts[reason as usize] += 1;
-        self.newest = Some((reason, at_ns));
-    }
-
-    /// Faults for `reason` so far.
-    pub fn count(&self, reason: FaultReason) -> u64 {
-        self.counts[reason as usize]
-    }
-
-    /// Faults so far, every reason.
-    pub fn total(&self) -> u64 {
-        self.counts.iter().sum()
-    }
-
-    /// The newest fault's reason and when it was entered [ns].
-    pub fn newest(&self) -> Option<(FaultReason, u64)> {
-        self.newest
-    }
-
-    /// The reasons that have faulted, with their counts, in [`FaultReason::ALL`] order.
-    pub fn counts(&self) -> impl Iterator<Item = (FaultReason, u64)> + '_ {
-        FaultReason::ALL.iter().map(|&r| (r, self.count(r))).filter(|&(_, n)| n > 0)
     }
 }
 
