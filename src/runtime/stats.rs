@@ -34,6 +34,9 @@ pub struct BoxCounters {
     /// Keyframe requests sent because event-mode state may have been lost (a sequence gap, a
     /// box overflow, a kernel or queue drop).
     pub keyframe_requests: AtomicU64,
+    /// SET_MODE sent again because the box streamed in another mode than commanded, or
+    /// restarted (and so forgot the command).
+    pub mode_resends: AtomicU64,
     /// Arrival of the newest frame counted in `frames` [ns, monotonic]; 0: none yet.
     pub last_frame_ns: AtomicU64,
 }
@@ -78,6 +81,7 @@ impl BoxCounters {
             kernel_drops: l(&self.kernel_drops),
             box_overflows: l(&self.box_overflows),
             keyframe_requests: l(&self.keyframe_requests),
+            mode_resends: l(&self.mode_resends),
             last_frame_ns: l(&self.last_frame_ns),
         }
     }
@@ -103,6 +107,8 @@ pub struct BoxCountersSnapshot {
     #[serde(default)]
     pub box_overflows: u64,
     pub keyframe_requests: u64,
+    #[serde(default)]
+    pub mode_resends: u64,
     /// Arrival of the newest frame [ns, monotonic]; 0: none yet.
     pub last_frame_ns: u64,
 }

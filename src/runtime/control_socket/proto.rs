@@ -157,6 +157,9 @@ pub struct BoxCounters {
     /// Keyframes asked for because event-mode frames may have been lost.
     #[serde(default)]
     pub keyframe_requests: u64,
+    /// SET_MODE sent again because the box streamed in another mode or restarted.
+    #[serde(default)]
+    pub mode_resends: u64,
     /// How long ago the box's newest frame arrived [ms]; absent: not heard yet.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_heard_ms: Option<f64>,

@@ -1,6 +1,7 @@
 //! COMMAND frames to the interface boxes (SPEC.md: PC -> box, each acknowledged).
 //!
-//! The daemon sends SET_MODE to every box at start and on a mode switch, and REQUEST_KEYFRAME
+//! The daemon sends SET_MODE to every box at start, on a mode switch and whenever a box streams
+//! in another mode (it rebooted, or missed the command: docs/runtime.md, "Box mode"), and REQUEST_KEYFRAME
 //! whenever an event-mode box may have lost frames (docs/runtime.md, "Lost events"). A command is retransmitted every 100 ms until the box ACKs
 //! its frame sequence, at most 3 times (SPEC.md's retransmission rule); an unacknowledged
 //! command is logged, never fatal.
@@ -117,11 +118,16 @@ impl BoxCommander {
     /// SET_MODE for all cells of the box, acknowledged.
     pub async fn set_mode(&self, mode: SkinMode) -> std::io::Result<bool> {
         self.mark_mode(mode);
-        let mode = match mode {
-            SkinMode::Data => Mode::Data,
-            SkinMode::Event => Mode::Event,
-        };
-        self.send_acked(&[Command::SetMode { cell: ALL_CELLS, mode, event_mask: EventMask::ALL }]).await
+        self.send_acked(&[set_mode_command(mode)]).await
+    }
+
+    /// SET_MODE into the mode last commanded, once, without waiting for the ACK: for a box seen
+    /// streaming in another mode (the ingress sends it again while the box keeps doing so).
+    pub fn resend_mode(&self) {
+        let mode = if self.in_event_mode() { SkinMode::Event } else { SkinMode::Data };
+        if let Err(e) = self.send(&[set_mode_command(mode)]) {
+            tracing::warn!(box_id = self.box_id, "SET_MODE not sent: {e}");
+        }
     }
 
     /// Notes the mode the box is being commanded into ([`Self::set_mode`] does this first).
@@ -141,6 +147,15 @@ impl BoxCommander {
             tracing::warn!(box_id = self.box_id, "keyframe request not sent: {e}");
         }
     }
+}
+
+/// SET_MODE for every cell of a box, every event modality enabled.
+fn set_mode_command(mode: SkinMode) -> Command {
+    let mode = match mode {
+        SkinMode::Data => Mode::Data,
+        SkinMode::Event => Mode::Event,
+    };
+    Command::SetMode { cell: ALL_CELLS, mode, event_mask: EventMask::ALL }
 }
 
 /// The MAC address of a network interface (from sysfs).

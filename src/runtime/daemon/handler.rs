@@ -110,6 +110,7 @@ impl ControlHandler for DaemonHandler {
                         kernel_drops: s.kernel_drops,
                         box_overflows: s.box_overflows,
                         keyframe_requests: s.keyframe_requests,
+                        mode_resends: s.mode_resends,
                         last_heard_ms: (s.last_frame_ns > 0).then(|| now.saturating_sub(s.last_frame_ns) as f64 * 1e-6),
                     }
                 })

@@ -9,13 +9,20 @@
 //! leaves a cell pushing). Whenever frames may have been lost on the way (a sequence gap, a frame
 //! the box flagged OVERFLOW, a datagram the kernel dropped, a queue drop), the ingress asks the
 //! box for a KEYFRAME (at most once per 100 ms) and the snapshot restores every cell.
+//!
+//! Box mode: a box that reboots comes back in its power-on mode, and one that boots after the
+//! daemon misses the start's SET_MODE. Its frames show it: DATA records while it was commanded
+//! into event mode, EVENT records while in data mode, a KEYFRAME naming the other mode, or a
+//! RESTART flag (it forgot every command). The ingress then sends SET_MODE again at once (at most
+//! once per 200 ms) and counts it (`mode_resends`).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skin_protocol::{Flags, Record};
+use skin_protocol::{Flags, Mode, Record};
 
 use super::commands::BoxCommander;
+use crate::config::SkinMode;
 use crate::pipeline::SkinInput;
 use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
@@ -34,6 +41,13 @@ const MAX_RECORDS: usize = 160;
 
 /// Kernel drops are logged at most once per this long (they are counted always) [ns].
 pub const KERNEL_DROP_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
+
+/// At most one SET_MODE resend per this long: the box answers a SET_MODE within milliseconds,
+/// and its frames already in flight still show the old mode [ns].
+pub const MODE_RESEND_INTERVAL_NS: u64 = 200_000_000;
+
+/// A box in the wrong mode is logged at most once per this long (every resend is counted) [ns].
+pub const MODE_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
 
 /// At most one event per interval: the first is due at once.
 #[derive(Debug, Clone, Copy)]
@@ -115,6 +129,8 @@ pub struct FrameHandler {
     /// Rung after records that can change the skin state were queued (ends a rest at once).
     pub doorbell: Arc<Doorbell>,
     keyframe_requests: Throttle,
+    mode_resends: Throttle,
+    mode_warning: Throttle,
     records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
@@ -142,6 +158,8 @@ impl FrameHandler {
             acked,
             doorbell,
             keyframe_requests: Throttle::new(KEYFRAME_REQUEST_INTERVAL_NS),
+            mode_resends: Throttle::new(MODE_RESEND_INTERVAL_NS),
+            mode_warning: Throttle::new(MODE_WARNING_INTERVAL_NS),
             records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
@@ -172,6 +190,12 @@ impl FrameHandler {
         }
         BoxCounters::add(&self.counters.frames, 1);
         self.counters.last_frame_ns.store(arrival_ns, Ordering::Relaxed);
+        // SPEC 3.3: a frame with RESTART starts the box's sequence afresh (no gap, no duplicate).
+        let restarted = header.flags.contains(Flags::RESTART);
+        if restarted {
+            self.seq.reset();
+            BoxCounters::add(&self.counters.restarts, 1);
+        }
         let event = self.seq.observe(header.sequence);
         self.counters.count_seq(event);
         if matches!(event, SeqEvent::Duplicate) {
@@ -184,6 +208,10 @@ impl FrameHandler {
         }
         if gaps > 0 || overflow {
             self.frames_lost(arrival_ns);
+        }
+        let seen = self.records[..n].iter().find_map(|r| self.streams_other_mode(r));
+        if restarted || seen.is_some() {
+            self.box_mode_differs(arrival_ns, seen, restarted);
         }
 
         // Only records the control thread uses are queued; ACKs and unknown records end here.
@@ -243,6 +271,46 @@ impl FrameHandler {
         }
     }
 
+    /// The mode `r` shows its cell in, when it is not the mode the box was commanded into.
+    fn streams_other_mode(&self, r: &Record) -> Option<SkinMode> {
+        let seen = match r {
+            Record::Data(_) => SkinMode::Data,
+            Record::Event(_) => SkinMode::Event,
+            Record::Keyframe(k) => match k.mode {
+                Mode::Data => SkinMode::Data,
+                Mode::Event => SkinMode::Event,
+                Mode::Unknown(_) => return None,
+            },
+            _ => return None,
+        };
+        let commanded = if self.commander.in_event_mode() { SkinMode::Event } else { SkinMode::Data };
+        (seen != commanded).then_some(seen)
+    }
+
+    /// The box streams in another mode (`seen`) or restarted: command it again, at most once
+    /// per [`MODE_RESEND_INTERVAL_NS`].
+    fn box_mode_differs(&mut self, now_ns: u64, seen: Option<SkinMode>, restarted: bool) {
+        if !self.commander.has_link() || !self.mode_resends.due(now_ns) {
+            return;
+        }
+        BoxCounters::add(&self.counters.mode_resends, 1);
+        self.commander.resend_mode();
+        if self.mode_warning.due(now_ns) {
+            let commanded = if self.commander.in_event_mode() { "event" } else { "data" };
+            match seen {
+                Some(m) => tracing::warn!(
+                    box_id = self.box_id,
+                    "interface box streams in {} mode, commanded {commanded}: SET_MODE sent again",
+                    if m == SkinMode::Event { "event" } else { "data" }
+                ),
+                None if restarted => {
+                    tracing::info!(box_id = self.box_id, "interface box restarted: SET_MODE {commanded} sent again")
+                }
+                None => {}
+            }
+        }
+    }
+
     /// Some of this box's frames may have been lost: in event mode that is lost skin state, so
     /// ask for a keyframe (at most one request per [`KEYFRAME_REQUEST_INTERVAL_NS`]). In data
     /// mode the next samples replace what was lost.
@@ -262,7 +330,7 @@ mod tests {
     use skin_protocol::{Command, FrameHeader, Status};
 
     use super::*;
-    use crate::config::{BoxEntry, SkinMode, Transport};
+    use crate::config::{BoxEntry, Transport};
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
@@ -347,6 +415,99 @@ mod tests {
         assert_eq!(h.counters.keyframe_requests.load(Ordering::Relaxed), 4);
         assert_eq!(h.counters.sequence_gaps.load(Ordering::Relaxed), 2 + 4 + 1 + 1);
         assert_eq!(h.counters.box_overflows.load(Ordering::Relaxed), 2);
+    }
+
+    /// A frame of box 1 with `records`.
+    fn frame(sequence: u32, flags: Flags, records: &[Record]) -> Vec<u8> {
+        let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
+        let mut buf = [0u8; 1500];
+        let n = skin_protocol::emit_frame(&header, records, &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    /// The SET_MODE commands that reached the box, in order.
+    fn modes_commanded(box_rx: &UdpSocket) -> Vec<Mode> {
+        let mut modes = Vec::new();
+        let mut buf = [0u8; 1500];
+        while let Ok(len) = box_rx.recv(&mut buf) {
+            let (_, records) = skin_protocol::decode(&buf[..len]).unwrap();
+            modes.extend(records.filter_map(|r| match r {
+                Record::Command(Command::SetMode { mode, .. }) => Some(mode),
+                _ => None,
+            }));
+        }
+        modes
+    }
+
+    fn data(cell: u16) -> Record {
+        Record::Data(skin_protocol::CellSample { cell, ..Default::default() })
+    }
+
+    fn event(cell: u16) -> Record {
+        Record::Event(skin_protocol::Event { cell, ..Default::default() })
+    }
+
+    fn keyframe(cell: u16, mode: Mode) -> Record {
+        let sample = skin_protocol::CellSample { cell, ..Default::default() };
+        Record::Keyframe(skin_protocol::KeyframeEntry {
+            snapshot: 1,
+            cells_total: 2,
+            mode,
+            sample,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn a_box_streaming_in_the_other_mode_is_commanded_again() {
+        let rx = box_socket();
+        let (mut h, _queue) = handler(&rx);
+        h.commander.mark_mode(SkinMode::Event);
+        let t0 = 1_000 * MS;
+        // Commanded into event mode, the box still sends DATA (it booted after the daemon).
+        h.on_frame(&frame(1, Flags::NONE, &[data(1), data(2)]), t0);
+        assert_eq!(modes_commanded(&rx), [Mode::Event], "SET_MODE event at once");
+        // Its next frames, already on the way: within 200 ms no second command.
+        h.on_frame(&frame(2, Flags::NONE, &[data(1)]), t0 + 2 * MS);
+        h.on_frame(&frame(3, Flags::NONE, &[data(1)]), t0 + 150 * MS);
+        assert_eq!(modes_commanded(&rx), []);
+        // Still DATA 200 ms later (the command was lost): commanded again.
+        h.on_frame(&frame(4, Flags::NONE, &[data(2)]), t0 + 210 * MS);
+        assert_eq!(modes_commanded(&rx), [Mode::Event]);
+        // Now in event mode: events and heartbeats, nothing more to say.
+        h.on_frame(&frame(5, Flags::NONE, &[event(1), Record::Status(Status::default())]), t0 + 500 * MS);
+        h.on_frame(&frame(6, Flags::NONE, &[keyframe(1, Mode::Event)]), t0 + 800 * MS);
+        assert_eq!(modes_commanded(&rx), []);
+        assert_eq!(h.counters.mode_resends.load(Ordering::Relaxed), 2);
+    }
+
+    #[test]
+    fn a_box_that_restarted_or_names_the_other_mode_in_a_snapshot_is_commanded_again() {
+        let rx = box_socket();
+        let (mut h, _queue) = handler(&rx);
+        h.commander.mark_mode(SkinMode::Data);
+        let t0 = 1_000 * MS;
+        h.on_frame(&frame(7, Flags::NONE, &[data(1)]), t0);
+        assert_eq!(modes_commanded(&rx), [], "data mode as commanded");
+        // EVENT records in data mode.
+        h.on_frame(&frame(8, Flags::NONE, &[event(2)]), t0 + 10 * MS);
+        assert_eq!(modes_commanded(&rx), [Mode::Data]);
+        // A snapshot that says the cells are in event mode.
+        h.on_frame(&frame(9, Flags::NONE, &[keyframe(1, Mode::Event)]), t0 + 300 * MS);
+        assert_eq!(modes_commanded(&rx), [Mode::Data]);
+        // The box rebooted (RESTART): it forgot every command, whatever mode it wakes in.
+        h.on_frame(&frame(0, Flags::RESTART, &[Record::Status(Status::default())]), t0 + 600 * MS);
+        assert_eq!(modes_commanded(&rx), [Mode::Data]);
+        assert_eq!(h.counters.mode_resends.load(Ordering::Relaxed), 3);
+        // Its sequence starts afresh: 1..=9 again are neither duplicates nor late, 0 no gap.
+        for seq in 1..=9 {
+            h.on_frame(&frame(seq, Flags::NONE, &[data(1)]), t0 + 600 * MS + u64::from(seq) * MS);
+        }
+        let c = &h.counters;
+        let seq_counts =
+            [&c.restarts, &c.duplicates, &c.reordered, &c.sequence_gaps].map(|a| a.load(Ordering::Relaxed));
+        assert_eq!(seq_counts, [1, 0, 0, 0], "restarts, duplicates, reordered, gaps");
+        assert_eq!(c.frames.load(Ordering::Relaxed), 13, "every frame counted");
     }
 
     #[test]

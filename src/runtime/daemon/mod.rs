@@ -182,6 +182,9 @@ impl Daemon {
             let command_socket = socket.socket().try_clone().map_err(|e| err(format!("command socket: {e}")))?;
             let commander =
                 Arc::new(BoxCommander::new(b, command_socket).map_err(|e| err(format!("command socket: {e}")))?);
+            // The mode this box is to stream in, known before its first frame: the ingress
+            // re-commands a box seen in the other mode.
+            commander.mark_mode(mode);
             let socket = AsyncIngress::new(socket).map_err(|e| err(e.to_string()))?;
             let counters = Arc::new(BoxCounters::new());
             let (producer, consumer) = record_queue::<SkinInput>(config.runtime.queue_capacity);

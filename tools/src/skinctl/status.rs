@@ -116,7 +116,7 @@ pub fn summary(s: &StatusReport) -> String {
         };
         let _ = writeln!(
             o,
-            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {} (kernel {})  box overflows {}  keyframes asked {}",
+            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {} (kernel {})  box overflows {}  keyframes asked {}  mode re-sent {}",
             b.id,
             b.frames,
             b.records,
@@ -128,7 +128,8 @@ pub fn summary(s: &StatusReport) -> String {
             b.queue_drops,
             b.kernel_drops,
             b.box_overflows,
-            b.keyframe_requests
+            b.keyframe_requests,
+            b.mode_resends
         );
     }
     if !s.threads.is_empty() {
