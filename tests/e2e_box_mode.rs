@@ -8,15 +8,13 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use skin_protocol::{
-    Ack, AckStatus, CellSample, Command, Flags, FrameHeader, FrameWriter, MAX_FRAME, Mode, Record, Status,
-};
+use skin_protocol::{CellSample, Command, Flags, FrameHeader, FrameWriter, MAX_FRAME, Mode, Record, Status};
 use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 
 mod daemon_common;
-use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
+use daemon_common::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
 
 /// A box that streams in its current mode and obeys SET_MODE.
 struct ModalBox {
@@ -62,22 +60,15 @@ impl ModalBox {
     fn serve_commands(&mut self) {
         let mut buf = [0u8; MAX_FRAME];
         while let Ok(n) = self.socket.recv(&mut buf) {
-            let (header, records) = skin_protocol::decode(&buf[..n]).expect("a COMMAND frame");
-            let mut acks = Vec::new();
-            for (index, r) in records.enumerate() {
-                if let Record::Command(c) = r {
-                    if let Command::SetMode { mode, .. } = c {
-                        self.mode = mode;
-                        self.set_modes += 1;
-                    }
-                    acks.push(Record::Ack(Ack {
-                        sequence: header.sequence,
-                        index: index as u8,
-                        command: u8::from(c.kind()),
-                        cell: skin_protocol::ALL_CELLS,
-                        status: AckStatus::Ok,
-                    }));
+            let mut mode = None;
+            let acks = ack_commands(&buf[..n], |c| {
+                if let Command::SetMode { mode: m, .. } = c {
+                    mode = Some(*m);
                 }
+            });
+            if let Some(m) = mode {
+                self.mode = m;
+                self.set_modes += 1;
             }
             self.send(&acks);
         }
@@ -110,10 +101,7 @@ async fn until(
 fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-        socket.set_nonblocking(true).unwrap();
-        let (ur, mut config) = example_arm_on_ursim(|_| {}).await;
-        config.skin.boxes[0].command = Some(socket.local_addr().unwrap().to_string());
+        let (socket, ur, config) = arm_with_hand_driven_box().await;
         let cells: Vec<u16> = config.skin.cells.iter().take(8).map(|c| c.id).collect();
         let daemon = start_daemon(&config, SkinMode::Event).await;
         let to = daemon.listen[0].expect("UDP box");

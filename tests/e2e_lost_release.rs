@@ -7,15 +7,14 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
 use skin_protocol::{
-    Ack, AckStatus, CellSample, Command, Event, EventMask, FrameHeader, FrameWriter, KeyframeEntry, MAX_FRAME,
-    Modality, Record, Status,
+    CellSample, Command, Event, EventMask, FrameHeader, FrameWriter, KeyframeEntry, MAX_FRAME, Modality, Record, Status,
 };
 use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 
 mod daemon_common;
-use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
+use daemon_common::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
 
 /// A hand-driven event-mode box: frames to the daemon from `socket`, whose address is also the
 /// box's command address (the daemon's SET_MODE and REQUEST_KEYFRAME arrive there).
@@ -43,20 +42,10 @@ impl EventBox {
     fn serve_commands(&mut self) {
         let mut buf = [0u8; MAX_FRAME];
         while let Ok(n) = self.socket.recv(&mut buf) {
-            let (header, records) = skin_protocol::decode(&buf[..n]).expect("a COMMAND frame");
-            let mut acks = Vec::new();
-            for (index, r) in records.enumerate() {
-                if let Record::Command(c) = r {
-                    self.keyframe_requests += usize::from(matches!(c, Command::RequestKeyframe { .. }));
-                    acks.push(Record::Ack(Ack {
-                        sequence: header.sequence,
-                        index: index as u8,
-                        command: u8::from(c.kind()),
-                        cell: skin_protocol::ALL_CELLS,
-                        status: AckStatus::Ok,
-                    }));
-                }
-            }
+            let mut requests = 0;
+            let acks =
+                ack_commands(&buf[..n], |c| requests += usize::from(matches!(c, Command::RequestKeyframe { .. })));
+            self.keyframe_requests += requests;
             self.send(&acks);
         }
     }
@@ -88,11 +77,7 @@ async fn until(
 fn a_lost_release_is_recovered_by_a_keyframe() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-        socket.set_nonblocking(true).unwrap();
-        let (ur, mut config) = example_arm_on_ursim(|_| {}).await;
-        // After the loopback rewrite (it picks its own ports): the daemon commands this socket.
-        config.skin.boxes[0].command = Some(socket.local_addr().unwrap().to_string());
+        let (socket, ur, config) = arm_with_hand_driven_box().await;
         let daemon = start_daemon(&config, SkinMode::Event).await;
         let mut b = EventBox { socket, to: daemon.listen[0].expect("UDP box"), sequence: 0, keyframe_requests: 0 };
         until(&daemon, &mut b, "active", |s, _| s.state == "active").await;

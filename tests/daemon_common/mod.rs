@@ -2,7 +2,10 @@
 //! pointed at it, a daemon on that config, and waiting for its status to reach a state.
 #![allow(dead_code)]
 
+use std::net::UdpSocket;
 use std::time::{Duration, Instant};
+
+use skin_protocol::{Ack, AckStatus, Command, Record};
 
 use skind::config::{Config, SkinMode, load};
 use skind::runtime::daemon::{Daemon, Options};
@@ -35,4 +38,36 @@ pub async fn poll_until<R>(what: &str, every: Duration, mut check: impl FnMut() 
         }
         tokio::time::sleep(every).await;
     }
+}
+
+/// For a hand-driven box: a non-blocking socket, and the example arm on ur-sim whose box 1 sends
+/// its COMMAND frames (SET_MODE, REQUEST_KEYFRAME) to that socket.
+pub async fn arm_with_hand_driven_box() -> (UdpSocket, UrSim, Config) {
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("box socket");
+    socket.set_nonblocking(true).expect("non-blocking");
+    let (ur, mut config) = example_arm_on_ursim(|_| {}).await;
+    // After the loopback rewrite (it picks its own ports): the daemon commands this socket.
+    config.skin.boxes[0].command = Some(socket.local_addr().expect("address").to_string());
+    (socket, ur, config)
+}
+
+/// The answer to one COMMAND frame: an OK ACK per command, each command shown to `seen` first.
+pub fn ack_commands(frame: &[u8], mut seen: impl FnMut(&Command)) -> Vec<Record> {
+    let (header, records) = skin_protocol::decode(frame).expect("a COMMAND frame");
+    records
+        .enumerate()
+        .filter_map(|(index, r)| match r {
+            Record::Command(c) => {
+                seen(&c);
+                Some(Record::Ack(Ack {
+                    sequence: header.sequence,
+                    index: index as u8,
+                    command: u8::from(c.kind()),
+                    cell: skin_protocol::ALL_CELLS,
+                    status: AckStatus::Ok,
+                }))
+            }
+            _ => None,
+        })
+        .collect()
 }
