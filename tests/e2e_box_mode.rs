@@ -107,8 +107,9 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         let to = daemon.listen[0].expect("UDP box");
         let mut b = ModalBox { socket, to, sequence: 0, booting: true, mode: Mode::Data, cells, set_modes: 0 };
 
-        // The box boots after the daemon: the start's SET_MODE went nowhere.
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        // The box boots after the daemon: the start's SET_MODE and its two retransmissions
+        // (100 ms apart) went nowhere, and its retry loop waits a second before the next.
+        tokio::time::sleep(Duration::from_millis(400)).await;
         b.discard_commands();
         let s = until(&daemon, &mut b, "the late box in event mode", |_, b| b.mode == Mode::Event).await;
         assert!(s.boxes[0].mode_resends >= 1, "the ingress re-commanded it: {:?}", s.boxes[0]);

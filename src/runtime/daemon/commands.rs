@@ -44,6 +44,8 @@ pub struct BoxCommander {
     pub acked: Arc<AtomicU64>,
     /// The box was last commanded into event mode (lost frames then lose skin state).
     event_mode: AtomicBool,
+    /// When that mode was last commanded [ns, monotonic].
+    commanded_ns: AtomicU64,
 }
 
 impl BoxCommander {
@@ -68,6 +70,7 @@ impl BoxCommander {
             sequence: AtomicU32::new(1),
             acked: Arc::new(AtomicU64::new(0)),
             event_mode: AtomicBool::new(false),
+            commanded_ns: AtomicU64::new(0),
         })
     }
 
@@ -133,6 +136,12 @@ impl BoxCommander {
     /// Notes the mode the box is being commanded into ([`Self::set_mode`] does this first).
     pub fn mark_mode(&self, mode: SkinMode) {
         self.event_mode.store(mode == SkinMode::Event, Ordering::Relaxed);
+        self.commanded_ns.store(monotonic_ns(), Ordering::Relaxed);
+    }
+
+    /// When the mode was last commanded ([`Self::mark_mode`]) [ns, monotonic].
+    pub fn commanded_ns(&self) -> u64 {
+        self.commanded_ns.load(Ordering::Relaxed)
     }
 
     /// The mode this box was last commanded into is event mode.

@@ -42,8 +42,9 @@ const MAX_RECORDS: usize = 160;
 /// Kernel drops are logged at most once per this long (they are counted always) [ns].
 pub const KERNEL_DROP_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
 
-/// At most one SET_MODE resend per this long: the box answers a SET_MODE within milliseconds,
-/// and its frames already in flight still show the old mode [ns].
+/// At most one SET_MODE resend per this long, and none this soon after the mode was commanded:
+/// the box answers a SET_MODE within milliseconds, and its frames already in flight still show
+/// the old mode (a mode switch is no resend) [ns].
 pub const MODE_RESEND_INTERVAL_NS: u64 = 200_000_000;
 
 /// A box in the wrong mode is logged at most once per this long (every resend is counted) [ns].
@@ -290,7 +291,8 @@ impl FrameHandler {
     /// The box streams in another mode (`seen`) or restarted: command it again, at most once
     /// per [`MODE_RESEND_INTERVAL_NS`].
     fn box_mode_differs(&mut self, now_ns: u64, seen: Option<SkinMode>, restarted: bool) {
-        if !self.commander.has_link() || !self.mode_resends.due(now_ns) {
+        let just_commanded = now_ns.saturating_sub(self.commander.commanded_ns()) < MODE_RESEND_INTERVAL_NS;
+        if just_commanded || !self.commander.has_link() || !self.mode_resends.due(now_ns) {
             return;
         }
         BoxCounters::add(&self.counters.mode_resends, 1);
@@ -463,7 +465,11 @@ mod tests {
         let rx = box_socket();
         let (mut h, _queue) = handler(&rx);
         h.commander.mark_mode(SkinMode::Event);
-        let t0 = 1_000 * MS;
+        // Right after the command, frames on the way still show the old mode: no resend.
+        let commanded = h.commander.commanded_ns();
+        h.on_frame(&frame(0, Flags::NONE, &[data(1)]), commanded + 10 * MS);
+        assert_eq!(modes_commanded(&rx), [], "a mode switch in progress");
+        let t0 = commanded + MODE_RESEND_INTERVAL_NS;
         // Commanded into event mode, the box still sends DATA (it booted after the daemon).
         h.on_frame(&frame(1, Flags::NONE, &[data(1), data(2)]), t0);
         assert_eq!(modes_commanded(&rx), [Mode::Event], "SET_MODE event at once");
@@ -486,7 +492,7 @@ mod tests {
         let rx = box_socket();
         let (mut h, _queue) = handler(&rx);
         h.commander.mark_mode(SkinMode::Data);
-        let t0 = 1_000 * MS;
+        let t0 = h.commander.commanded_ns() + MODE_RESEND_INTERVAL_NS;
         h.on_frame(&frame(7, Flags::NONE, &[data(1)]), t0);
         assert_eq!(modes_commanded(&rx), [], "data mode as commanded");
         // EVENT records in data mode.
