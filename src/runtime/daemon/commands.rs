@@ -127,8 +127,7 @@ impl BoxCommander {
     /// SET_MODE into the mode last commanded, once, without waiting for the ACK: for a box seen
     /// streaming in another mode (the ingress sends it again while the box keeps doing so).
     pub fn resend_mode(&self) {
-        let mode = if self.in_event_mode() { SkinMode::Event } else { SkinMode::Data };
-        if let Err(e) = self.send(&[set_mode_command(mode)]) {
+        if let Err(e) = self.send(&[set_mode_command(self.commanded_mode())]) {
             tracing::warn!(box_id = self.box_id, "SET_MODE not sent: {e}");
         }
     }
@@ -147,6 +146,11 @@ impl BoxCommander {
     /// The mode this box was last commanded into is event mode.
     pub fn in_event_mode(&self) -> bool {
         self.event_mode.load(Ordering::Relaxed)
+    }
+
+    /// The mode this box was last commanded into.
+    pub fn commanded_mode(&self) -> SkinMode {
+        if self.in_event_mode() { SkinMode::Event } else { SkinMode::Data }
     }
 
     /// REQUEST_KEYFRAME for all cells; fire and forget (the ingress asks again after the next

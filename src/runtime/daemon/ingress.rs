@@ -210,7 +210,8 @@ impl FrameHandler {
         if gaps > 0 || overflow {
             self.frames_lost(arrival_ns);
         }
-        let seen = self.records[..n].iter().find_map(|r| self.streams_other_mode(r));
+        let commanded = self.commander.commanded_mode();
+        let seen = self.records[..n].iter().filter_map(record_mode).find(|&m| m != commanded);
         if restarted || seen.is_some() {
             self.box_mode_differs(arrival_ns, seen, restarted);
         }
@@ -272,22 +273,6 @@ impl FrameHandler {
         }
     }
 
-    /// The mode `r` shows its cell in, when it is not the mode the box was commanded into.
-    fn streams_other_mode(&self, r: &Record) -> Option<SkinMode> {
-        let seen = match r {
-            Record::Data(_) => SkinMode::Data,
-            Record::Event(_) => SkinMode::Event,
-            Record::Keyframe(k) => match k.mode {
-                Mode::Data => SkinMode::Data,
-                Mode::Event => SkinMode::Event,
-                Mode::Unknown(_) => return None,
-            },
-            _ => return None,
-        };
-        let commanded = if self.commander.in_event_mode() { SkinMode::Event } else { SkinMode::Data };
-        (seen != commanded).then_some(seen)
-    }
-
     /// The box streams in another mode (`seen`) or restarted: command it again, at most once
     /// per [`MODE_RESEND_INTERVAL_NS`].
     fn box_mode_differs(&mut self, now_ns: u64, seen: Option<SkinMode>, restarted: bool) {
@@ -298,15 +283,16 @@ impl FrameHandler {
         BoxCounters::add(&self.counters.mode_resends, 1);
         self.commander.resend_mode();
         if self.mode_warning.due(now_ns) {
-            let commanded = if self.commander.in_event_mode() { "event" } else { "data" };
+            let commanded = self.commander.commanded_mode();
             match seen {
-                Some(m) => tracing::warn!(
+                Some(seen) => tracing::warn!(
                     box_id = self.box_id,
-                    "interface box streams in {} mode, commanded {commanded}: SET_MODE sent again",
-                    if m == SkinMode::Event { "event" } else { "data" }
+                    ?seen,
+                    ?commanded,
+                    "interface box streams in another mode than commanded: SET_MODE sent again"
                 ),
                 None if restarted => {
-                    tracing::info!(box_id = self.box_id, "interface box restarted: SET_MODE {commanded} sent again")
+                    tracing::info!(box_id = self.box_id, ?commanded, "interface box restarted: SET_MODE sent again")
                 }
                 None => {}
             }
@@ -321,6 +307,21 @@ impl FrameHandler {
             BoxCounters::add(&self.counters.keyframe_requests, 1);
             self.commander.request_keyframe();
         }
+    }
+}
+
+/// The mode a record shows its cell in (DATA, EVENT, or the mode a KEYFRAME names); `None` for
+/// records that tell nothing about it.
+fn record_mode(r: &Record) -> Option<SkinMode> {
+    match r {
+        Record::Data(_) => Some(SkinMode::Data),
+        Record::Event(_) => Some(SkinMode::Event),
+        Record::Keyframe(k) => match k.mode {
+            Mode::Data => Some(SkinMode::Data),
+            Mode::Event => Some(SkinMode::Event),
+            Mode::Unknown(_) => None,
+        },
+        _ => None,
     }
 }
 
