@@ -8,7 +8,7 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use skin_protocol::{CellSample, Command, Flags, FrameHeader, FrameWriter, MAX_FRAME, Mode, Record, Status};
+use skin_protocol::{CellSample, Command, EventMask, Flags, FrameHeader, FrameWriter, MAX_FRAME, Mode, Record, Status};
 use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
@@ -26,6 +26,8 @@ struct ModalBox {
     mode: Mode,
     cells: Vec<u16>,
     set_modes: usize,
+    /// The event mask of every SET_MODE received.
+    masks: Vec<EventMask>,
 }
 
 impl ModalBox {
@@ -62,8 +64,9 @@ impl ModalBox {
         while let Ok(n) = self.socket.recv(&mut buf) {
             let mut mode = None;
             let acks = ack_commands(&buf[..n], |c| {
-                if let Command::SetMode { mode: m, .. } = c {
+                if let Command::SetMode { mode: m, event_mask, .. } = c {
                     mode = Some(*m);
+                    self.masks.push(*event_mask);
                 }
             });
             if let Some(m) = mode {
@@ -105,7 +108,16 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         let cells: Vec<u16> = config.skin.cells.iter().take(8).map(|c| c.id).collect();
         let daemon = start_daemon(&config, SkinMode::Event).await;
         let to = daemon.listen[0].expect("UDP box");
-        let mut b = ModalBox { socket, to, sequence: 0, booting: true, mode: Mode::Data, cells, set_modes: 0 };
+        let mut b = ModalBox {
+            socket,
+            to,
+            sequence: 0,
+            booting: true,
+            mode: Mode::Data,
+            cells,
+            set_modes: 0,
+            masks: Vec::new(),
+        };
 
         // The box boots after the daemon: the start's SET_MODE and its two retransmissions
         // (100 ms apart) went nowhere, and its retry loop waits a second before the next.
@@ -136,6 +148,10 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         assert_eq!(s.boxes[0].mode_resends, settled, "{:?}", s.boxes[0]);
         assert_eq!(b.mode, Mode::Event);
         assert_eq!(s.mode, SkinMode::Event);
+        // Every SET_MODE asks for the events the controller uses (Alg. 1: force and proximity),
+        // never for acceleration or temperature.
+        assert!(!b.masks.is_empty());
+        assert!(b.masks.iter().all(|&m| m == EventMask(EventMask::FORCE.0 | EventMask::PROXIMITY.0)), "{:?}", b.masks);
 
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);

@@ -30,7 +30,7 @@ pub mod supervisor;
 
 pub use freshness::{SkinFreshness, Stalest};
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
-pub use skin_state::{SkinCounters, SkinState};
+pub use skin_state::{EVENT_MODALITIES, SkinCounters, SkinState};
 
 use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use crate::config::{Config, Gains, SkinMode, Thresholds};

@@ -6,12 +6,19 @@
 //! event recomputes F_c from it. The same raw table seeds the other controller when the mode
 //! switches, so a switch loses nothing.
 
-use skin_protocol::{CellSample, Event, Modality, Record};
+use skin_protocol::{CellSample, Event, EventMask, Modality, Record};
 
 use crate::config::{Config, Gains, SkinMode, Thresholds};
 use crate::control::torque::{Algorithm, CellEvent, DataController, EventController, Tau, TorqueStats};
 use crate::model::DOF;
 use crate::skin::{Calibration, CellIndex};
+
+/// The event modalities the skin state uses: force and proximity, the two that Alg. 1 fuses
+/// into a cell's force. In event mode the boxes are commanded to send only these (SET_MODE's event
+/// mask): acceleration and temperature events would be sent, decoded and queued only to be
+/// counted in [`SkinCounters::other_events`], and a moving arm makes every cell's accelerometer
+/// send.
+pub const EVENT_MODALITIES: EventMask = EventMask(EventMask::FORCE.0 | EventMask::PROXIMITY.0);
 
 /// Counters of what the skin state did with records.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -10,8 +10,10 @@
 # resolution), read at the scenario's phase boundaries. The scenario clock starts when skin-sim
 # is launched (it waits for its first RTDE q, a few ms), after a 3 s idle warm-up that brings the
 # daemon to Active. ur-sim and skin-sim are not counted. The JSON line also carries, per phase,
-# the control thread's own CPU (its wake-ups included), with COMPUTE=1 the summed compute time of
-# its ticks (the controller's work alone, read through skinctl at each boundary: those status
+# the control thread's own CPU (its wake-ups included) and every thread's (`threads_pct`, by
+# name: skind = the tokio workers with the skin ingress, skind-control, skind-rtde), with
+# COMPUTE=1 the summed compute time of its ticks (the controller's work alone, read through
+# skinctl at each boundary: those status
 # requests then add to the daemon's CPU, so the CPU table comes from a run without), and the
 # daemon's status at the end.
 #
@@ -46,6 +48,16 @@ def cpu_ns(thread=None):
         except OSError:
             pass
     return t
+def per_thread_ns():
+    # CPU per thread name (the tokio workers share the name "skind"), for the per-phase split.
+    out = {}
+    for d in glob.glob(f"/proc/{pid}/task/*"):
+        try:
+            name = open(d + "/comm").read().strip()
+            out[name] = out.get(name, 0) + int(open(d + "/schedstat").read().split()[0])
+        except OSError:
+            pass
+    return out
 def compute_us():
     # The control loop's summed tick compute time (no wake-ups), from the control socket; only
     # with COMPUTE=1, since each status request costs the daemon CPU of its own.
@@ -64,15 +76,17 @@ sim = subprocess.Popen([f"{bin_}/skin-sim", "--config", f"{work}/arm.toml", "--s
     "--duration", "13.2"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
 t0 = time.monotonic()
 c0, s0 = cpu_ns(), stat_ticks()
-rows, last_c, last_t, last_k, last_u = [], c0, t0, cpu_ns("skind-control"), compute_us()
+rows, last_c, last_t, last_th, last_u = [], c0, t0, per_thread_ns(), compute_us()
 for name, a, b in phases:
     while time.monotonic() - t0 < b:
         time.sleep(0.002)
-    now, c, k, u = time.monotonic(), cpu_ns(), cpu_ns("skind-control"), compute_us()
-    rows.append({"phase": name, "s": round(now - last_t, 3), "cpu_pct": round(100.0 * (c - last_c) / 1e9 / (now - last_t), 2),
-        "control_thread_pct": round(100.0 * (k - last_k) / 1e9 / (now - last_t), 2),
+    now, c, th, u = time.monotonic(), cpu_ns(), per_thread_ns(), compute_us()
+    pct = lambda ns: round(100.0 * ns / 1e9 / (now - last_t), 2)
+    threads = {n: pct(v - last_th.get(n, 0)) for n, v in sorted(th.items())}
+    rows.append({"phase": name, "s": round(now - last_t, 3), "cpu_pct": pct(c - last_c),
+        "control_thread_pct": threads.get("skind-control", 0.0), "threads_pct": threads,
         "tick_compute_pct": round(100.0 * (u - last_u) / 1e6 / (now - last_t), 3)})
-    last_c, last_t, last_k, last_u = c, now, k, u
+    last_c, last_t, last_th, last_u = c, now, th, u
 total_s = time.monotonic() - t0
 s1 = stat_ticks()
 out = sim.communicate()[0].decode().strip().splitlines()

@@ -12,9 +12,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
-use skin_protocol::{ALL_CELLS, Command, EventMask, Flags, FrameHeader, MAX_FRAME, Mode, Record};
+use skin_protocol::{ALL_CELLS, Command, Flags, FrameHeader, MAX_FRAME, Mode, Record};
 
 use crate::config::{BoxEntry, SkinMode, Transport};
+use crate::pipeline::EVENT_MODALITIES;
 use socket2::Socket;
 
 use crate::runtime::net::{MacAddr, SKIN_ETHERTYPE, interface_index, parse_mac, send_ethernet};
@@ -162,13 +163,13 @@ impl BoxCommander {
     }
 }
 
-/// SET_MODE for every cell of a box, every event modality enabled.
+/// SET_MODE for every cell of a box, events enabled for the modalities the skin state uses.
 fn set_mode_command(mode: SkinMode) -> Command {
     let mode = match mode {
         SkinMode::Data => Mode::Data,
         SkinMode::Event => Mode::Event,
     };
-    Command::SetMode { cell: ALL_CELLS, mode, event_mask: EventMask::ALL }
+    Command::SetMode { cell: ALL_CELLS, mode, event_mask: EVENT_MODALITIES }
 }
 
 /// The MAC address of a network interface (from sysfs).

@@ -39,7 +39,8 @@ pub const KEYFRAME_REQUEST_INTERVAL_NS: u64 = 100_000_000;
 /// Records decoded from one frame at most (a 1500-byte frame holds at most 92 DATA records).
 const MAX_RECORDS: usize = 160;
 
-/// Kernel drops are logged at most once per this long (they are counted always) [ns].
+/// Kernel drops and queue drops are each logged at most once per this long (they are counted
+/// always) [ns].
 pub const KERNEL_DROP_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
 
 /// At most one SET_MODE resend per this long, and none this soon after the mode was commanded:
@@ -132,6 +133,7 @@ pub struct FrameHandler {
     keyframe_requests: Throttle,
     mode_resends: Throttle,
     mode_warning: Throttle,
+    queue_warning: Throttle,
     records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
@@ -161,6 +163,7 @@ impl FrameHandler {
             keyframe_requests: Throttle::new(KEYFRAME_REQUEST_INTERVAL_NS),
             mode_resends: Throttle::new(MODE_RESEND_INTERVAL_NS),
             mode_warning: Throttle::new(MODE_WARNING_INTERVAL_NS),
+            queue_warning: Throttle::new(KERNEL_DROP_WARNING_INTERVAL_NS),
             records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
@@ -231,6 +234,15 @@ impl FrameHandler {
         if self.queue.free() < queued + 1 {
             // The whole frame (its marker and its records) is dropped and counted.
             BoxCounters::add(&self.counters.queue_drops, queued as u64 + 1);
+            if self.queue_warning.due(arrival_ns) {
+                tracing::warn!(
+                    box_id = self.box_id,
+                    records = queued,
+                    dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
+                    "skin frame dropped: the queue to the control thread is full (the box sends more \
+                     records than the control loop drains, or the loop was held up)"
+                );
+            }
             self.frames_lost(arrival_ns);
             return;
         }
