@@ -4,7 +4,26 @@ set -euo pipefail
 ROOT=${ROOT:-$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)}
 BIN=${BIN:-$ROOT/target/release}
 BASE_PORT=${BASE_PORT:-41000}
+# The run's directory (config, logs) is removed when the script succeeds; on failure, or with
+# KEEP_WORK=1, or when the caller named it (WORK=...), it stays and its path is printed. Whatever
+# the script started (ur-sim, skind, skin-sim, load loops) is stopped on any exit, Ctrl-C too.
+OWN_WORK=0
+[ -z "${WORK:-}" ] && OWN_WORK=1
 WORK=${WORK:-$(mktemp -d /tmp/skind-measure.XXXXXX)}
+UR_PID=
+SKIND_PID=
+on_exit() {
+    local rc=$?
+    [ -n "$SKIND_PID" ] && kill -INT "$SKIND_PID" 2>/dev/null && wait "$SKIND_PID" 2>/dev/null
+    pkill -P $$ 2>/dev/null || true
+    if [ "$rc" = 0 ] && [ "$OWN_WORK" = 1 ] && [ -z "${KEEP_WORK:-}" ]; then
+        rm -rf "$WORK"
+    else
+        echo "logs kept in $WORK" >&2
+    fi
+}
+trap on_exit EXIT
+trap 'exit 130' INT TERM
 P_RTDE=$((BASE_PORT + 4)); P_SCRIPT=$((BASE_PORT + 2)); P_DASH=$((BASE_PORT + 9))
 P_LISTEN=$((BASE_PORT + 100)); P_CMD=$((BASE_PORT + 101))
 
@@ -58,4 +77,6 @@ stop_daemon() {
     wait "$SKIND_PID" 2>/dev/null || true
     kill "$UR_PID" 2>/dev/null || true
     wait "$UR_PID" 2>/dev/null || true
+    SKIND_PID=
+    UR_PID=
 }
