@@ -82,6 +82,29 @@ fn rest_settings_out_of_range_are_located() {
     assert!(config::parse(&ok, MINIMAL).is_ok());
 }
 
+/// The box set-up the daemon commands (SET_RATE, SET_THRESHOLD): a whole rate, a force
+/// threshold a change can exceed; the defaults when left out.
+#[test]
+fn box_rate_and_event_thresholds_are_checked() {
+    let (text, errs) = errors_with(
+        "sample_rate_hz = 250.0",
+        "sample_rate_hz = 333.3\nevent_delta_force = 1023\nevent_delta_proximity = 40",
+    );
+    let rate = errs.iter().find(|e| e.key == "skin.sample_rate_hz").expect("rate error");
+    assert_eq!(rate.line, line_of(&text, "sample_rate_hz = 333.3"));
+    assert!(rate.message.contains("whole number of Hz"), "{}", rate.message);
+    let force = errs.iter().find(|e| e.key == "skin.event_delta_force").expect("force threshold error");
+    assert_eq!(force.line, line_of(&text, "event_delta_force = 1023"));
+    assert!(force.message.contains("below 1023"), "{}", force.message);
+    assert_eq!(errs.len(), 2, "the proximity threshold is valid: {errs:?}");
+
+    let cfg = config::load(MINIMAL).unwrap();
+    assert_eq!((cfg.skin.event_delta_force, cfg.skin.event_delta_proximity), (5, 96), "the defaults");
+    let text = minimal().replace("sample_rate_hz = 250.0", "sample_rate_hz = 500\nevent_delta_force = 12");
+    let cfg = config::parse(&text, MINIMAL).unwrap();
+    assert_eq!((cfg.skin.sample_rate_hz, cfg.skin.event_delta_force, cfg.skin.event_delta_proximity), (500.0, 12, 96));
+}
+
 /// The RTDE link thread's priority: a SCHED_FIFO priority below the control thread's, or 0.
 #[test]
 fn the_link_priority_is_below_the_control_threads() {

@@ -8,7 +8,10 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use skin_protocol::{CellSample, Command, EventMask, Flags, FrameHeader, FrameWriter, MAX_FRAME, Mode, Record, Status};
+use skin_protocol::{
+    ALL_CELLS, ALL_CHANNELS, CellSample, Command, EventMask, Flags, FrameHeader, FrameWriter, MAX_FRAME, Modality,
+    Mode, Record, Status,
+};
 use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
@@ -26,8 +29,8 @@ struct ModalBox {
     mode: Mode,
     cells: Vec<u16>,
     set_modes: usize,
-    /// The event mask of every SET_MODE received.
-    masks: Vec<EventMask>,
+    /// The records of every COMMAND frame that carried a SET_MODE.
+    setups: Vec<Vec<Command>>,
 }
 
 impl ModalBox {
@@ -63,15 +66,17 @@ impl ModalBox {
         let mut buf = [0u8; MAX_FRAME];
         while let Ok(n) = self.socket.recv(&mut buf) {
             let mut mode = None;
+            let mut frame = Vec::new();
             let acks = ack_commands(&buf[..n], |c| {
-                if let Command::SetMode { mode: m, event_mask, .. } = c {
+                frame.push(*c);
+                if let Command::SetMode { mode: m, .. } = c {
                     mode = Some(*m);
-                    self.masks.push(*event_mask);
                 }
             });
             if let Some(m) = mode {
                 self.mode = m;
                 self.set_modes += 1;
+                self.setups.push(frame);
             }
             self.send(&acks);
         }
@@ -104,7 +109,11 @@ async fn until(
 fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let (socket, ur, config) = arm_with_hand_driven_box().await;
+        let (socket, ur, mut config) = arm_with_hand_driven_box().await;
+        // Not the defaults, to see them come from the config.
+        config.skin.sample_rate_hz = 200.0;
+        config.skin.event_delta_force = 9;
+        config.skin.event_delta_proximity = 80;
         let cells: Vec<u16> = config.skin.cells.iter().take(8).map(|c| c.id).collect();
         let daemon = start_daemon(&config, SkinMode::Event).await;
         let to = daemon.listen[0].expect("UDP box");
@@ -116,7 +125,7 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
             mode: Mode::Data,
             cells,
             set_modes: 0,
-            masks: Vec::new(),
+            setups: Vec::new(),
         };
 
         // The box boots after the daemon: the start's SET_MODE and its two retransmissions
@@ -148,10 +157,26 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         assert_eq!(s.boxes[0].mode_resends, settled, "{:?}", s.boxes[0]);
         assert_eq!(b.mode, Mode::Event);
         assert_eq!(s.mode, SkinMode::Event);
-        // Every SET_MODE asks for the events the controller uses (Alg. 1: force and proximity),
-        // never for acceleration or temperature.
-        assert!(!b.masks.is_empty());
-        assert!(b.masks.iter().all(|&m| m == EventMask(EventMask::FORCE.0 | EventMask::PROXIMITY.0)), "{:?}", b.masks);
+        // Every SET_MODE comes with the config's rate and send-on-delta thresholds (a box that
+        // restarted forgot them), before it, and asks for the events the controller uses (Alg. 1:
+        // force and proximity), never for acceleration or temperature.
+        let expected = [
+            Command::SetRate { cell: ALL_CELLS, rate_hz: 200 },
+            Command::SetThreshold { cell: ALL_CELLS, modality: Modality::Force, channel: ALL_CHANNELS, threshold: 9 },
+            Command::SetThreshold {
+                cell: ALL_CELLS,
+                modality: Modality::Proximity,
+                channel: ALL_CHANNELS,
+                threshold: 80,
+            },
+            Command::SetMode {
+                cell: ALL_CELLS,
+                mode: Mode::Event,
+                event_mask: EventMask(EventMask::FORCE.0 | EventMask::PROXIMITY.0),
+            },
+        ];
+        assert!(b.setups.len() >= 2, "the late box and the reboot: {:?}", b.setups);
+        assert!(b.setups.iter().all(|f| f[..] == expected[..]), "{:?}", b.setups);
 
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);

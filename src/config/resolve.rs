@@ -35,6 +35,9 @@ pub struct Config {
 pub struct SkinConfig {
     pub mode: SkinMode,
     pub sample_rate_hz: f64,
+    /// Send-on-delta thresholds commanded to every box [raw counts]: force, proximity.
+    pub event_delta_force: u16,
+    pub event_delta_proximity: u16,
     pub boxes: Vec<BoxEntry>,
     /// Cells in table order; index i is the controller's cell index.
     pub cells: Vec<Cell>,
@@ -225,6 +228,8 @@ fn resolve(src: Source) -> Result<Config, ConfigErrors> {
         skin: SkinConfig {
             mode: file.skin.mode,
             sample_rate_hz: file.skin.sample_rate_hz,
+            event_delta_force: file.skin.event_delta_force,
+            event_delta_proximity: file.skin.event_delta_proximity,
             boxes: file.skin.boxes.clone(),
             cells,
         },

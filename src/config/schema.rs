@@ -78,9 +78,17 @@ pub struct SkinSection {
     /// Mode the daemon commands the boxes into at start (`--mode` overrides it).
     #[serde(default)]
     pub mode: SkinMode,
-    /// Cell sample rate in data mode [Hz].
+    /// Cell sample rate [Hz]: data mode's rate, and the rate at which an event-mode cell
+    /// evaluates its thresholds. Commanded to every box (SET_RATE), so a whole number.
     #[serde(default = "default_sample_rate")]
     pub sample_rate_hz: f64,
+    /// Event mode: a cell sends a force channel when it moved by more than this many counts
+    /// (1/1024 of full scale) since the value it last sent (SET_THRESHOLD).
+    #[serde(default = "default_event_delta_force")]
+    pub event_delta_force: u16,
+    /// Event mode: the same for the proximity channel [counts of 1/65536].
+    #[serde(default = "default_event_delta_proximity")]
+    pub event_delta_proximity: u16,
     /// Cell table file, relative to this file. Exclusive with inline `[[skin.cell]]` rows.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cells_file: Option<String>,
@@ -92,6 +100,14 @@ pub struct SkinSection {
 
 fn default_sample_rate() -> f64 {
     250.0
+}
+
+fn default_event_delta_force() -> u16 {
+    5
+}
+
+fn default_event_delta_proximity() -> u16 {
+    96
 }
 
 /// How a box reaches the PC.

@@ -389,10 +389,25 @@ fn check_joint(n: usize, j: &JointEntry, problems: &mut Problems) {
 
 fn check_skin(file: &ConfigFile, problems: &mut Problems) {
     let s = &file.skin;
-    if !(s.sample_rate_hz.is_finite() && s.sample_rate_hz > 0.0 && s.sample_rate_hz <= 1000.0) {
+    if !(s.sample_rate_hz.is_finite() && s.sample_rate_hz >= 1.0 && s.sample_rate_hz <= 1000.0) {
         problems.push(
             p(&[Key("skin"), Key("sample_rate_hz")]),
-            format!("must be in (0, 1000] Hz, got {}", s.sample_rate_hz),
+            format!("must be in [1, 1000] Hz, got {}", s.sample_rate_hz),
+        );
+    } else if s.sample_rate_hz.fract() != 0.0 {
+        problems.push(
+            p(&[Key("skin"), Key("sample_rate_hz")]),
+            format!("the boxes take a whole number of Hz (SET_RATE), got {}", s.sample_rate_hz),
+        );
+    }
+    // A force channel reads 0..=1023 counts: no change exceeds 1022 or more.
+    if s.event_delta_force >= 1023 {
+        problems.push(
+            p(&[Key("skin"), Key("event_delta_force")]),
+            format!(
+                "must be below 1023: a force channel reads 0..=1023 counts, so no change exceeds {} (no event would ever be sent)",
+                s.event_delta_force
+            ),
         );
     }
     if s.boxes.is_empty() {

@@ -1,7 +1,8 @@
 //! COMMAND frames to the interface boxes (SPEC.md: PC -> box, each acknowledged).
 //!
-//! The daemon sends SET_MODE to every box at start, on a mode switch and whenever a box streams
-//! in another mode (it rebooted, or missed the command: docs/runtime.md, "Box mode"), and REQUEST_KEYFRAME
+//! The daemon sends SET_MODE, after the config's SET_RATE and SET_THRESHOLDs in the same frame
+//! ([`BoxSetup`]), to every box at start, on a mode switch and whenever a box streams in another
+//! mode (it rebooted, or missed the command: docs/runtime.md, "Box mode"), and REQUEST_KEYFRAME
 //! whenever an event-mode box may have lost frames (docs/runtime.md, "Lost events"). A command is retransmitted every 100 ms until the box ACKs
 //! its frame sequence, at most 3 times (SPEC.md's retransmission rule); an unacknowledged
 //! command is logged, never fatal.
@@ -12,9 +13,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
-use skin_protocol::{ALL_CELLS, Command, Flags, FrameHeader, MAX_FRAME, Mode, Record};
+use skin_protocol::{ALL_CELLS, ALL_CHANNELS, Command, Flags, FrameHeader, MAX_FRAME, Modality, Mode, Record};
 
-use crate::config::{BoxEntry, SkinMode, Transport};
+use crate::config::{BoxEntry, SkinConfig, SkinMode, Transport};
 use crate::pipeline::EVENT_MODALITIES;
 use socket2::Socket;
 
@@ -36,10 +37,53 @@ enum Link {
     None,
 }
 
+/// What every box is commanded into besides its mode, from the arm's config (`[skin]`): the
+/// cells' sample rate and their send-on-delta thresholds. A box forgets them when it restarts, so
+/// they travel with every SET_MODE.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BoxSetup {
+    /// SET_RATE [Hz]: data mode's rate, event mode's evaluation rate.
+    pub rate_hz: u16,
+    /// SET_THRESHOLD of the three force channels [counts of 1/1024].
+    pub delta_force: u16,
+    /// SET_THRESHOLD of the proximity channel [counts of 1/65536].
+    pub delta_proximity: u16,
+}
+
+impl BoxSetup {
+    /// The config's rate and thresholds (validated: a whole rate in 1..=1000 Hz).
+    pub fn from_config(skin: &SkinConfig) -> Self {
+        Self {
+            rate_hz: skin.sample_rate_hz as u16,
+            delta_force: skin.event_delta_force,
+            delta_proximity: skin.event_delta_proximity,
+        }
+    }
+
+    /// One COMMAND frame's records for every cell of the box: SET_RATE, the force and proximity
+    /// SET_THRESHOLDs, then SET_MODE, so that a cell enters event mode with its thresholds set;
+    /// events only for the modalities the skin state uses ([`EVENT_MODALITIES`]).
+    pub fn commands(&self, mode: SkinMode) -> [Command; 4] {
+        let mode = match mode {
+            SkinMode::Data => Mode::Data,
+            SkinMode::Event => Mode::Event,
+        };
+        let threshold =
+            |modality, threshold| Command::SetThreshold { cell: ALL_CELLS, modality, channel: ALL_CHANNELS, threshold };
+        [
+            Command::SetRate { cell: ALL_CELLS, rate_hz: self.rate_hz },
+            threshold(Modality::Force, self.delta_force),
+            threshold(Modality::Proximity, self.delta_proximity),
+            Command::SetMode { cell: ALL_CELLS, mode, event_mask: EVENT_MODALITIES },
+        ]
+    }
+}
+
 /// Sends COMMAND frames to one box.
 pub struct BoxCommander {
     box_id: u16,
     link: Link,
+    setup: BoxSetup,
     sequence: AtomicU32,
     /// Newest ACKed sequence (written by the ingress).
     pub acked: Arc<AtomicU64>,
@@ -52,7 +96,7 @@ pub struct BoxCommander {
 impl BoxCommander {
     /// `socket` is a handle on the box's ingress socket (UDP or AF_PACKET), so that ACKs come
     /// back to the ingress.
-    pub fn new(b: &BoxEntry, socket: Socket) -> std::io::Result<Self> {
+    pub fn new(b: &BoxEntry, setup: BoxSetup, socket: Socket) -> std::io::Result<Self> {
         let link = match b.transport {
             Transport::Udp => match b.command.as_deref().map(str::parse::<SocketAddr>) {
                 Some(Ok(to)) => Link::Udp { socket, to },
@@ -68,6 +112,7 @@ impl BoxCommander {
         Ok(Self {
             box_id: b.id,
             link,
+            setup,
             sequence: AtomicU32::new(1),
             acked: Arc::new(AtomicU64::new(0)),
             event_mode: AtomicBool::new(false),
@@ -119,16 +164,18 @@ impl BoxCommander {
         Ok(false)
     }
 
-    /// SET_MODE for all cells of the box, acknowledged.
+    /// SET_MODE for all cells of the box, with the rate and thresholds ([`BoxSetup::commands`]),
+    /// acknowledged.
     pub async fn set_mode(&self, mode: SkinMode) -> std::io::Result<bool> {
         self.mark_mode(mode);
-        self.send_acked(&[set_mode_command(mode)]).await
+        self.send_acked(&self.setup.commands(mode)).await
     }
 
-    /// SET_MODE into the mode last commanded, once, without waiting for the ACK: for a box seen
-    /// streaming in another mode (the ingress sends it again while the box keeps doing so).
+    /// The same into the mode last commanded, once, without waiting for the ACK: for a box seen
+    /// streaming in another mode or restarted (the ingress sends it again while the box keeps
+    /// doing so).
     pub fn resend_mode(&self) {
-        if let Err(e) = self.send(&[set_mode_command(self.commanded_mode())]) {
+        if let Err(e) = self.send(&self.setup.commands(self.commanded_mode())) {
             tracing::warn!(box_id = self.box_id, "SET_MODE not sent: {e}");
         }
     }
@@ -161,15 +208,6 @@ impl BoxCommander {
             tracing::warn!(box_id = self.box_id, "keyframe request not sent: {e}");
         }
     }
-}
-
-/// SET_MODE for every cell of a box, events enabled for the modalities the skin state uses.
-fn set_mode_command(mode: SkinMode) -> Command {
-    let mode = match mode {
-        SkinMode::Data => Mode::Data,
-        SkinMode::Event => Mode::Event,
-    };
-    Command::SetMode { cell: ALL_CELLS, mode, event_mask: EVENT_MODALITIES }
 }
 
 /// The MAC address of a network interface (from sysfs).

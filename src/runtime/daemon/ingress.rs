@@ -19,7 +19,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skin_protocol::{Flags, Mode, Record};
+use skin_protocol::{AckStatus, Flags, Mode, Record, RecordType};
 
 use super::commands::BoxCommander;
 use crate::config::SkinMode;
@@ -134,6 +134,7 @@ pub struct FrameHandler {
     mode_resends: Throttle,
     mode_warning: Throttle,
     queue_warning: Throttle,
+    rejected_warning: Throttle,
     records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
@@ -164,6 +165,7 @@ impl FrameHandler {
             mode_resends: Throttle::new(MODE_RESEND_INTERVAL_NS),
             mode_warning: Throttle::new(MODE_WARNING_INTERVAL_NS),
             queue_warning: Throttle::new(KERNEL_DROP_WARNING_INTERVAL_NS),
+            rejected_warning: Throttle::new(MODE_WARNING_INTERVAL_NS),
             records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
@@ -225,6 +227,15 @@ impl FrameHandler {
             match r {
                 Record::Ack(a) => {
                     self.acked.fetch_max(u64::from(a.sequence), Ordering::Relaxed);
+                    if a.status != AckStatus::Ok && self.rejected_warning.due(arrival_ns) {
+                        // The box's heartbeat counts its rejections (`rejected_commands`).
+                        tracing::warn!(
+                            box_id = self.box_id,
+                            command = ?RecordType::from(a.command),
+                            status = ?a.status,
+                            "interface box rejected a command: its rate, thresholds or mode may not be what the config says"
+                        );
+                    }
                 }
                 Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_) => queued += 1,
                 Record::Command(_) | Record::Unknown { .. } => {}
@@ -346,6 +357,7 @@ mod tests {
 
     use super::*;
     use crate::config::{BoxEntry, Transport};
+    use crate::runtime::daemon::commands::BoxSetup;
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
@@ -360,7 +372,8 @@ mod tests {
             recv_buffer: 1 << 16,
         };
         let socket = socket2::Socket::from(UdpSocket::bind("127.0.0.1:0").unwrap());
-        let commander = Arc::new(BoxCommander::new(&b, socket).unwrap());
+        let setup = BoxSetup { rate_hz: 250, delta_force: 5, delta_proximity: 96 };
+        let commander = Arc::new(BoxCommander::new(&b, setup, socket).unwrap());
         let (producer, consumer) = record_queue::<SkinInput>(64);
         let frames = FrameHandler::new(
             1,

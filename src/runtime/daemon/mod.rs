@@ -41,7 +41,7 @@ use crate::runtime::slot::{SlotReader, slot};
 use crate::runtime::stats::{BoxCounters, BoxCountersSnapshot};
 use crate::skin::CellIndex;
 
-pub use commands::BoxCommander;
+pub use commands::{BoxCommander, BoxSetup};
 pub use control::{ControlLoop, ControlRequest, TraceSample};
 pub use ingress::{FrameHandler, Ingress};
 pub use robot_link::{LinkFlags, OutputCommand, RobotLink};
@@ -171,6 +171,7 @@ impl Daemon {
         let mut consumers = Vec::new();
         let mut ingresses = Vec::new();
         let mut listen = Vec::new();
+        let setup = BoxSetup::from_config(&config.skin);
         for b in &config.skin.boxes {
             let err = |what: String| DaemonError::Socket { box_id: b.id, what };
             let sc = SocketConfig::from_box(b).map_err(|e| err(e.to_string()))?;
@@ -181,7 +182,7 @@ impl Daemon {
             // command's source) arrive where the ingress reads.
             let command_socket = socket.socket().try_clone().map_err(|e| err(format!("command socket: {e}")))?;
             let commander =
-                Arc::new(BoxCommander::new(b, command_socket).map_err(|e| err(format!("command socket: {e}")))?);
+                Arc::new(BoxCommander::new(b, setup, command_socket).map_err(|e| err(format!("command socket: {e}")))?);
             // The mode this box is to stream in, known before its first frame: the ingress
             // re-commands a box seen in the other mode.
             commander.mark_mode(mode);

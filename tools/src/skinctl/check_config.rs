@@ -45,13 +45,15 @@ pub fn summary(cfg: &Config) -> String {
     }
     let _ = writeln!(
         s,
-        "skin       {} cells, {} mode at {} Hz",
+        "skin       {} cells, {} mode at {} Hz; events: force > {} counts, proximity > {} counts",
         cfg.skin.cells.len(),
         match cfg.skin.mode {
             skind::config::SkinMode::Data => "data",
             skind::config::SkinMode::Event => "event",
         },
-        cfg.skin.sample_rate_hz
+        cfg.skin.sample_rate_hz,
+        cfg.skin.event_delta_force,
+        cfg.skin.event_delta_proximity
     );
     for b in &cfg.skin.boxes {
         let n = cfg.skin.cells.iter().filter(|c| c.box_id == b.id).count();
