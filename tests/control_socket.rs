@@ -139,6 +139,16 @@ fn invalid_values_are_refused_whole_with_a_message() {
     assert!(!r[0].ok);
     let r = raw(&s, b"{\"cmd\":\"set_baselines\",\"cells\":[{\"id\":1,\"baseline\":[0.1,2.0,0,0]}]}\n", 1);
     assert!(r[0].error.as_deref().unwrap().contains("cell 1: baselines are normalised"));
+    // Event thresholds: a force threshold no change can exceed is refused before the boxes hear
+    // of it; one over u16 does not parse; a valid pair reaches the handler.
+    let r = raw(&s, b"{\"cmd\":\"set_event_deltas\",\"force\":1023,\"proximity\":96}\n", 1);
+    assert!(r[0].error.as_deref().unwrap().contains("must be below 1023"), "{:?}", r[0]);
+    let r = raw(&s, b"{\"cmd\":\"set_event_deltas\",\"force\":5,\"proximity\":70000}\n", 1);
+    assert!(!r[0].ok);
+    assert!(s.handler.calls().is_empty());
+    let r = c.call_raw(&Request::SetEventDeltas { force: 6, proximity: 150 }).unwrap();
+    assert!(r.ok && r.message.unwrap().contains("force > 6"));
+    assert_eq!(s.handler.calls(), ["set_event_deltas 6 150"]);
 }
 
 #[test]

@@ -31,6 +31,8 @@ struct ModalBox {
     set_modes: usize,
     /// The records of every COMMAND frame that carried a SET_MODE.
     setups: Vec<Vec<Command>>,
+    /// Every command received, in order.
+    commands: Vec<Command>,
 }
 
 impl ModalBox {
@@ -73,6 +75,7 @@ impl ModalBox {
                     mode = Some(*m);
                 }
             });
+            self.commands.extend_from_slice(&frame);
             if let Some(m) = mode {
                 self.mode = m;
                 self.set_modes += 1;
@@ -126,6 +129,7 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
             cells,
             set_modes: 0,
             setups: Vec::new(),
+            commands: Vec::new(),
         };
 
         // The box boots after the daemon: the start's SET_MODE and its two retransmissions
@@ -177,6 +181,21 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         ];
         assert!(b.setups.len() >= 2, "the late box and the reboot: {:?}", b.setups);
         assert!(b.setups.iter().all(|f| f[..] == expected[..]), "{:?}", b.setups);
+
+        // New thresholds through the control socket's handler: sent at once, and part of the
+        // set-up the next reboot gets.
+        let reply = daemon.handler.set_event_deltas(11, 130).expect("accepted");
+        assert!(reply.contains("1 box(es)"), "{reply}");
+        let threshold =
+            |modality, threshold| Command::SetThreshold { cell: ALL_CELLS, modality, channel: ALL_CHANNELS, threshold };
+        let new = [threshold(Modality::Force, 11), threshold(Modality::Proximity, 130)];
+        let commands = b.commands.len();
+        until(&daemon, &mut b, "the new thresholds", |_, b| b.commands[commands..].windows(2).any(|w| w == new)).await;
+        let setups = b.setups.len();
+        b.mode = Mode::Data;
+        b.booting = true;
+        until(&daemon, &mut b, "the rebooted box's set-up", |_, b| b.setups.len() > setups).await;
+        assert_eq!(b.setups.last().unwrap()[1..3], new, "{:?}", b.setups.last());
 
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);

@@ -86,6 +86,13 @@ pub struct CellProposal {
     pub force_noise: f64,
     /// The cell's proximity noise above its baseline, scaled [counts].
     pub proximity_noise: f64,
+    /// Largest swing (max - min) of one force channel during the collection [raw counts]: what
+    /// a send-on-delta threshold must exceed for an idle cell to send no force event.
+    #[serde(default)]
+    pub force_swing: u32,
+    /// The same for the proximity channel [raw counts].
+    #[serde(default)]
+    pub proximity_swing: u32,
     pub flags: Vec<CellFlag>,
 }
 
@@ -102,6 +109,13 @@ pub struct Proposal {
     pub f_c_th: Option<f64>,
     /// Proposed F_p,th of Alg. 1 (normalised proximity); `None` when no cell is healthy.
     pub f_p_th: Option<f64>,
+    /// Proposed `[skin] event_delta_force`: the largest force swing of a healthy cell, at least
+    /// 1 count, so that an idle skin sends no force event (event mode's idle cost).
+    #[serde(default)]
+    pub event_delta_force: Option<u16>,
+    /// Proposed `[skin] event_delta_proximity`, likewise.
+    #[serde(default)]
+    pub event_delta_proximity: Option<u16>,
     pub rule: Rule,
     pub cells: Vec<CellProposal>,
 }
@@ -112,6 +126,9 @@ impl Proposal {
     }
 }
 
+/// The largest force threshold the config takes (a force channel reads 0..=1023 counts).
+const MAX_FORCE_DELTA: u16 = 1022;
+
 /// Applies the rule to a report. `scale(id)` gives a cell's per-channel `scale` from the cell
 /// table (`[1.0; 4]` when unknown).
 pub fn propose(report: &NoiseReport, rule: &Rule, scale: impl Fn(u16) -> [f64; 4]) -> Proposal {
@@ -120,7 +137,12 @@ pub fn propose(report: &NoiseReport, rule: &Rule, scale: impl Fn(u16) -> [f64; 4
     let max = |it: &mut dyn Iterator<Item = f64>| it.fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
     let f_c_th = max(&mut healthy().map(|c| (c.force_noise + rule.margin_force_counts) / FORCE_FULL_SCALE));
     let f_p_th = max(&mut healthy().map(|c| (c.proximity_noise + rule.margin_proximity_counts) / PROXIMITY_FULL_SCALE));
-    Proposal { f_c_th, f_p_th, rule: *rule, cells }
+    // Send-on-delta sends when a channel moved by more than the threshold from the value it last
+    // sent; an idle channel moves at most its swing.
+    let delta = |swing: u32| u16::try_from(swing.max(1)).unwrap_or(u16::MAX);
+    let event_delta_force = healthy().map(|c| delta(c.force_swing).min(MAX_FORCE_DELTA)).max();
+    let event_delta_proximity = healthy().map(|c| delta(c.proximity_swing)).max();
+    Proposal { f_c_th, f_p_th, event_delta_force, event_delta_proximity, rule: *rule, cells }
 }
 
 fn cell(c: &CellNoise, rule: &Rule, scale: [f64; 4]) -> CellProposal {
@@ -146,7 +168,11 @@ fn cell(c: &CellNoise, rule: &Rule, scale: [f64; 4]) -> CellProposal {
     }
     let mut baseline = [0.0; 4];
     let (mut force_noise, mut proximity_noise) = (0.0, 0.0);
+    let (mut force_swing, mut proximity_swing) = (0, 0);
     if well_formed && n > 0 {
+        let swing = |ch: &super::collector::ChannelStats| ch.max.saturating_sub(ch.min);
+        force_swing = c.channels[..3].iter().map(swing).max().unwrap_or(0);
+        proximity_swing = swing(&c.channels[PROXIMITY]);
         for k in 0..4 {
             let fs = if k == PROXIMITY { PROXIMITY_FULL_SCALE } else { FORCE_FULL_SCALE };
             baseline[k] = c.channels[k].mean / fs;
@@ -160,7 +186,7 @@ fn cell(c: &CellNoise, rule: &Rule, scale: [f64; 4]) -> CellProposal {
         force_noise = above(FC_SUM) * force_scale;
         proximity_noise = above(PROXIMITY) * scale[3].abs();
     }
-    CellProposal { id: c.id, samples: n, baseline, force_noise, proximity_noise, flags }
+    CellProposal { id: c.id, samples: n, baseline, force_noise, proximity_noise, force_swing, proximity_swing, flags }
 }
 
 #[cfg(test)]
@@ -273,6 +299,48 @@ mod tests {
         // The noisiest healthy cells (sigma 1.2) set F_c,th: about 1.645 * sqrt(3) * 1.2 counts of
         // sum noise plus the margin, well above the quietest cell's noise.
         assert!(f_c_th * 1024.0 > 5.0 && f_c_th * 1024.0 < 9.0, "F_c,th = {} counts", f_c_th * 1024.0);
+    }
+
+    /// Event mode's send-on-delta thresholds: replayed through the boxes' rule (send when a
+    /// channel moved by more than the threshold from the value last sent), the same idle stream
+    /// sends no event from any healthy cell; broken cells do not count.
+    #[test]
+    fn event_deltas_keep_an_idle_skin_silent() {
+        let report = collect(0x9E37_79B9_7F4A_7C15);
+        let p = propose(&report, &Rule::default(), |_| [1.0; 4]);
+        let (force, proximity) = (p.event_delta_force.unwrap(), p.event_delta_proximity.unwrap());
+        let healthy = || report.cells.iter().zip(&p.cells).filter(|(_, c)| !c.is_broken());
+        let widest = |k: usize| healthy().map(|(r, _)| r.channels[k].max - r.channels[k].min).max().unwrap();
+        assert_eq!(u32::from(force), (0..3).map(widest).max().unwrap());
+        assert_eq!(u32::from(proximity), widest(PROXIMITY));
+        // Gaussian noise of sigma 0.6-1.2 counts swings a few counts; proximity's sigma 20 about
+        // a hundred and fifty.
+        assert!((4..=12).contains(&force), "{force}");
+        assert!((100..=250).contains(&proximity), "{proximity}");
+
+        let mut noise = Noise(0x9E37_79B9_7F4A_7C15);
+        let mut last: Vec<Option<[u16; 4]>> = vec![None; CELLS];
+        let mut events = [0usize; CELLS];
+        for _ in 0..SAMPLES {
+            for i in 0..CELLS {
+                let s = sample(&mut noise, i);
+                let sent = last[i].get_or_insert(s);
+                for k in 0..4 {
+                    let th = if k == PROXIMITY { proximity } else { force };
+                    if s[k].abs_diff(sent[k]) > th {
+                        events[i] += 1;
+                        sent[k] = s[k];
+                    }
+                }
+            }
+        }
+        for (i, c) in p.cells.iter().enumerate() {
+            if !c.is_broken() {
+                assert_eq!(events[i], 0, "cell {} sent events when idle", c.id);
+            }
+        }
+        // The saturated cell's rail is no swing, and the stuck cell's none: both broken anyway.
+        assert_eq!(p.cells[STUCK].force_swing, 0);
     }
 
     #[test]

@@ -269,6 +269,11 @@ fn tune_apply_sets_thresholds_and_healthy_baselines() {
     assert_eq!(b.len(), 11);
     assert!(b.iter().all(|c| c.id != STUCK_ID));
     assert!(!s.dir.join("unused.png").exists());
+    // The boxes' send-on-delta thresholds go out too, as proposed.
+    let (force, proximity) =
+        (v["proposal"]["event_delta_force"].as_u64(), v["proposal"]["event_delta_proximity"].as_u64());
+    let sent = format!("set_event_deltas {} {}", force.unwrap(), proximity.unwrap());
+    assert!(s.handler.calls().contains(&sent), "{:?}", s.handler.calls());
 
     // Event mode: the daemon refuses to collect and tune says so.
     *s.handler.mode.lock().unwrap() = SkinMode::Event;
@@ -288,6 +293,7 @@ fn tune_table_is_readable() {
     assert!(t.lines().any(|l| l.trim_start().starts_with("7 ") && l.contains("stuck force1, stuck force2")), "{t}");
     assert!(t.contains("broken     1 cell(s): 7"), "{t}");
     assert!(t.contains("proposed   f_c_th = 0.0"), "{t}");
+    assert!(t.contains("proposed   event_delta_force = "), "{t}");
     assert!(t.contains("nothing changed (run with --apply to apply the proposal)"), "{t}");
 }
 
@@ -317,6 +323,9 @@ fn tune_apply_write_config_updates_the_files_of_the_tomm_example() {
     let f_c_th = v["proposal"]["f_c_th"].as_f64().unwrap();
     let loaded = skind::config::load(&cfg).unwrap();
     assert!((loaded.thresholds.f_c_th - f_c_th).abs() < 1e-12);
+    let deltas = (v["proposal"]["event_delta_force"].as_u64(), v["proposal"]["event_delta_proximity"].as_u64());
+    let written = (u64::from(loaded.skin.event_delta_force), u64::from(loaded.skin.event_delta_proximity));
+    assert_eq!((deltas.0.unwrap(), deltas.1.unwrap()), written, "the event thresholds written to [skin]");
     assert_eq!(loaded.thresholds.f_z_th, 0.2, "untouched");
     let after = std::fs::read_to_string(&cells).unwrap();
     assert_eq!(before.lines().take(5).collect::<Vec<_>>(), after.lines().take(5).collect::<Vec<_>>(), "header kept");

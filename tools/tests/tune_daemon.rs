@@ -81,5 +81,9 @@ fn tune_proposes_thresholds_above_the_noise_and_flags_the_stuck_cells() {
     assert_eq!(broken, want, "flagged cells");
     // The stuck cell does not drag the thresholds up: they stay small (normalised units).
     assert!(f_c_th < 0.05 && f_p_th < 0.05, "F_c,th {f_c_th}, F_p,th {f_p_th}");
+    // Event thresholds above the idle noise's swing, below a light touch.
+    let force = p.event_delta_force.expect("an event_delta_force proposal");
+    assert!(force >= 1 && f64::from(force) < f_c_th * FORCE_FULL_SCALE, "force {force}, F_c,th {f_c_th}");
+    assert!(p.event_delta_proximity.is_some_and(|d| d >= 1));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -180,4 +180,9 @@ impl ControlHandler for MockHandler {
         lock(&self.baselines).extend_from_slice(cells);
         Ok(())
     }
+
+    fn set_event_deltas(&self, force: u16, proximity: u16) -> Result<String, String> {
+        self.log(format!("set_event_deltas {force} {proximity}"));
+        Ok(format!("force > {force}, proximity > {proximity} counts"))
+    }
 }

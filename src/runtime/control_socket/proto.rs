@@ -91,6 +91,13 @@ pub enum Request {
     SetBaselines {
         cells: Vec<CellBaseline>,
     },
+    /// New send-on-delta thresholds of every box (`[skin] event_delta_force`,
+    /// `event_delta_proximity`, raw counts): SET_THRESHOLD to every box now, and with every
+    /// set-up from then on. `{"cmd":"set_event_deltas","force":6,"proximity":150}`
+    SetEventDeltas {
+        force: u16,
+        proximity: u16,
+    },
 }
 
 /// A reply: `{"ok":true, ...}` or `{"ok":false,"error":"..."}`. Which fields are present depends on

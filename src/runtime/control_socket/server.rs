@@ -45,6 +45,9 @@ pub trait ControlHandler: Send + Sync + 'static {
     fn noise_report(&self, histograms: bool) -> Result<NoiseReport, String>;
     /// New per-cell baselines (ids and values checked already).
     fn set_baselines(&self, cells: &[CellBaseline]) -> Result<(), String>;
+    /// New send-on-delta thresholds for every box (range checked already); `Ok` says what was
+    /// sent.
+    fn set_event_deltas(&self, force: u16, proximity: u16) -> Result<String, String>;
 }
 
 /// The socket path: `runtime.control_socket` if set, else `$RUNTIME_DIRECTORY/skind.sock`
@@ -149,6 +152,17 @@ impl<H: ControlHandler> Dispatcher<H> {
                 Ok(n) => Reply { noise: Some(n), ..Reply::ok() },
                 Err(e) => Reply::error(e),
             },
+            Request::SetEventDeltas { force, proximity } => {
+                if force >= 1023 {
+                    return Reply::error(format!(
+                        "force = {force}: must be below 1023 (a force channel reads 0..=1023 counts)"
+                    ));
+                }
+                match h.set_event_deltas(force, proximity) {
+                    Ok(m) => Reply { message: Some(m), ..Reply::ok() },
+                    Err(e) => Reply::error(e),
+                }
+            }
             Request::SetBaselines { cells } => {
                 if cells.len() > MAX_BASELINES_PER_REQUEST {
                     return Reply::error(format!("at most {MAX_BASELINES_PER_REQUEST} baselines per request"));

@@ -24,6 +24,21 @@ pub fn write_params(path: &Path, params: &Params) -> Result<(), String> {
     write(path, &doc)
 }
 
+/// Sets `[skin] event_delta_force` and `event_delta_proximity` (the boxes' send-on-delta
+/// thresholds, raw counts) in the config file at `path`.
+pub fn write_event_deltas(path: &Path, force: u16, proximity: u16) -> Result<(), String> {
+    let mut doc = read(path)?;
+    let skin = doc
+        .get_mut("skin")
+        .and_then(Item::as_table_like_mut)
+        .ok_or_else(|| format!("{}: no [skin] table", path.display()))?;
+    for (key, v) in [("event_delta_force", force), ("event_delta_proximity", proximity)] {
+        let v = i64::from(v);
+        set_keeping_decor(skin.entry(key).or_insert(value(v)), Value::from(v));
+    }
+    write(path, &doc)
+}
+
 /// Sets `baseline` of the given cells in the cell table: the `cells_file` the config names, or its
 /// inline `[[skin.cell]]` rows. Returns the file written and the ids it did not find.
 pub fn write_baselines(config: &Path, cells: &[CellBaseline]) -> Result<(PathBuf, Vec<u16>), String> {
@@ -104,6 +119,20 @@ mod tests {
         assert!(out.starts_with("# top comment\n[thresholds]\n"));
         assert!(out.contains("[gains]  # gains\n"));
         assert_eq!(out.replace("0.0123", "0.015").replace("35.5", "40.0"), TEXT);
+        std::fs::remove_dir_all(path.parent().unwrap()).ok();
+    }
+
+    #[test]
+    fn event_deltas_are_written_into_skin() {
+        let path = tmp("deltas");
+        std::fs::write(&path, TEXT.replace("mode = \"data\"\n", "mode = \"data\"\nevent_delta_force = 5 # force\n"))
+            .unwrap();
+        write_event_deltas(&path, 7, 180).unwrap();
+        let out = std::fs::read_to_string(&path).unwrap();
+        assert!(out.contains("event_delta_force = 7 # force\n"), "{out}");
+        assert!(out.contains("event_delta_proximity = 180\n"), "{out}");
+        // Still a valid [skin] table with its cell rows.
+        assert!(out.contains("[[skin.cell]]\nid = 3 # three\n"), "{out}");
         std::fs::remove_dir_all(path.parent().unwrap()).ok();
     }
 

@@ -10,7 +10,7 @@
 use std::net::SocketAddr;
 use std::os::fd::AsRawFd;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU16, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 use skin_protocol::{ALL_CELLS, ALL_CHANNELS, Command, Flags, FrameHeader, MAX_FRAME, Modality, Mode, Record};
@@ -68,14 +68,20 @@ impl BoxSetup {
             SkinMode::Data => Mode::Data,
             SkinMode::Event => Mode::Event,
         };
-        let threshold =
-            |modality, threshold| Command::SetThreshold { cell: ALL_CELLS, modality, channel: ALL_CHANNELS, threshold };
+        let [force, proximity] = self.threshold_commands();
         [
             Command::SetRate { cell: ALL_CELLS, rate_hz: self.rate_hz },
-            threshold(Modality::Force, self.delta_force),
-            threshold(Modality::Proximity, self.delta_proximity),
+            force,
+            proximity,
             Command::SetMode { cell: ALL_CELLS, mode, event_mask: EVENT_MODALITIES },
         ]
+    }
+
+    /// SET_THRESHOLD of the three force channels and of proximity, every cell.
+    pub fn threshold_commands(&self) -> [Command; 2] {
+        let threshold =
+            |modality, threshold| Command::SetThreshold { cell: ALL_CELLS, modality, channel: ALL_CHANNELS, threshold };
+        [threshold(Modality::Force, self.delta_force), threshold(Modality::Proximity, self.delta_proximity)]
     }
 }
 
@@ -83,7 +89,10 @@ impl BoxSetup {
 pub struct BoxCommander {
     box_id: u16,
     link: Link,
-    setup: BoxSetup,
+    rate_hz: u16,
+    /// The send-on-delta thresholds of [`BoxSetup`] (the control socket may change them).
+    delta_force: AtomicU16,
+    delta_proximity: AtomicU16,
     sequence: AtomicU32,
     /// Newest ACKed sequence (written by the ingress).
     pub acked: Arc<AtomicU64>,
@@ -112,7 +121,9 @@ impl BoxCommander {
         Ok(Self {
             box_id: b.id,
             link,
-            setup,
+            rate_hz: setup.rate_hz,
+            delta_force: AtomicU16::new(setup.delta_force),
+            delta_proximity: AtomicU16::new(setup.delta_proximity),
             sequence: AtomicU32::new(1),
             acked: Arc::new(AtomicU64::new(0)),
             event_mode: AtomicBool::new(false),
@@ -168,16 +179,32 @@ impl BoxCommander {
     /// acknowledged.
     pub async fn set_mode(&self, mode: SkinMode) -> std::io::Result<bool> {
         self.mark_mode(mode);
-        self.send_acked(&self.setup.commands(mode)).await
+        self.send_acked(&self.setup().commands(mode)).await
     }
 
     /// The same into the mode last commanded, once, without waiting for the ACK: for a box seen
     /// streaming in another mode or restarted (the ingress sends it again while the box keeps
     /// doing so).
     pub fn resend_mode(&self) {
-        if let Err(e) = self.send(&self.setup.commands(self.commanded_mode())) {
+        if let Err(e) = self.send(&self.setup().commands(self.commanded_mode())) {
             tracing::warn!(box_id = self.box_id, "SET_MODE not sent: {e}");
         }
+    }
+
+    /// The set-up sent with every SET_MODE.
+    pub fn setup(&self) -> BoxSetup {
+        BoxSetup {
+            rate_hz: self.rate_hz,
+            delta_force: self.delta_force.load(Ordering::Relaxed),
+            delta_proximity: self.delta_proximity.load(Ordering::Relaxed),
+        }
+    }
+
+    /// New send-on-delta thresholds: sent now (acknowledged) and with every set-up after.
+    pub async fn set_event_deltas(&self, force: u16, proximity: u16) -> std::io::Result<bool> {
+        self.delta_force.store(force, Ordering::Relaxed);
+        self.delta_proximity.store(proximity, Ordering::Relaxed);
+        self.send_acked(&self.setup().threshold_commands()).await
     }
 
     /// Notes the mode the box is being commanded into ([`Self::set_mode`] does this first).

@@ -181,6 +181,28 @@ impl ControlHandler for DaemonHandler {
         Ok(())
     }
 
+    fn set_event_deltas(&self, force: u16, proximity: u16) -> Result<String, String> {
+        for b in &self.shared.boxes {
+            let commander = b.commander.clone();
+            let id = b.id;
+            tokio::spawn(async move {
+                match commander.set_event_deltas(force, proximity).await {
+                    Ok(true) => tracing::info!(box_id = id, force, proximity, "box took the event thresholds"),
+                    Ok(false) if commander.has_link() => {
+                        tracing::warn!(box_id = id, "event thresholds not acknowledged")
+                    }
+                    Ok(false) => {}
+                    Err(e) => tracing::warn!(box_id = id, "event thresholds not sent: {e}"),
+                }
+            });
+        }
+        Ok(format!(
+            "event thresholds force > {force}, proximity > {proximity} counts sent to {} box(es); \
+             they go with every set-up from now on",
+            self.shared.boxes.len()
+        ))
+    }
+
     fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
         let preset =
             Preset::from_name(behaviour.name()).ok_or_else(|| format!("unknown behaviour {}", behaviour.name()))?;

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use skind::calibration::{FC_SUM, NoiseReport, PROXIMITY, Proposal, Rule, propose};
-use skind::runtime::control_socket::writeback::{write_baselines, write_params};
+use skind::runtime::control_socket::writeback::{write_baselines, write_event_deltas, write_params};
 use skind::runtime::control_socket::{CellBaseline, Client, MAX_BASELINES_PER_REQUEST, Request};
 
 use super::ctl::SocketArgs;
@@ -186,7 +186,17 @@ fn apply(c: &mut Client, a: &Args, p: &Proposal) -> Result<(u64, Vec<String>), S
         c.call(&Request::SetBaselines { cells: chunk.to_vec() }).map_err(|e| format!("baselines: {e}"))?;
     }
     let mut notes = vec![format!("baselines of {} healthy cells (broken cells kept theirs)", healthy.len())];
+    let deltas = p.event_delta_force.zip(p.event_delta_proximity);
+    if let Some((force, proximity)) = deltas {
+        let reply =
+            c.call(&Request::SetEventDeltas { force, proximity }).map_err(|e| format!("event thresholds: {e}"))?;
+        notes.extend(reply.message);
+    }
     if let (true, Some(cfg)) = (a.write_config, &a.socket.config) {
+        if let Some((force, proximity)) = deltas {
+            write_event_deltas(cfg, force, proximity)?;
+            notes.push(format!("event thresholds written to {}", cfg.display()));
+        }
         if let Some(params) = &reply.params {
             write_params(cfg, params)?;
             notes.push(format!("thresholds written to {}", cfg.display()));
@@ -251,6 +261,23 @@ pub fn table(r: &NoiseReport, p: &Proposal) -> String {
         fmt(p.f_p_th, 65536.0),
         p.rule.margin_proximity_counts
     );
+    let delta = |v: Option<u16>| v.map_or("- (no healthy cell)".to_string(), |v| format!("{v} counts"));
+    let _ = writeln!(
+        s,
+        "proposed   event_delta_force = {}, event_delta_proximity = {}   (an idle cell's largest swing: no event when idle)",
+        delta(p.event_delta_force),
+        delta(p.event_delta_proximity)
+    );
+    if let (Some(d), Some(f_c_th)) = (p.event_delta_force, p.f_c_th) {
+        if f64::from(d) >= f_c_th * 1024.0 {
+            let _ = writeln!(
+                s,
+                "warning    the force swing ({d} counts) is not below f_c_th ({:.1} counts): a light touch may send no \
+                 force event; look for noisy cells above",
+                f_c_th * 1024.0
+            );
+        }
+    }
     s
 }
 
