@@ -129,6 +129,13 @@ fn check_nothing_lost(name: &str, r: &Run) {
     let s = r.sim;
     let records = s.data_records + s.event_records + s.keyframe_records + s.status_records + s.ack_records;
     assert_eq!(b.records, records, "{name}: records received vs sent");
+    // By kind, as the simulator counted them (ACKs are not counted by kind).
+    let k = b.kinds;
+    assert_eq!(k.data, s.data_records, "{name}: {k:?}");
+    assert_eq!(k.force_events + k.proximity_events + k.other_events, s.event_records, "{name}: {k:?}");
+    assert_eq!((k.keyframes, k.heartbeats), (s.keyframe_records, s.status_records), "{name}: {k:?}");
+    // The boxes were asked for force and proximity events only (the event mask).
+    assert_eq!(k.other_events, 0, "{name}: {k:?}");
     assert_eq!((b.malformed_frames, b.queue_drops, b.sequence_gaps, b.foreign_sources), (0, 0, 0, 0), "{name}: {b:?}");
     assert_eq!(b.unknown_cells, 0, "{name}");
     let p = r.summary.pipeline.expect("pipeline status");

@@ -39,6 +39,53 @@ pub struct BoxCounters {
     pub mode_resends: AtomicU64,
     /// Arrival of the newest frame counted in `frames` [ns, monotonic]; 0: none yet.
     pub last_frame_ns: AtomicU64,
+    /// Records of the counted frames by kind, indexed by [`RecordKind`].
+    pub kinds: [AtomicU64; RecordKind::COUNT],
+}
+
+/// What a record from a box is, for [`BoxCounters::kinds`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordKind {
+    Data,
+    ForceEvent,
+    ProximityEvent,
+    /// An event of a modality the controller does not use (acceleration, temperature, unknown):
+    /// the daemon asks the boxes for none (`pipeline::EVENT_MODALITIES`).
+    OtherEvent,
+    Keyframe,
+    Heartbeat,
+}
+
+impl RecordKind {
+    pub const COUNT: usize = 6;
+
+    /// The kind of a box -> PC record; `None` for ACKs, commands and unknown records.
+    pub fn of(r: &skin_protocol::Record) -> Option<RecordKind> {
+        use skin_protocol::{Modality, Record};
+        Some(match r {
+            Record::Data(_) => RecordKind::Data,
+            Record::Event(e) => match e.modality {
+                Modality::Force => RecordKind::ForceEvent,
+                Modality::Proximity => RecordKind::ProximityEvent,
+                _ => RecordKind::OtherEvent,
+            },
+            Record::Keyframe(_) => RecordKind::Keyframe,
+            Record::Status(_) => RecordKind::Heartbeat,
+            Record::Ack(_) | Record::Command(_) | Record::Unknown { .. } => return None,
+        })
+    }
+}
+
+/// [`BoxCounters::kinds`] as numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RecordKinds {
+    pub data: u64,
+    pub force_events: u64,
+    pub proximity_events: u64,
+    /// Events of modalities the controller does not use; 0 unless a box ignores the event mask.
+    pub other_events: u64,
+    pub keyframes: u64,
+    pub heartbeats: u64,
 }
 
 impl BoxCounters {
@@ -83,6 +130,19 @@ impl BoxCounters {
             keyframe_requests: l(&self.keyframe_requests),
             mode_resends: l(&self.mode_resends),
             last_frame_ns: l(&self.last_frame_ns),
+            kinds: self.kinds(),
+        }
+    }
+
+    pub fn kinds(&self) -> RecordKinds {
+        let k = |kind: RecordKind| self.kinds[kind as usize].load(Ordering::Relaxed);
+        RecordKinds {
+            data: k(RecordKind::Data),
+            force_events: k(RecordKind::ForceEvent),
+            proximity_events: k(RecordKind::ProximityEvent),
+            other_events: k(RecordKind::OtherEvent),
+            keyframes: k(RecordKind::Keyframe),
+            heartbeats: k(RecordKind::Heartbeat),
         }
     }
 }
@@ -111,6 +171,8 @@ pub struct BoxCountersSnapshot {
     pub mode_resends: u64,
     /// Arrival of the newest frame [ns, monotonic]; 0: none yet.
     pub last_frame_ns: u64,
+    #[serde(default)]
+    pub kinds: RecordKinds,
 }
 
 /// How one sequence number relates to the newest seen before it.

@@ -65,6 +65,12 @@ fn status_summary_and_json() {
     assert!(t.contains("lateness   p50 31  p99 48  p99.9 210  max 950 us"), "{t}");
     assert!(t.contains("rtde       connected   program running   safety normal"), "{t}");
     assert!(t.contains("box 1      heard 3 ms ago  frames 1000  records 25300"), "{t}");
+    assert!(
+        t.contains(
+            "records: data 25290  force events 0  proximity events 0  other events 0  keyframe 0  heartbeats 10"
+        ),
+        "{t}"
+    );
     assert!(t.contains("cpu        skind 1.2 %   skind-control 2.5 % (FIFO 80, core 1)"), "{t}");
 
     let o = skinctl(&s, &["status", "--json"]);

@@ -14,6 +14,7 @@ use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
 use crate::config::SkinMode;
+use crate::runtime::stats::RecordKinds;
 
 /// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.
 /// Returns the seconds of samples it added.
@@ -87,6 +88,7 @@ impl ControlHandler for MockHandler {
                 records: 25300,
                 bytes: 404800,
                 last_heard_ms: Some(3.0),
+                kinds: RecordKinds { data: 25290, heartbeats: 10, ..RecordKinds::default() },
                 ..BoxCounters::default()
             }],
             threads: vec![

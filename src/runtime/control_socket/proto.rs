@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::params::Params;
 use crate::calibration::NoiseReport;
 use crate::config::SkinMode;
+use crate::runtime::stats::RecordKinds;
 
 /// Longest request line accepted [bytes, without the newline].
 pub const MAX_REQUEST_BYTES: usize = 64 * 1024;
@@ -170,6 +171,9 @@ pub struct BoxCounters {
     /// How long ago the box's newest frame arrived [ms]; absent: not heard yet.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_heard_ms: Option<f64>,
+    /// `records` by kind (data, force / proximity / other events, keyframes, heartbeats).
+    #[serde(default)]
+    pub kinds: RecordKinds,
 }
 
 /// CPU use of one thread (user + sys per second of wall time, percent of one core).

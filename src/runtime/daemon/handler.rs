@@ -112,6 +112,7 @@ impl ControlHandler for DaemonHandler {
                         keyframe_requests: s.keyframe_requests,
                         mode_resends: s.mode_resends,
                         last_heard_ms: (s.last_frame_ns > 0).then(|| now.saturating_sub(s.last_frame_ns) as f64 * 1e-6),
+                        kinds: s.kinds,
                     }
                 })
                 .collect(),

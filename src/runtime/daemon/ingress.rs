@@ -29,7 +29,7 @@ use crate::runtime::doorbell::Doorbell;
 use crate::runtime::net::{AsyncIngress, Source};
 use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
-use crate::runtime::stats::{BoxCounters, SeqEvent, SeqTracker};
+use crate::runtime::stats::{BoxCounters, RecordKind, SeqEvent, SeqTracker};
 use crate::skin::CellIndex;
 
 /// At most one keyframe request per this long: a snapshot of 253 cells is 4 frames, and one
@@ -223,7 +223,11 @@ impl FrameHandler {
 
         // Only records the control thread uses are queued; ACKs and unknown records end here.
         let mut queued = 0usize;
+        let mut kinds = [0u64; RecordKind::COUNT];
         for r in &self.records[..n] {
+            if let Some(k) = RecordKind::of(r) {
+                kinds[k as usize] += 1;
+            }
             match r {
                 Record::Ack(a) => {
                     self.acked.fetch_max(u64::from(a.sequence), Ordering::Relaxed);
@@ -242,6 +246,11 @@ impl FrameHandler {
             }
         }
         BoxCounters::add(&self.counters.records, n as u64);
+        for (counter, &k) in self.counters.kinds.iter().zip(&kinds) {
+            if k > 0 {
+                BoxCounters::add(counter, k);
+            }
+        }
         if self.queue.free() < queued + 1 {
             // The whole frame (its marker and its records) is dropped and counted.
             BoxCounters::add(&self.counters.queue_drops, queued as u64 + 1);
@@ -484,6 +493,26 @@ mod tests {
             sample,
             ..Default::default()
         })
+    }
+
+    #[test]
+    fn records_are_counted_by_kind() {
+        let box_rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, _c) = handler(&box_rx);
+        let event = |modality| Record::Event(skin_protocol::Event { cell: 1, modality, ..Default::default() });
+        let records = [
+            Record::Data(skin_protocol::CellSample { cell: 1, ..Default::default() }),
+            Record::Data(skin_protocol::CellSample { cell: 2, ..Default::default() }),
+            event(skin_protocol::Modality::Force),
+            event(skin_protocol::Modality::Proximity),
+            event(skin_protocol::Modality::Acceleration),
+            Record::Status(Status::default()),
+        ];
+        h.on_frame(&frame(0, Flags::NONE, &records), 1);
+        let k = h.counters.kinds();
+        assert_eq!((k.data, k.force_events, k.proximity_events, k.other_events), (2, 1, 1, 1));
+        assert_eq!((k.keyframes, k.heartbeats), (0, 1));
+        assert_eq!(h.counters.snapshot(1).kinds, k);
     }
 
     #[test]

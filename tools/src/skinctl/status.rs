@@ -131,6 +131,12 @@ pub fn summary(s: &StatusReport) -> String {
             b.keyframe_requests,
             b.mode_resends
         );
+        let k = &b.kinds;
+        let _ = writeln!(
+            o,
+            "           records: data {}  force events {}  proximity events {}  other events {}  keyframe {}  heartbeats {}",
+            k.data, k.force_events, k.proximity_events, k.other_events, k.keyframes, k.heartbeats
+        );
     }
     if !s.threads.is_empty() {
         let t: Vec<String> = s.threads.iter().map(thread_line).collect();
