@@ -142,10 +142,42 @@ fn check_nothing_lost(name: &str, r: &Run) {
     assert_eq!(p.frames, b.frames - b.duplicates, "{name}: frames reaching the pipeline");
 }
 
+/// No fault from the first to the last contact tick. A fault during the contact (a debug build
+/// on the loaded VM overruns or stalls now and then, in either mode) stops the arm while the
+/// object pushes on; the reaction after the recovery then answers a larger force, so such a
+/// run's response is not comparable with the other mode's.
+fn undisturbed(r: &Run) -> bool {
+    let t = &r.summary.trace;
+    let first = t.iter().position(|s| s.active_cells > 0);
+    let last = t.iter().rposition(|s| s.active_cells > 0);
+    match (first, last) {
+        (Some(a), Some(b)) => t[a..=b].iter().all(|s| s.state_active),
+        _ => false,
+    }
+}
+
+/// The faults of a run by reason, for the messages.
+fn faults(r: &Run) -> Vec<(String, u64)> {
+    r.summary.pipeline.map_or_else(Vec::new, |p| p.faults.counts().map(|(f, n)| (f.to_string(), n)).collect())
+}
+
+/// A run whose contact was undisturbed, at the third try at the latest (then whatever it was:
+/// the comparisons below fail and say why). Each disturbed try is reported with its faults.
+fn comparable_run(mode: SkinMode) -> (Config, Run) {
+    for attempt in 1.. {
+        let (config, r) = run(mode);
+        if undisturbed(&r) || attempt == 3 {
+            return (config, r);
+        }
+        eprintln!("{mode:?}: try {attempt} faulted during the contact ({:?}); running it again", faults(&r));
+    }
+    unreachable!()
+}
+
 #[test]
 fn paper_push_in_data_and_event_mode_over_loopback() {
-    let (config, data) = run(SkinMode::Data);
-    let (_, event) = run(SkinMode::Event);
+    let (config, data) = comparable_run(SkinMode::Data);
+    let (_, event) = comparable_run(SkinMode::Event);
     for (name, r, mode) in [("data", &data, SkinMode::Data), ("event", &event, SkinMode::Event)] {
         assert!(r.active_seen_before_push, "{name}: the daemon was not Active within 3.5 s");
         check_nothing_lost(name, r);
@@ -183,9 +215,10 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
         let cells = t.iter().filter(|s| s.active_cells > 0).count();
         let tau = t.iter().flat_map(|s| s.tau_skin.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
         eprintln!(
-            "{name}: ticks {} active-state {act} contact-ticks {cells} max|tau| {tau:.3} {:?}",
+            "{name}: ticks {} active-state {act} contact-ticks {cells} max|tau| {tau:.3} {:?}, faults {:?}",
             t.len(),
-            r.summary.pipeline.map(|p| (p.state, p.problem))
+            r.summary.pipeline.map(|p| (p.state, p.problem)),
+            faults(r)
         );
     }
     let (cd, pd, dd, td) = response(&config, &data.summary.trace);
@@ -196,25 +229,13 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
     assert_eq!(cd, ce, "both modes find the same touched cell");
     // Moving away: the touched cell went against its outward normal (the push's direction).
     assert!(dd < -0.01 && de < -0.01, "displacement along the normal: data {dd} m, event {de} m");
-    // Fig. 7: the same response. The integrated quantities (the cell's displacement, the joint
-    // travel) agree within 30 %; the peak |qd| is one tick's value, which real-time jitter on a
+    // Fig. 7: the same response (of runs without a fault during the contact: comparable_run).
+    // The integrated quantities (the cell's displacement, the joint travel) agree within 30 %; the peak |qd| is one tick's value, which real-time jitter on a
     // loaded VM moves (a late robot state, a fault ramp), so it only has to agree within a
     // factor of 2.5. The virtual-time comparison in tests/replay_closed_loop.rs is tighter.
     assert!((dd - de).abs() <= 0.3 * dd.abs(), "displacement data {dd} vs event {de}");
     assert!(td > 0.005 && (td - te).abs() <= 0.3 * td, "joint travel data {td} vs event {te}");
-    // A fault during the contact (a debug build on the loaded VM overruns or stalls now and then,
-    // in either mode) stops the arm while the object pushes on; the reaction after the recovery
-    // then answers a larger force. The peaks are only comparable when both runs stayed Active
-    // from the first to the last contact tick.
-    let undisturbed = |t: &[TraceSample]| {
-        let first = t.iter().position(|s| s.active_cells > 0);
-        let last = t.iter().rposition(|s| s.active_cells > 0);
-        match (first, last) {
-            (Some(a), Some(b)) => t[a..=b].iter().all(|s| s.state_active),
-            _ => false,
-        }
-    };
-    if undisturbed(&data.summary.trace) && undisturbed(&event.summary.trace) {
+    if undisturbed(&data) && undisturbed(&event) {
         assert!(pd > 0.02 && pe > 0.02 && pd.max(pe) <= 2.5 * pd.min(pe), "peak |qd| data {pd} vs event {pe}");
     } else {
         eprintln!("a fault during the contact: the peak |qd| comparison is skipped (data {pd}, event {pe})");
