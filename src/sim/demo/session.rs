@@ -359,6 +359,14 @@ fn add_counters(sum: &mut BoxCountersSnapshot, b: &BoxCountersSnapshot) {
     sum.kernel_drops += b.kernel_drops;
     sum.box_overflows += b.box_overflows;
     sum.keyframe_requests += b.keyframe_requests;
+    sum.mode_resends += b.mode_resends;
+    let (k, o) = (&mut sum.kinds, &b.kinds);
+    k.data += o.data;
+    k.force_events += o.force_events;
+    k.proximity_events += o.proximity_events;
+    k.other_events += o.other_events;
+    k.keyframes += o.keyframes;
+    k.heartbeats += o.heartbeats;
 }
 
 fn sum_counters(d: &Daemon) -> BoxCountersSnapshot {
