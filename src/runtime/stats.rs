@@ -1,7 +1,8 @@
 //! Per-box ingress counters and the sequence-gap tracker.
 //!
-//! [`BoxCounters`] are relaxed atomics: the ingress task of one box increments them, the
-//! control-socket task reads a [`BoxCountersSnapshot`] (serde) at any time. Counters only grow.
+//! [`BoxCounters`] are relaxed atomics: the ingress task of one box, their only writer,
+//! increments them; the control-socket task reads a [`BoxCountersSnapshot`] (serde) at any time.
+//! Counters only grow.
 //!
 //! [`SeqTracker`] classifies each frame's 32-bit sequence number against the newest one seen, as
 //! plain arithmetic (no clock, no allocation): in order, a gap (with how many numbers were
@@ -93,10 +94,12 @@ impl BoxCounters {
         Self::default()
     }
 
-    /// Adds `n` to a counter (relaxed).
+    /// Adds `n` to a counter. A box's counters have one writer, its ingress task (a task never
+    /// runs on two threads at once), so this is a relaxed load and store, not a locked
+    /// read-modify-write (as the queue's counters); readers see every value it stores.
     #[inline]
     pub fn add(counter: &AtomicU64, n: u64) {
-        counter.fetch_add(n, Ordering::Relaxed);
+        counter.store(counter.load(Ordering::Relaxed).wrapping_add(n), Ordering::Relaxed);
     }
 
     /// Accounts for one [`SeqEvent`].
