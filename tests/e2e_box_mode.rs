@@ -196,6 +196,8 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         b.booting = true;
         until(&daemon, &mut b, "the rebooted box's set-up", |_, b| b.setups.len() > setups).await;
         assert_eq!(b.setups.last().unwrap()[1..3], new, "{:?}", b.setups.last());
+        let setup = daemon.handler.status().boxes[0].setup;
+        assert_eq!((setup.rate_hz, setup.event_delta_force, setup.event_delta_proximity), (200, 11, 130), "{setup:?}");
 
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);

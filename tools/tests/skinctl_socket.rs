@@ -71,6 +71,7 @@ fn status_summary_and_json() {
         ),
         "{t}"
     );
+    assert!(t.contains("commanded: 250 Hz, events when force moves > 5 counts, proximity > 96 counts"), "{t}");
     assert!(t.contains("cpu        skind 1.2 %   skind-control 2.5 % (FIFO 80, core 1)"), "{t}");
 
     let o = skinctl(&s, &["status", "--json"]);

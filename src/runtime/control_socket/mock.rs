@@ -7,8 +7,8 @@ use std::sync::{Arc, Mutex};
 
 use super::params::{Params, ParamsSlot};
 use super::proto::{
-    Behaviour, BoxCounters, CellBaseline, FaultCount, LastFault, Percentiles, RestStatus, RtdeStatus, StatusReport,
-    ThreadCpu,
+    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, Percentiles, RestStatus, RtdeStatus,
+    StatusReport, ThreadCpu,
 };
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
@@ -89,6 +89,7 @@ impl ControlHandler for MockHandler {
                 bytes: 404800,
                 last_heard_ms: Some(3.0),
                 kinds: RecordKinds { data: 25290, heartbeats: 10, ..RecordKinds::default() },
+                setup: BoxSetupStatus { rate_hz: 250, event_delta_force: 5, event_delta_proximity: 96 },
                 ..BoxCounters::default()
             }],
             threads: vec![

@@ -174,6 +174,17 @@ pub struct BoxCounters {
     /// `records` by kind (data, force / proximity / other events, keyframes, heartbeats).
     #[serde(default)]
     pub kinds: RecordKinds,
+    /// What the daemon commands the box into with every SET_MODE (docs/runtime.md, "Box set-up").
+    #[serde(default)]
+    pub setup: BoxSetupStatus,
+}
+
+/// The rate and send-on-delta thresholds a box is commanded (`[skin]`, or `set_event_deltas`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct BoxSetupStatus {
+    pub rate_hz: u16,
+    pub event_delta_force: u16,
+    pub event_delta_proximity: u16,
 }
 
 /// CPU use of one thread (user + sys per second of wall time, percent of one core).

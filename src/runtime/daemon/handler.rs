@@ -14,8 +14,8 @@ use crate::config::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
-    Behaviour, BoxCounters as WireBoxCounters, CellBaseline, ControlHandler, FaultCount, LastFault, Params,
-    Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    Behaviour, BoxCounters as WireBoxCounters, BoxSetupStatus, CellBaseline, ControlHandler, FaultCount, LastFault,
+    Params, Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
@@ -113,6 +113,14 @@ impl ControlHandler for DaemonHandler {
                         mode_resends: s.mode_resends,
                         last_heard_ms: (s.last_frame_ns > 0).then(|| now.saturating_sub(s.last_frame_ns) as f64 * 1e-6),
                         kinds: s.kinds,
+                        setup: {
+                            let u = b.commander.setup();
+                            BoxSetupStatus {
+                                rate_hz: u.rate_hz,
+                                event_delta_force: u.delta_force,
+                                event_delta_proximity: u.delta_proximity,
+                            }
+                        },
                     }
                 })
                 .collect(),

@@ -137,6 +137,12 @@ pub fn summary(s: &StatusReport) -> String {
             "           records: data {}  force events {}  proximity events {}  other events {}  keyframe {}  heartbeats {}",
             k.data, k.force_events, k.proximity_events, k.other_events, k.keyframes, k.heartbeats
         );
+        let u = &b.setup;
+        let _ = writeln!(
+            o,
+            "           commanded: {} Hz, events when force moves > {} counts, proximity > {} counts",
+            u.rate_hz, u.event_delta_force, u.event_delta_proximity
+        );
     }
     if !s.threads.is_empty() {
         let t: Vec<String> = s.threads.iter().map(thread_line).collect();
