@@ -89,6 +89,17 @@ pub struct RecordKinds {
     pub heartbeats: u64,
 }
 
+impl std::fmt::Display for RecordKinds {
+    /// `data 0, force events 12, proximity events 40, other events 0, keyframe 253, heartbeats 10`
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "data {}, force events {}, proximity events {}, other events {}, keyframe {}, heartbeats {}",
+            self.data, self.force_events, self.proximity_events, self.other_events, self.keyframes, self.heartbeats
+        )
+    }
+}
+
 impl BoxCounters {
     pub fn new() -> Self {
         Self::default()

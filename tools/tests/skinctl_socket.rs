@@ -67,7 +67,7 @@ fn status_summary_and_json() {
     assert!(t.contains("box 1      heard 3 ms ago  frames 1000  records 25300"), "{t}");
     assert!(
         t.contains(
-            "records: data 25290  force events 0  proximity events 0  other events 0  keyframe 0  heartbeats 10"
+            "records: data 25290, force events 0, proximity events 0, other events 0, keyframe 0, heartbeats 10"
         ),
         "{t}"
     );

@@ -138,12 +138,7 @@ pub fn summary_text(demo: &Demo) -> String {
             c.unknown_cells,
             c.keyframe_requests
         );
-        let k = &c.kinds;
-        let _ = writeln!(
-            s,
-            "  records by kind: data {}, force events {}, proximity events {}, other events {}, keyframe {}, heartbeats {}",
-            k.data, k.force_events, k.proximity_events, k.other_events, k.keyframes, k.heartbeats
-        );
+        let _ = writeln!(s, "  records by kind: {}", c.kinds);
         let l = &r.lateness;
         let _ = writeln!(
             s,

@@ -131,12 +131,7 @@ pub fn summary(s: &StatusReport) -> String {
             b.keyframe_requests,
             b.mode_resends
         );
-        let k = &b.kinds;
-        let _ = writeln!(
-            o,
-            "           records: data {}  force events {}  proximity events {}  other events {}  keyframe {}  heartbeats {}",
-            k.data, k.force_events, k.proximity_events, k.other_events, k.keyframes, k.heartbeats
-        );
+        let _ = writeln!(o, "           records: {}", b.kinds);
         let u = &b.setup;
         let _ = writeln!(
             o,
