@@ -164,14 +164,15 @@ fn faults(r: &Run) -> Vec<(String, u64)> {
 /// A run whose contact was undisturbed, at the third try at the latest (then whatever it was:
 /// the comparisons below fail and say why). Each disturbed try is reported with its faults.
 fn comparable_run(mode: SkinMode) -> (Config, Run) {
-    for attempt in 1.. {
+    let mut attempt = 1;
+    loop {
         let (config, r) = run(mode);
         if undisturbed(&r) || attempt == 3 {
             return (config, r);
         }
         eprintln!("{mode:?}: try {attempt} faulted during the contact ({:?}); running it again", faults(&r));
+        attempt += 1;
     }
-    unreachable!()
 }
 
 #[test]

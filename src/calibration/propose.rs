@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::collector::{CellNoise, FC_SUM, NoiseReport, PROXIMITY};
 use super::{FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE};
+use crate::config::schema::MAX_EVENT_DELTA_FORCE;
 
 /// Parameters of the proposal rule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -126,9 +127,6 @@ impl Proposal {
     }
 }
 
-/// The largest force threshold the config takes (a force channel reads 0..=1023 counts).
-const MAX_FORCE_DELTA: u16 = 1022;
-
 /// Applies the rule to a report. `scale(id)` gives a cell's per-channel `scale` from the cell
 /// table (`[1.0; 4]` when unknown).
 pub fn propose(report: &NoiseReport, rule: &Rule, scale: impl Fn(u16) -> [f64; 4]) -> Proposal {
@@ -140,7 +138,7 @@ pub fn propose(report: &NoiseReport, rule: &Rule, scale: impl Fn(u16) -> [f64; 4
     // Send-on-delta sends when a channel moved by more than the threshold from the value it last
     // sent; an idle channel moves at most its swing.
     let delta = |swing: u32| u16::try_from(swing.max(1)).unwrap_or(u16::MAX);
-    let event_delta_force = healthy().map(|c| delta(c.force_swing).min(MAX_FORCE_DELTA)).max();
+    let event_delta_force = healthy().map(|c| delta(c.force_swing).min(MAX_EVENT_DELTA_FORCE)).max();
     let event_delta_proximity = healthy().map(|c| delta(c.proximity_swing)).max();
     Proposal { f_c_th, f_p_th, event_delta_force, event_delta_proximity, rule: *rule, cells }
 }

@@ -17,6 +17,7 @@ pub use schema::{
     BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
 };
 pub use schema::{ControlGains, ControlLimits, ControlWeights, ResolverEntry};
+pub use validate::check_event_delta_force;
 
 use std::path::Path;
 

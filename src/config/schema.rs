@@ -102,6 +102,10 @@ fn default_sample_rate() -> f64 {
     250.0
 }
 
+/// The largest `event_delta_force` that a change can exceed: a force channel reads 0..=1023
+/// counts, and a box sends when a channel moved by more than the threshold.
+pub const MAX_EVENT_DELTA_FORCE: u16 = 1022;
+
 fn default_event_delta_force() -> u16 {
     5
 }

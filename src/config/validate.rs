@@ -4,7 +4,7 @@
 use std::net::{IpAddr, SocketAddr};
 
 use super::locate::Seg::{self, Index, Key};
-use super::schema::{CellEntry, ConfigFile, JointEntry, Transport};
+use super::schema::{CellEntry, ConfigFile, JointEntry, MAX_EVENT_DELTA_FORCE, Transport};
 
 /// Behaviour presets known to the controller fusion.
 pub const BEHAVIOURS: &[&str] = &["reactive", "joint-compliant", "joint-spline", "kinesthetic"];
@@ -387,6 +387,17 @@ fn check_joint(n: usize, j: &JointEntry, problems: &mut Problems) {
     problems.positive(at("tau_max"), j.tau_max, "a torque limit");
 }
 
+/// `[skin] event_delta_force` (and the control socket's `set_event_deltas`): at most
+/// [`MAX_EVENT_DELTA_FORCE`].
+pub fn check_event_delta_force(force: u16) -> Result<(), String> {
+    if force > MAX_EVENT_DELTA_FORCE {
+        return Err(format!(
+            "must be below 1023: a force channel reads 0..=1023 counts, so no change exceeds {force} (no event would ever be sent)"
+        ));
+    }
+    Ok(())
+}
+
 fn check_skin(file: &ConfigFile, problems: &mut Problems) {
     let s = &file.skin;
     if !(s.sample_rate_hz.is_finite() && s.sample_rate_hz >= 1.0 && s.sample_rate_hz <= 1000.0) {
@@ -400,15 +411,8 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
             format!("the boxes take a whole number of Hz (SET_RATE), got {}", s.sample_rate_hz),
         );
     }
-    // A force channel reads 0..=1023 counts: no change exceeds 1022 or more.
-    if s.event_delta_force >= 1023 {
-        problems.push(
-            p(&[Key("skin"), Key("event_delta_force")]),
-            format!(
-                "must be below 1023: a force channel reads 0..=1023 counts, so no change exceeds {} (no event would ever be sent)",
-                s.event_delta_force
-            ),
-        );
+    if let Err(e) = check_event_delta_force(s.event_delta_force) {
+        problems.push(p(&[Key("skin"), Key("event_delta_force")]), e);
     }
     if s.boxes.is_empty() {
         problems.push(p(&[Key("skin")]), "at least one `[[skin.box]]` is needed");

@@ -153,10 +153,8 @@ impl<H: ControlHandler> Dispatcher<H> {
                 Err(e) => Reply::error(e),
             },
             Request::SetEventDeltas { force, proximity } => {
-                if force >= 1023 {
-                    return Reply::error(format!(
-                        "force = {force}: must be below 1023 (a force channel reads 0..=1023 counts)"
-                    ));
+                if let Err(e) = crate::config::check_event_delta_force(force) {
+                    return Reply::error(format!("force = {force}: {e}"));
                 }
                 match h.set_event_deltas(force, proximity) {
                     Ok(m) => Reply { message: Some(m), ..Reply::ok() },
