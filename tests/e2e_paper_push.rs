@@ -1,7 +1,8 @@
 //! End to end over loopback, in-process: ur-sim (port 0) <-RTDE-> skind <-UDP- skin-sim's
-//! real-time runner, for paper-push in data mode and in event mode. Asserts counts and
-//! trajectories with generous tolerances (docs/replay.md), never speed: a loaded 2-core VM only
-//! makes the trajectories noisier.
+//! real-time runner, for paper-push (and multi-contact, whose pushes are firm enough for force
+//! events) in data mode and in event mode. Asserts counts and trajectories with generous
+//! tolerances (docs/replay.md), never speed: a loaded 2-core VM only makes the trajectories
+//! noisier.
 
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,8 +17,17 @@ use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Scenario, SimOptions, SimStats, SkinSim, rtde_q};
 use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
+/// A scenario and how much of it to run.
+#[derive(Clone, Copy)]
+struct Scene {
+    file: &'static str,
+    seconds: f64,
+}
+
 /// Paper-push through phase V (contact and withdrawal); phase VI is only heartbeats.
-const SECONDS: f64 = 9.6;
+const PAPER_PUSH: Scene = Scene { file: "paper-push.toml", seconds: 9.6 };
+/// Two pushes at once, each firmer than the arm can evade: force events as well as proximity.
+const MULTI_CONTACT: Scene = Scene { file: "multi-contact.toml", seconds: 7.0 };
 
 fn free_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
@@ -33,10 +43,10 @@ struct Run {
     watchdog_stops: usize,
 }
 
-fn run(mode: SkinMode) -> (Config, Run) {
+fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
     let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
     let scenario =
-        Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios/paper-push.toml")).expect("scenario");
+        Scenario::load(format!("{}/config/scenarios/{}", env!("CARGO_MANIFEST_DIR"), scene.file)).expect("scenario");
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let out = rt.block_on(async {
         let mut sc = SimConfig::loopback(Flavour::ESeries);
@@ -72,7 +82,8 @@ fn run(mode: SkinMode) -> (Config, Run) {
                 std::thread::sleep(Duration::from_millis(5));
             }
             let mut sim = SkinSim::new(&sim_cfg, scenario, SimOptions::default()).expect("skin-sim");
-            let ro = RunOptions { duration: Some(Duration::from_secs_f64(SECONDS)), tick_ns: None, live_q: Some(q) };
+            let ro =
+                RunOptions { duration: Some(Duration::from_secs_f64(scene.seconds)), tick_ns: None, live_q: Some(q) };
             let report = run_realtime(&mut sim, &mut transport, &ro, &AtomicBool::new(false));
             sim_stop.store(true, Ordering::Relaxed);
             (report, sim.stats())
@@ -118,8 +129,12 @@ fn response(config: &Config, trace: &[TraceSample]) -> (usize, f64, f64, f64) {
     let (p0, n0) = cell_pose(config, cell, &valid.first().expect("robot state").q);
     let (p1, _) = cell_pose(config, cell, &valid.last().unwrap().q);
     let peak = trace.iter().flat_map(|s| s.qd_cmd.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
-    let travel = trace.iter().flat_map(|s| s.qd_cmd.iter()).map(|v| v.abs() * 0.002).sum();
-    (cell, peak, (p1 - p0).dot(&n0), travel)
+    (cell, peak, (p1 - p0).dot(&n0), travel(trace))
+}
+
+/// The commanded joint travel sum_ticks sum_joints |qd_cmd| dt [rad].
+fn travel(trace: &[TraceSample]) -> f64 {
+    trace.iter().flat_map(|s| s.qd_cmd.iter()).map(|v| v.abs() * 0.002).sum()
 }
 
 fn check_nothing_lost(name: &str, r: &Run) {
@@ -163,10 +178,10 @@ fn faults(r: &Run) -> Vec<(String, u64)> {
 
 /// A run whose contact was undisturbed, at the third try at the latest (then whatever it was:
 /// the comparisons below fail and say why). Each disturbed try is reported with its faults.
-fn comparable_run(mode: SkinMode) -> (Config, Run) {
+fn comparable_run(mode: SkinMode, scene: Scene) -> (Config, Run) {
     let mut attempt = 1;
     loop {
-        let (config, r) = run(mode);
+        let (config, r) = run(mode, scene);
         if undisturbed(&r) || attempt == 3 {
             return (config, r);
         }
@@ -177,8 +192,8 @@ fn comparable_run(mode: SkinMode) -> (Config, Run) {
 
 #[test]
 fn paper_push_in_data_and_event_mode_over_loopback() {
-    let (config, data) = comparable_run(SkinMode::Data);
-    let (_, event) = comparable_run(SkinMode::Event);
+    let (config, data) = comparable_run(SkinMode::Data, PAPER_PUSH);
+    let (_, event) = comparable_run(SkinMode::Event, PAPER_PUSH);
     for (name, r, mode) in [("data", &data, SkinMode::Data), ("event", &event, SkinMode::Event)] {
         assert!(r.active_seen_before_push, "{name}: the daemon was not Active within 3.5 s");
         check_nothing_lost(name, r);
@@ -242,4 +257,52 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
         eprintln!("a fault during the contact: the peak |qd| comparison is skipped (data {pd}, event {pe})");
         assert!(pd > 0.02 && pe > 0.02, "peak |qd| data {pd} vs event {pe}");
     }
+}
+
+/// The joint displacement from the first to the last valid robot state [rad].
+fn joint_displacement(trace: &[TraceSample]) -> [f64; 6] {
+    let mut valid = trace.iter().filter(|s| s.q.iter().all(|v| v.is_finite()));
+    let first = valid.next().expect("robot state").q;
+    let last = valid.next_back().map_or(first, |s| s.q);
+    std::array::from_fn(|j| last[j] - first[j])
+}
+
+/// Fig. 7 with force events: multi-contact pushes harder than the arm evades (paper-push's
+/// contact is proximity only at 253 cells: the arm leaves before the cells are pressed by more
+/// than `event_delta_force`), so in event mode the force path of Alg. 5 is in the loop too.
+#[test]
+fn multi_contact_with_force_events_in_data_and_event_mode_over_loopback() {
+    let (_, data) = comparable_run(SkinMode::Data, MULTI_CONTACT);
+    let (_, event) = comparable_run(SkinMode::Event, MULTI_CONTACT);
+    for (name, r) in [("data", &data), ("event", &event)] {
+        check_nothing_lost(name, r);
+        assert!(r.summary.trace.iter().any(|s| s.active_cells > 1), "{name}: fewer than two active cells");
+    }
+    let k = event.summary.boxes[0].kinds;
+    assert!(k.force_events > 0 && k.proximity_events > 0, "event mode: {k:?}");
+    assert_eq!(data.summary.boxes[0].kinds.force_events, 0, "data mode sends samples, no events");
+
+    let peak_fz = |r: &Run| {
+        r.summary.trace.iter().fold((0, 0.0f64), |b, s| if s.fz_max > b.1 { (s.fz_cell, s.fz_max) } else { b })
+    };
+    let (cd, fd) = peak_fz(&data);
+    let (ce, fe) = peak_fz(&event);
+    let (td, te) = (travel(&data.summary.trace), travel(&event.summary.trace));
+    let (dqd, dqe) = (joint_displacement(&data.summary.trace), joint_displacement(&event.summary.trace));
+    let norm = |v: [f64; 6]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let diff = norm(std::array::from_fn(|j| dqd[j] - dqe[j]));
+    eprintln!(
+        "e2e multi-contact (data/event): cell {cd}/{ce}, peak F_z {fd:.2}/{fe:.2} N, travel {td:.4}/{te:.4} rad, \
+         |dq| {:.4}/{:.4} rad, |dq_data - dq_event| {diff:.4} rad, faults {:?}/{:?}",
+        norm(dqd),
+        norm(dqe),
+        faults(&data),
+        faults(&event)
+    );
+    assert_eq!(cd, ce, "both modes find the same most pressed cell");
+    // A firm push (F_z above 5 N, 125 counts over the 5-count event threshold), the same in both.
+    assert!(fd > 5.0 && (fd - fe).abs() <= 0.3 * fd, "peak F_z data {fd} N vs event {fe} N");
+    // The same reaction: the same joint travel and the same final pose, within 30 %.
+    assert!(td > 0.005 && (td - te).abs() <= 0.3 * td, "joint travel data {td} vs event {te}");
+    assert!(norm(dqd) > 0.02 && diff <= 0.3 * norm(dqd), "joint displacement data {dqd:?} vs event {dqe:?}");
 }

@@ -285,6 +285,19 @@ fn controlled_stop_ramps_to_zero_then_stops_the_program() {
     let bound = skind::pipeline::STOP_TIME_S + 2.0 * PERIOD_NS as f64 * 1e-9;
     assert!(t <= bound, "stopped in {t} s, bound {bound} s (SIGTERM: zero within 100 ms)");
     assert_eq!(norm(&rig.qd), 0.0);
+    // The program then stops and the link goes down: the stop's doing, no fault.
+    let state = rig.state();
+    for playing in [true, false] {
+        rig.now += PERIOD_NS;
+        let r = RobotInput { program_playing: playing, ..robot(rig.now, rig.q) };
+        let out = rig.p.tick(&TickInput { now_ns: rig.now, robot: Some(r), rtde_connected: true, overruns: 0 });
+        assert!(out.stop_program && out.qd_cmd == [0.0; 6]);
+    }
+    rig.now += 200 * PERIOD_NS;
+    let out = rig.p.tick(&TickInput { now_ns: rig.now, robot: None, rtde_connected: false, overruns: 0 });
+    assert!(out.stop_program && out.qd_cmd == [0.0; 6]);
+    assert_eq!(rig.state(), state);
+    assert_eq!(rig.p.status().faults.total(), 0, "{:?}", rig.p.status().faults);
 }
 
 #[test]

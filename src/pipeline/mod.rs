@@ -22,7 +22,7 @@
 //! had been ordinary ticks of a still arm. Data mode never rests: every frame carries samples
 //! that Alg. 3 must process, there is no idle to skip.
 
-pub mod fault_log;
+pub mod fault;
 mod freshness;
 mod input;
 mod skin_state;
@@ -224,7 +224,10 @@ impl Pipeline {
             resting: self.resting || self.rest_ended_ns.is_some(),
         };
         let mut entered_active = false;
-        if let Some(t) = self.supervisor.step(&inputs) {
+        // Once a controlled stop has ended in a hold, the robot program is told to stop: it not
+        // playing, and the link going down after it, are the stop's doing, not faults.
+        let step = if self.stopped { None } else { self.supervisor.step(&inputs) };
+        if let Some(t) = step {
             if t.entered_fault().is_some() {
                 self.ramp.start(self.last_cmd);
             }

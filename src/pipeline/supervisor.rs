@@ -42,68 +42,9 @@
 
 use serde::{Deserialize, Serialize};
 
-pub use super::fault_log::FaultLog;
+pub use super::fault::{FaultLog, FaultReason};
 use crate::config::{Recovery, RtdeSection, RuntimeSection, SkinMode};
 use crate::model::DOF;
-
-/// Why the supervisor faulted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultReason {
-    /// Data mode: no skin frame within `skin_silence_ms`.
-    SkinSilence,
-    /// Event mode: no heartbeat within `heartbeat_timeout_ms`.
-    MissedHeartbeats,
-    /// Too many sequence gaps within one window.
-    SequenceGapStorm,
-    /// The RTDE connection is down.
-    RtdeLost,
-    /// The newest robot state is older than `rtde.stale_after_ms` (or there is none).
-    StaleRobotState,
-    /// The robot's safety mode is not NORMAL.
-    SafetyModeNotNormal,
-    /// The robot program is not playing.
-    ProgramNotPlaying,
-    /// A NaN or infinity in robot state or command.
-    NonFinite,
-    /// Too many overruns within one window.
-    OverrunBurst,
-}
-
-impl FaultReason {
-    /// Every reason, in declaration order ([`FaultLog`]'s index).
-    pub const ALL: [FaultReason; 9] = [
-        FaultReason::SkinSilence,
-        FaultReason::MissedHeartbeats,
-        FaultReason::SequenceGapStorm,
-        FaultReason::RtdeLost,
-        FaultReason::StaleRobotState,
-        FaultReason::SafetyModeNotNormal,
-        FaultReason::ProgramNotPlaying,
-        FaultReason::NonFinite,
-        FaultReason::OverrunBurst,
-    ];
-
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            FaultReason::SkinSilence => "skin silence",
-            FaultReason::MissedHeartbeats => "missed heartbeats",
-            FaultReason::SequenceGapStorm => "sequence-gap storm",
-            FaultReason::RtdeLost => "no RTDE connection",
-            FaultReason::StaleRobotState => "stale robot state",
-            FaultReason::SafetyModeNotNormal => "safety mode not normal",
-            FaultReason::ProgramNotPlaying => "robot program not playing",
-            FaultReason::NonFinite => "non-finite value",
-            FaultReason::OverrunBurst => "overrun burst",
-        }
-    }
-}
-
-impl std::fmt::Display for FaultReason {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
 
 /// The supervisor's state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -49,15 +49,18 @@ def cpu_ns(thread=None):
             pass
     return t
 def per_thread_ns():
-    # CPU per thread name (the tokio workers share the name "skind"), for the per-phase split.
-    out = {}
+    # CPU per thread name (the tokio workers share the name "skind"), for the per-phase split,
+    # and the times each was scheduled in (schedstat's third field: its wake-ups, near enough).
+    out, runs = {}, {}
     for d in glob.glob(f"/proc/{pid}/task/*"):
         try:
             name = open(d + "/comm").read().strip()
-            out[name] = out.get(name, 0) + int(open(d + "/schedstat").read().split()[0])
+            f = open(d + "/schedstat").read().split()
+            out[name] = out.get(name, 0) + int(f[0])
+            runs[name] = runs.get(name, 0) + int(f[2])
         except OSError:
             pass
-    return out
+    return out, runs
 def compute_us():
     # The control loop's summed tick compute time (no wake-ups), from the control socket; only
     # with COMPUTE=1, since each status request costs the daemon CPU of its own.
@@ -76,17 +79,18 @@ sim = subprocess.Popen([f"{bin_}/skin-sim", "--config", f"{work}/arm.toml", "--s
     "--duration", "13.2"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
 t0 = time.monotonic()
 c0, s0 = cpu_ns(), stat_ticks()
-rows, last_c, last_t, last_th, last_u = [], c0, t0, per_thread_ns(), compute_us()
+rows, last_c, last_t, (last_th, last_r), last_u = [], c0, t0, per_thread_ns(), compute_us()
 for name, a, b in phases:
     while time.monotonic() - t0 < b:
         time.sleep(0.002)
-    now, c, th, u = time.monotonic(), cpu_ns(), per_thread_ns(), compute_us()
+    now, c, (th, r), u = time.monotonic(), cpu_ns(), per_thread_ns(), compute_us()
     pct = lambda ns: round(100.0 * ns / 1e9 / (now - last_t), 2)
     threads = {n: pct(v - last_th.get(n, 0)) for n, v in sorted(th.items())}
+    wakeups = {n: round((v - last_r.get(n, 0)) / (now - last_t)) for n, v in sorted(r.items())}
     rows.append({"phase": name, "s": round(now - last_t, 3), "cpu_pct": pct(c - last_c),
         "control_thread_pct": threads.get("skind-control", 0.0), "threads_pct": threads,
-        "tick_compute_pct": round(100.0 * (u - last_u) / 1e6 / (now - last_t), 3)})
-    last_c, last_t, last_th, last_u = c, now, th, u
+        "wakeups_per_s": wakeups, "tick_compute_pct": round(100.0 * (u - last_u) / 1e6 / (now - last_t), 3)})
+    last_c, last_t, last_th, last_r, last_u = c, now, th, r, u
 total_s = time.monotonic() - t0
 s1 = stat_ticks()
 out = sim.communicate()[0].decode().strip().splitlines()
