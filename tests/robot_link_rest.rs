@@ -110,7 +110,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         assert_eq!(ur.with_controller(|c| c.inputs.int[mode_register]), CommandMode::Run.register());
         // The ring came up to a rest period after the last batch, longer than stale_after_ms:
         // that is not a stall, the link kept its session.
-        assert_eq!(flags.reconnects.load(Ordering::Relaxed), 0, "the link reconnected on the ring");
+        assert_eq!(flags.stream_losses.load(Ordering::Relaxed), 0, "the link reconnected on the ring");
         task.abort();
         drop(ur);
     });

@@ -78,7 +78,7 @@ fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
         feed_until(&mut cmd_w, "the program was not restarted", || flags.playing.load(Ordering::Relaxed)).await;
         assert_eq!(started(&ur), 2);
         assert_eq!(flags.program_restarts.load(Ordering::Relaxed), 1);
-        assert_eq!(flags.reconnects.load(Ordering::Relaxed), 0, "restarted on the same connection");
+        assert_eq!(flags.stream_losses.load(Ordering::Relaxed), 0, "restarted on the same connection");
 
         // An operator's stop (dashboard `stop`, status 3): the program stays ended.
         ur.with_controller(|c| c.stop_program(4.0));

@@ -64,6 +64,12 @@ fn status_summary_and_json() {
     );
     assert!(t.contains("lateness   p50 31  p99 48  p99.9 210  max 950 us"), "{t}");
     assert!(t.contains("rtde       connected   program running   safety normal"), "{t}");
+    assert!(
+        t.contains(
+            "rtde errors streams lost 1   connect failures 3   newest 42 s ago: the controller closed the RTDE connection"
+        ),
+        "{t}"
+    );
     assert!(t.contains("box 1      heard 3 ms ago  frames 1000  records 25300"), "{t}");
     assert!(
         t.contains(

@@ -7,8 +7,8 @@ use std::sync::{Arc, Mutex};
 
 use super::params::{Params, ParamsSlot};
 use super::proto::{
-    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, Percentiles, RestStatus, RtdeStatus,
-    StatusReport, ThreadCpu,
+    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, LastRtdeError, Percentiles,
+    RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
@@ -106,6 +106,12 @@ impl ControlHandler for MockHandler {
                 stale_commands: 0,
                 program_restarts: 0,
                 contended_reads: 0,
+                stream_losses: 1,
+                connect_failures: 3,
+                last_error: Some(LastRtdeError {
+                    message: "the controller closed the RTDE connection".into(),
+                    age_s: 42.0,
+                }),
             },
             rest: RestStatus { resting: false, rests: 4, woken: 3, link_exchanges: 120, period_ms: 20 },
             params_version: self.slot.version(),

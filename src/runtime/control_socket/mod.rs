@@ -34,7 +34,8 @@ pub use client::{Client, ClientError};
 pub use noise::SharedNoise;
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
 pub use proto::{
-    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, MAX_BASELINES_PER_REQUEST,
-    MAX_REQUEST_BYTES, Percentiles, Reply, Request, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, LastRtdeError,
+    MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, Reply, Request, RestStatus, RtdeStatus, StatusReport,
+    ThreadCpu,
 };
 pub use server::{ControlHandler, Dispatcher, MAX_CONNECTIONS, bind, serve, socket_path};

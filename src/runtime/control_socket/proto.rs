@@ -240,6 +240,23 @@ pub struct RtdeStatus {
     /// (it kept the previous state, whose age is still checked).
     #[serde(default)]
     pub contended_reads: u64,
+    /// RTDE streams lost after they were set up (closed, stalled, undecodable bytes).
+    #[serde(default)]
+    pub stream_losses: u64,
+    /// Connection attempts that failed.
+    #[serde(default)]
+    pub connect_failures: u64,
+    /// The newest RTDE error, if any since the start.
+    #[serde(default)]
+    pub last_error: Option<LastRtdeError>,
+}
+
+/// The newest RTDE error.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LastRtdeError {
+    pub message: String,
+    /// How long ago it came [s].
+    pub age_s: f64,
 }
 
 /// What `status` returns.

@@ -15,7 +15,7 @@ use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
     Behaviour, BoxCounters as WireBoxCounters, BoxSetupStatus, CellBaseline, ControlHandler, FaultCount, LastFault,
-    Params, Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    LastRtdeError, Params, Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
@@ -143,6 +143,12 @@ impl ControlHandler for DaemonHandler {
                 stale_commands: sh.link.stale_commands.load(Ordering::Relaxed),
                 program_restarts: sh.link.program_restarts.load(Ordering::Relaxed),
                 contended_reads: sh.link.contended_reads.load(Ordering::Relaxed),
+                stream_losses: sh.link.stream_losses.load(Ordering::Relaxed),
+                connect_failures: sh.link.connect_failures.load(Ordering::Relaxed),
+                last_error: sh
+                    .link
+                    .last_error()
+                    .map(|(age, message)| LastRtdeError { message, age_s: age.as_secs_f64() }),
             },
             rest: RestStatus {
                 resting: p.is_some_and(|p| p.resting),

@@ -12,9 +12,9 @@
 //! sends one Hold command. The control loop rings [`TaskBell`] when the rest ends; the task then
 //! sends the new command (mode Run again) at once and goes back to one exchange per package.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::Duration;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use crate::config::RtdeSection;
 use crate::rtde::state::program_status;
@@ -45,7 +45,14 @@ pub struct LinkFlags {
     /// Output frequency of the current session, in mHz.
     pub frequency_mhz: AtomicU64,
     pub safety_mode: AtomicU64,
-    pub reconnects: AtomicU64,
+    /// RTDE streams lost after they were set up: closed by the controller, stalled, or bytes
+    /// that do not decode.
+    pub stream_losses: AtomicU64,
+    /// Connection attempts that failed (refused, timed out, set-up refused by the controller).
+    pub connect_failures: AtomicU64,
+    /// The newest RTDE error and when it came; written on errors only (never on the exchange's
+    /// path), read by the status report.
+    pub last_error: Mutex<Option<(Instant, String)>>,
     pub states: AtomicU64,
     pub commands: AtomicU64,
     /// The control loop rests (event mode, arm at rest): the link exchanges at the rest period.
@@ -64,6 +71,20 @@ pub struct LinkFlags {
     /// Robot-state reads of the control loop that overlapped this link's write on every attempt
     /// (the wait-free read gave up); the loop kept the state it read before.
     pub contended_reads: AtomicU64,
+}
+
+impl LinkFlags {
+    /// Keeps `error` as the newest RTDE error (`skinctl status`).
+    fn note_error(&self, error: &RtdeError) {
+        let mut last = self.last_error.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        *last = Some((Instant::now(), error.to_string()));
+    }
+
+    /// The newest RTDE error, with how long ago it came.
+    pub fn last_error(&self) -> Option<(Duration, String)> {
+        let last = self.last_error.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        last.as_ref().map(|(at, message)| (at.elapsed(), message.clone()))
+    }
 }
 
 /// At most one program restart per this long: the ended program's status stays in its register
@@ -161,7 +182,10 @@ impl RobotLink {
             if *shutdown.borrow() {
                 return;
             }
-            let connect = connect_with_backoff(&session_cfg, &mut backoff, None, |e, d| {
+            let flags = self.flags.clone();
+            let connect = connect_with_backoff(&session_cfg, &mut backoff, None, move |e, d| {
+                flags.connect_failures.fetch_add(1, Ordering::Relaxed);
+                flags.note_error(e);
                 tracing::warn!("RTDE: {e}; retrying in {} ms", d.as_millis());
             });
             let session = tokio::select! {
@@ -171,6 +195,8 @@ impl RobotLink {
             let session = match session {
                 Ok(s) => s,
                 Err(e) => {
+                    self.flags.connect_failures.fetch_add(1, Ordering::Relaxed);
+                    self.flags.note_error(&e);
                     tracing::error!("RTDE: {e}");
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     continue;
@@ -336,7 +362,8 @@ impl RobotLink {
             };
             self.flags.connected.store(false, Ordering::Relaxed);
             self.flags.playing.store(false, Ordering::Relaxed);
-            self.flags.reconnects.fetch_add(1, Ordering::Relaxed);
+            self.flags.stream_losses.fetch_add(1, Ordering::Relaxed);
+            self.flags.note_error(&err);
             match err {
                 RtdeError::Closed => tracing::error!("RTDE stream lost: the controller closed the connection"),
                 e => tracing::error!("RTDE stream lost: {e}"),

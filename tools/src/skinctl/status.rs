@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::runtime::control_socket::{Request, StatusReport, ThreadCpu};
+use skind::runtime::control_socket::{Request, RtdeStatus, StatusReport, ThreadCpu};
 
 use super::ctl::{SocketArgs, finish, mode_name};
 
@@ -108,6 +108,7 @@ pub fn summary(s: &StatusReport) -> String {
         r.program_restarts,
         r.contended_reads
     );
+    let _ = writeln!(o, "rtde errors {}", rtde_errors_line(r));
     for b in &s.boxes {
         let heard = match b.last_heard_ms {
             Some(ms) if ms < 10_000.0 => format!("heard {ms:.0} ms ago"),
@@ -167,8 +168,25 @@ fn faults_line(s: &StatusReport) -> String {
     let each: Vec<String> = s.faults.iter().map(|f| format!("{} {}", f.reason, f.count)).collect();
     let mut line = format!("{total} since start: {}", each.join(", "));
     if let Some(l) = &s.last_fault {
-        let ago = if l.ago_s < 120.0 { format!("{:.0} s", l.ago_s) } else { format!("{:.0} min", l.ago_s / 60.0) };
-        let _ = write!(line, "; newest {ago} ago ({})", l.reason);
+        let _ = write!(line, "; newest {} ago ({})", ago(l.ago_s), l.reason);
     }
     line
+}
+
+/// `12 s`, `3 min`.
+fn ago(s: f64) -> String {
+    if s < 120.0 { format!("{s:.0} s") } else { format!("{:.0} min", s / 60.0) }
+}
+
+/// `streams lost 1   connect failures 3   newest 42 s ago: the controller closed the RTDE
+/// connection`, or `none` when the link has had no error since the start.
+fn rtde_errors_line(r: &RtdeStatus) -> String {
+    let Some(e) = &r.last_error else { return "none since start".into() };
+    format!(
+        "streams lost {}   connect failures {}   newest {} ago: {}",
+        r.stream_losses,
+        r.connect_failures,
+        ago(e.age_s),
+        e.message
+    )
 }
