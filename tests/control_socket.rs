@@ -12,7 +12,8 @@ use std::time::Duration;
 use skind::config::{Gains, SkinMode, Thresholds};
 use skind::runtime::control_socket::mock::MockHandler;
 use skind::runtime::control_socket::{
-    Behaviour, Client, ClientError, MAX_REQUEST_BYTES, Params, ParamsReader, Reply, Request, bind, serve,
+    Behaviour, Client, ClientError, MAX_REQUEST_BYTES, Params, ParamsReader, Reply, Request, RequestCounters, bind,
+    serve,
 };
 
 fn params() -> Params {
@@ -149,6 +150,9 @@ fn invalid_values_are_refused_whole_with_a_message() {
     let r = c.call_raw(&Request::SetEventDeltas { force: 6, proximity: 150 }).unwrap();
     assert!(r.ok && r.message.unwrap().contains("force > 6"));
     assert_eq!(s.handler.calls(), ["set_event_deltas 6 150"]);
+    // Counted: nine lines answered before this status (two did not parse, six were refused).
+    let status = client(&s).call(&Request::Status).unwrap().status.unwrap();
+    assert_eq!(status.control_socket, RequestCounters { requests: 10, malformed: 2, refused: 6 });
 }
 
 #[test]
@@ -172,6 +176,9 @@ fn malformed_and_oversized_lines_get_errors_and_the_connection_goes_on() {
     assert!(errors[4].starts_with("bad request"));
     assert!(replies[5].ok);
     assert_eq!(replies[5].params, Some(params()));
+    // Every line but the blank ones was answered and counted; the five errors as malformed.
+    let status = client(&s).call(&Request::Status).unwrap().status.unwrap();
+    assert_eq!(status.control_socket, RequestCounters { requests: 7, malformed: 5, refused: 0 });
     // A client that sends a huge line without a newline and hangs up does not hurt the server.
     let mut st = UnixStream::connect(&s.path).unwrap();
     let _ = st.write_all(&vec![b'{'; 4 * MAX_REQUEST_BYTES]);

@@ -63,6 +63,7 @@ fn status_summary_and_json() {
         "{t}"
     );
     assert!(t.contains("lateness   p50 31  p99 48  p99.9 210  max 950 us"), "{t}");
+    assert!(t.contains("requests   1 answered   malformed 0   refused 0"), "{t}");
     assert!(t.contains("rtde       connected   program running   safety normal"), "{t}");
     assert!(
         t.contains(

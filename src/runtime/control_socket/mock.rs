@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use super::params::{Params, ParamsSlot};
 use super::proto::{
     Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, LastRtdeError, Percentiles,
-    RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    RequestCounters, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
@@ -120,6 +120,8 @@ impl ControlHandler for MockHandler {
                 FaultCount { reason: "stale robot state".into(), count: 1 },
             ],
             last_fault: Some(LastFault { reason: "skin silence".into(), ago_s: 12.5 }),
+            // The dispatcher fills it in.
+            control_socket: RequestCounters::default(),
         }
     }
 

@@ -294,6 +294,22 @@ pub struct StatusReport {
     /// The newest fault, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_fault: Option<LastFault>,
+    /// Request lines this control socket has answered since the start.
+    #[serde(default)]
+    pub control_socket: RequestCounters,
+}
+
+/// Request lines the control socket has answered, by outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RequestCounters {
+    /// Every line answered (blank lines are skipped, not answered).
+    pub requests: u64,
+    /// Lines that were not a request: not JSON, an unknown `cmd`, a wrong or unknown field, too
+    /// long.
+    pub malformed: u64,
+    /// Requests answered with an error (a value out of range, a mode that cannot be switched to
+    /// now, ...): nothing changed.
+    pub refused: u64,
 }
 
 /// How often one reason has faulted the daemon.

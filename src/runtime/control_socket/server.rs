@@ -8,6 +8,7 @@
 use std::io;
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -16,7 +17,8 @@ use tokio::sync::Semaphore;
 
 use super::params::Params;
 use super::proto::{
-    Behaviour, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Reply, Request, StatusReport,
+    Behaviour, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Reply, Request, RequestCounters,
+    StatusReport,
 };
 use crate::calibration::NoiseReport;
 use crate::config::{RuntimeSection, SkinMode};
@@ -87,34 +89,77 @@ pub fn bind(path: &Path) -> io::Result<UnixListener> {
     Ok(listener)
 }
 
-/// Turns request lines into replies. Parameter changes are serialised among themselves.
+/// Turns request lines into replies, and counts them by outcome (the status report's
+/// `control_socket`). Parameter changes are serialised among themselves.
 pub struct Dispatcher<H> {
     handler: Arc<H>,
     params_lock: Mutex<()>,
+    requests: AtomicU64,
+    malformed: AtomicU64,
+    refused: AtomicU64,
 }
 
 impl<H: ControlHandler> Dispatcher<H> {
     pub fn new(handler: Arc<H>) -> Self {
-        Self { handler, params_lock: Mutex::new(()) }
+        Self {
+            handler,
+            params_lock: Mutex::new(()),
+            requests: AtomicU64::new(0),
+            malformed: AtomicU64::new(0),
+            refused: AtomicU64::new(0),
+        }
     }
 
     /// One request line (without its newline) to one reply. Never panics on any input.
     pub fn handle_line(&self, line: &[u8]) -> Reply {
         let line = line.strip_suffix(b"\r").unwrap_or(line);
         if line.len() > MAX_REQUEST_BYTES {
-            return Reply::error(format!("request longer than {MAX_REQUEST_BYTES} bytes"));
+            return self.too_long();
         }
         match serde_json::from_slice::<Request>(line) {
             Ok(req) => self.handle(req),
-            Err(e) => Reply::error(format!("bad request: {e}")),
+            Err(e) => self.malformed(format!("bad request: {e}")),
+        }
+    }
+
+    /// The reply to a line longer than [`MAX_REQUEST_BYTES`] (read and discarded).
+    pub fn too_long(&self) -> Reply {
+        self.malformed(format!("request longer than {MAX_REQUEST_BYTES} bytes, ignored"))
+    }
+
+    fn malformed(&self, message: String) -> Reply {
+        self.requests.fetch_add(1, Ordering::Relaxed);
+        self.malformed.fetch_add(1, Ordering::Relaxed);
+        Reply::error(message)
+    }
+
+    /// Request lines answered so far, by outcome.
+    pub fn counters(&self) -> RequestCounters {
+        RequestCounters {
+            requests: self.requests.load(Ordering::Relaxed),
+            malformed: self.malformed.load(Ordering::Relaxed),
+            refused: self.refused.load(Ordering::Relaxed),
         }
     }
 
     pub fn handle(&self, req: Request) -> Reply {
+        self.requests.fetch_add(1, Ordering::Relaxed);
+        let reply = self.answer(req);
+        if !reply.ok {
+            self.refused.fetch_add(1, Ordering::Relaxed);
+        }
+        reply
+    }
+
+    fn answer(&self, req: Request) -> Reply {
         let h = &*self.handler;
         let done = |r: Result<(), String>| r.map_or_else(Reply::error, |()| Reply::ok());
         match req {
-            Request::Status => Reply { status: Some(h.status()), ..Reply::ok() },
+            Request::Status => {
+                // This request counts itself: its reply is an answered line.
+                let status = StatusReport { control_socket: self.counters(), ..h.status() };
+                Reply { status: Some(status), ..Reply::ok() }
+            }
             Request::GetParams => Reply { params: Some(h.params()), ..Reply::ok() },
             Request::SetParams { values } => {
                 let _g = self.params_lock.lock().unwrap_or_else(|e| e.into_inner());
@@ -229,7 +274,7 @@ async fn connection<H: ControlHandler>(stream: UnixStream, d: &Dispatcher<H>) ->
     loop {
         let reply = match read_line_bounded(&mut r, &mut buf, MAX_REQUEST_BYTES).await? {
             Line::Eof => return Ok(()),
-            Line::TooLong => Reply::error(format!("request longer than {MAX_REQUEST_BYTES} bytes, ignored")),
+            Line::TooLong => d.too_long(),
             Line::Complete => {
                 if buf.iter().all(u8::is_ascii_whitespace) {
                     continue;

@@ -15,7 +15,7 @@ use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
     Behaviour, BoxCounters as WireBoxCounters, BoxSetupStatus, CellBaseline, ControlHandler, FaultCount, LastFault,
-    LastRtdeError, Params, Percentiles, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    LastRtdeError, Params, Percentiles, RequestCounters, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
@@ -167,6 +167,8 @@ impl ControlHandler for DaemonHandler {
                 reason: r.as_str().to_string(),
                 ago_s: now.saturating_sub(at_ns) as f64 * 1e-9,
             }),
+            // The dispatcher fills it in.
+            control_socket: RequestCounters::default(),
         }
     }
 

@@ -77,6 +77,8 @@ pub fn summary(s: &StatusReport) -> String {
     let _ = writeln!(o, "cells      {} active of {}", s.cells_active, s.cells_total);
     let _ = writeln!(o, "ticks      {}   overruns {}", s.ticks, s.overruns);
     let _ = writeln!(o, "faults     {}", faults_line(s));
+    let c = &s.control_socket;
+    let _ = writeln!(o, "requests   {} answered   malformed {}   refused {}", c.requests, c.malformed, c.refused);
     let rest = &s.rest;
     if rest.period_ms > 0 {
         let _ = writeln!(
