@@ -39,17 +39,15 @@ pub const KEYFRAME_REQUEST_INTERVAL_NS: u64 = 100_000_000;
 /// Records decoded from one frame at most (a 1500-byte frame holds at most 92 DATA records).
 const MAX_RECORDS: usize = 160;
 
-/// Kernel drops and queue drops are each logged at most once per this long (they are counted
-/// always) [ns].
-pub const KERNEL_DROP_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
+/// Each kind of warning of a box (kernel drops, queue drops, malformed frames, a box in the wrong
+/// mode, a rejected command) is logged at most once per this long; every occurrence is counted
+/// [ns].
+pub const WARNING_INTERVAL_NS: u64 = 10_000_000_000;
 
 /// At most one SET_MODE resend per this long, and none this soon after the mode was commanded:
 /// the box answers a SET_MODE within milliseconds, and its frames already in flight still show
 /// the old mode (a mode switch is no resend) [ns].
 pub const MODE_RESEND_INTERVAL_NS: u64 = 200_000_000;
-
-/// A box in the wrong mode is logged at most once per this long (every resend is counted) [ns].
-pub const MODE_WARNING_INTERVAL_NS: u64 = 10_000_000_000;
 
 /// At most one event per interval: the first is due at once.
 #[derive(Debug, Clone, Copy)]
@@ -81,10 +79,10 @@ pub struct Ingress {
 
 impl Ingress {
     /// Receives until the control thread is gone. Receive errors are logged and retried; kernel
-    /// drops are logged too, at most every [`KERNEL_DROP_WARNING_INTERVAL_NS`].
+    /// drops are logged too, at most every [`WARNING_INTERVAL_NS`].
     pub async fn run(mut self) {
         let box_id = self.frames.box_id;
-        let mut drop_warning = Throttle::new(KERNEL_DROP_WARNING_INTERVAL_NS);
+        let mut drop_warning = Throttle::new(WARNING_INTERVAL_NS);
         loop {
             let frames = &mut self.frames;
             match self.socket.recv(|bytes, _source: Source| frames.on_frame(bytes, monotonic_ns())).await {
@@ -135,6 +133,7 @@ pub struct FrameHandler {
     mode_warning: Throttle,
     queue_warning: Throttle,
     rejected_warning: Throttle,
+    malformed_warning: Throttle,
     records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
@@ -163,9 +162,10 @@ impl FrameHandler {
             doorbell,
             keyframe_requests: Throttle::new(KEYFRAME_REQUEST_INTERVAL_NS),
             mode_resends: Throttle::new(MODE_RESEND_INTERVAL_NS),
-            mode_warning: Throttle::new(MODE_WARNING_INTERVAL_NS),
-            queue_warning: Throttle::new(KERNEL_DROP_WARNING_INTERVAL_NS),
-            rejected_warning: Throttle::new(MODE_WARNING_INTERVAL_NS),
+            mode_warning: Throttle::new(WARNING_INTERVAL_NS),
+            queue_warning: Throttle::new(WARNING_INTERVAL_NS),
+            rejected_warning: Throttle::new(WARNING_INTERVAL_NS),
+            malformed_warning: Throttle::new(WARNING_INTERVAL_NS),
             records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
@@ -178,7 +178,14 @@ impl FrameHandler {
             Ok(v) => v,
             Err(e) => {
                 BoxCounters::add(&self.counters.malformed_frames, 1);
-                tracing::debug!(box_id = self.box_id, "malformed skin frame: {e:?}");
+                if self.malformed_warning.due(arrival_ns) {
+                    tracing::warn!(
+                        box_id = self.box_id,
+                        bytes = bytes.len(),
+                        malformed_so_far = self.counters.malformed_frames.load(Ordering::Relaxed),
+                        "malformed skin frame dropped: {e}"
+                    );
+                }
                 return;
             }
         };
@@ -370,7 +377,7 @@ mod tests {
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
-    fn handler(box_rx: &UdpSocket) -> (FrameHandler, RecordConsumer<SkinInput>) {
+    pub(super) fn handler(box_rx: &UdpSocket) -> (FrameHandler, RecordConsumer<SkinInput>) {
         let b = BoxEntry {
             id: 1,
             transport: Transport::Udp,
@@ -398,7 +405,7 @@ mod tests {
     }
 
     /// A heartbeat frame of box 1.
-    fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
+    pub(super) fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
         let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
         let mut buf = [0u8; 256];
         let n = skin_protocol::emit_frame(&header, &[Record::Status(Status::default())], &mut buf).unwrap();
@@ -594,5 +601,56 @@ mod tests {
         assert_eq!(requests_received(&rx), 0);
         assert_eq!(h.counters.keyframe_requests.load(Ordering::Relaxed), 0);
         assert_eq!(h.counters.sequence_gaps.load(Ordering::Relaxed), 3);
+    }
+}
+
+#[cfg(test)]
+mod warning_tests {
+    use std::io::Write;
+    use std::net::UdpSocket;
+    use std::sync::Mutex;
+
+    use super::tests::{handler, heartbeat};
+    use super::*;
+
+    /// The log lines written while `f` runs.
+    fn logged(f: impl FnOnce()) -> String {
+        #[derive(Clone, Default)]
+        struct Buffer(Arc<Mutex<Vec<u8>>>);
+        impl Write for Buffer {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let buffer = Buffer::default();
+        let out = buffer.clone();
+        let subscriber = tracing_subscriber::fmt().with_ansi(false).with_writer(move || out.clone()).finish();
+        tracing::subscriber::with_default(subscriber, f);
+        String::from_utf8(buffer.0.lock().unwrap().clone()).unwrap()
+    }
+
+    #[test]
+    fn malformed_frames_are_counted_and_logged_with_what_was_wrong_once_per_interval() {
+        let box_rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut frames, _queue) = handler(&box_rx);
+        let t0 = 1_000_000_000;
+        let mut bad_magic = heartbeat(1, Flags::NONE);
+        bad_magic[0] ^= 0xff;
+        let log = logged(|| {
+            frames.on_frame(&bad_magic, t0);
+            frames.on_frame(b"short", t0 + 1_000_000);
+            frames.on_frame(b"short", t0 + WARNING_INTERVAL_NS + 1);
+        });
+        assert_eq!(frames.counters.malformed_frames.load(Ordering::Relaxed), 3);
+        let lines: Vec<&str> = log.lines().collect();
+        assert_eq!(lines.len(), 2, "{log}");
+        assert!(lines[0].contains("malformed skin frame dropped: not a skin frame (bad magic)"), "{log}");
+        assert!(lines[0].contains("malformed_so_far=1") && lines[1].contains("malformed_so_far=3"), "{log}");
+        assert!(lines[1].contains("malformed skin frame dropped: truncated frame"), "{log}");
+        assert!(lines[0].contains("box_id=1") && lines[0].contains(&format!("bytes={}", bad_magic.len())), "{log}");
     }
 }
