@@ -1,6 +1,7 @@
 //! The RTDE link against ur-sim when the robot program ends while the connection stays up: a
 //! program its run watchdog ended (status 4: skind's commands stalled) is uploaded again; one an
-//! operator stopped stays stopped.
+//! operator stopped stays stopped. And when the controller goes away: the lost stream and the
+//! failed connects are counted, with the newest error, for `skinctl status`.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -35,26 +36,40 @@ async fn feed_for(cmd: &mut SlotWriter<OutputCommand>, qd: [f64; 6], d: Duration
     }
 }
 
+/// The link against `ur`, the slot it takes its commands from, and its task.
+struct Link {
+    flags: Arc<LinkFlags>,
+    cmd: SlotWriter<OutputCommand>,
+    task: tokio::task::JoinHandle<()>,
+    /// Kept while the link runs: dropped, it tells the link to end.
+    shutdown: tokio::sync::watch::Sender<bool>,
+}
+
+fn start_link(ur: &UrSim) -> Link {
+    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+    let config = loopback_config(&config, ur).unwrap();
+    let (state_w, _state_r) = slot::<RobotState>();
+    let (cmd, cmd_r) = slot::<OutputCommand>();
+    let flags = Arc::new(LinkFlags::default());
+    let link = RobotLink {
+        rtde: config.rtde.clone(),
+        state: state_w,
+        command: cmd_r,
+        flags: flags.clone(),
+        bell: Arc::new(TaskBell::new().unwrap()),
+        rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+    };
+    let (shutdown, shutdown_rx) = tokio::sync::watch::channel(false);
+    let task = tokio::spawn(link.run(shutdown_rx));
+    Link { flags, cmd, task, shutdown }
+}
+
 #[test]
 fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
-        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        let config = loopback_config(&config, &ur).unwrap();
-        let (state_w, _state_r) = slot::<RobotState>();
-        let (mut cmd_w, cmd_r) = slot::<OutputCommand>();
-        let flags = Arc::new(LinkFlags::default());
-        let link = RobotLink {
-            rtde: config.rtde.clone(),
-            state: state_w,
-            command: cmd_r,
-            flags: flags.clone(),
-            bell: Arc::new(TaskBell::new().unwrap()),
-            rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
-        };
-        let (_shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
-        let task = tokio::spawn(link.run(shutdown_rx));
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
         let started = |ur: &UrSim| {
             ur.events().iter().filter(|e| matches!(e, SimEvent::ProgramStarted { skind: true, .. })).count()
         };
@@ -93,5 +108,30 @@ fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
         assert_eq!(flags.program_restarts.load(Ordering::Relaxed), 1);
         task.abort();
         drop(ur);
+    });
+}
+
+#[test]
+fn a_lost_stream_and_failed_connects_are_counted_with_the_newest_error() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
+        feed_until(&mut cmd_w, "never connected", || flags.playing.load(Ordering::Relaxed)).await;
+        let counts =
+            |f: &LinkFlags| (f.stream_losses.load(Ordering::Relaxed), f.connect_failures.load(Ordering::Relaxed));
+        assert_eq!(counts(&flags), (0, 0));
+        assert_eq!(flags.last_error(), None);
+
+        // The controller goes away: the stream is lost, then every attempt to connect fails.
+        drop(ur);
+        feed_until(&mut cmd_w, "no failed connect", || flags.connect_failures.load(Ordering::Relaxed) >= 1).await;
+        assert!(!flags.connected.load(Ordering::Relaxed));
+        assert_eq!(flags.stream_losses.load(Ordering::Relaxed), 1);
+        // The newest error is the failed connect's (it came after the loss).
+        let (age, message) = flags.last_error().expect("the newest error is kept");
+        assert!(age < Duration::from_secs(5), "{age:?}");
+        assert!(message.contains("cannot connect") && message.contains("refused"), "{message}");
+        task.abort();
     });
 }
