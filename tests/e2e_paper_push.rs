@@ -179,6 +179,10 @@ fn faults(r: &Run) -> Vec<(String, u64)> {
 /// A run whose contact was undisturbed, at the third try at the latest (then whatever it was:
 /// the comparisons below fail and say why). Each disturbed try is reported with its faults.
 fn comparable_run(mode: SkinMode, scene: Scene) -> (Config, Run) {
+    // One run at a time: two daemons with their control threads on the same core (the config's
+    // `runtime.core`, SCHED_FIFO where permitted) would disturb each other's response.
+    static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let mut attempt = 1;
     loop {
         let (config, r) = run(mode, scene);
