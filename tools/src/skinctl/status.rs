@@ -181,7 +181,7 @@ fn ago(s: f64) -> String {
 }
 
 /// `streams lost 1   connect failures 3   newest 42 s ago: the controller closed the RTDE
-/// connection`, or `none` when the link has had no error since the start.
+/// connection`, or `none since start` when the link has had no error.
 fn rtde_errors_line(r: &RtdeStatus) -> String {
     let Some(e) = &r.last_error else { return "none since start".into() };
     format!(
