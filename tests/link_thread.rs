@@ -80,6 +80,9 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
             if s.rtde.program_running { Ok(()) } else { Err(format!("{:?}", s.rtde)) }
         })
         .await;
+        // A healthy link: no lost stream, no failed connect, no error to show.
+        let r = daemon.handler.status().rtde;
+        assert_eq!((r.stream_losses, r.connect_failures, &r.last_error), (0, 0, &None), "{r:?}");
         // The status report reads each thread's scheduling back from the kernel: it agrees with
         // what the set-up says it achieved (SCHED_FIFO 80 / 70 on core 1 where permitted).
         let threads = daemon.handler.status().threads;
