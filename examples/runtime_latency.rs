@@ -52,7 +52,7 @@ fn main() {
         let last = c.tick_index + 1 >= ticks;
         if c.tick_index == WINDOW_START || (last && c.tick_index > WINDOW_START) {
             let at = if last { 2 } else { 0 };
-            w[at].store(thread_cpu_ns(), Ordering::Relaxed);
+            w[at].store(rt::thread_cpu_ns(), Ordering::Relaxed);
             w[at + 1].store(c.now_ns, Ordering::Relaxed);
         }
         if last { LoopControl::Stop } else { LoopControl::Continue }
@@ -102,15 +102,4 @@ fn main() {
         },
     });
     println!("{line}");
-}
-
-/// CPU time of the calling thread [ns].
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes one timespec through a valid pointer.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

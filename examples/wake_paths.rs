@@ -27,7 +27,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use skind::runtime::doorbell::Doorbell;
-use skind::runtime::rt::{RtConfig, monotonic_ns, prepare_current_thread, sleep_until_ns};
+use skind::runtime::rt::{RtConfig, monotonic_ns, prepare_current_thread, sleep_until_ns, thread_cpu_ns};
 
 const PERIOD_NS: u64 = 2_000_000;
 
@@ -35,16 +35,6 @@ const PERIOD_NS: u64 = 2_000_000;
 enum Arrangement {
     Timer,
     RobotClocked,
-}
-
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: a valid timespec to write into.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 fn prepare(name: &str, core: usize, priority: Option<i32>) {

@@ -360,6 +360,17 @@ pub fn monotonic_ns() -> u64 {
     (ts.tv_sec as u64).wrapping_mul(1_000_000_000).wrapping_add(ts.tv_nsec as u64)
 }
 
+/// CPU time of the calling thread, user and kernel (CLOCK_THREAD_CPUTIME_ID) [ns]; 0 if the clock
+/// cannot be read. For measurements (examples/runtime_latency, examples/wake_paths).
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64).wrapping_mul(1_000_000_000).wrapping_add(ts.tv_nsec as u64)
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute; restarts after signals).
 pub fn sleep_until_ns(deadline_ns: u64) {
     let ts = libc::timespec {
