@@ -1,7 +1,6 @@
 //! skind: the daemon. `skind --config FILE` runs it against the arm in the file; `skind demo`
 //! runs it against the built-in simulators.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -49,21 +48,6 @@ enum LogFormat {
     Json,
 }
 
-fn init_logging(format: LogFormat) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    // Under systemd standard error is the journal: it stamps every line itself, and escape
-    // codes there are noise. Colours only on a terminal.
-    let journal = skind::runtime::notify::stderr_is_journal();
-    let ansi = !journal && std::io::stderr().is_terminal();
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi);
-    match format {
-        LogFormat::Text if journal => builder.without_time().init(),
-        LogFormat::Text => builder.init(),
-        LogFormat::Json => builder.json().init(),
-    }
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let mode = cli.mode.map(|m| match m {
@@ -73,7 +57,10 @@ fn main() -> ExitCode {
     if let Some(Command::Demo(args)) = cli.command {
         return skind::sim::demo::run(args, cli.config);
     }
-    init_logging(cli.log_format);
+    skind::runtime::logging::init(match cli.log_format {
+        LogFormat::Text => skind::runtime::logging::LogFormat::Text,
+        LogFormat::Json => skind::runtime::logging::LogFormat::Json,
+    });
     let Some(path) = cli.config else {
         eprintln!("skind: --config FILE is required (try config/tomm-right-arm.toml, or `skind demo`)");
         return ExitCode::from(2);

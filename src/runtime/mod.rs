@@ -12,6 +12,7 @@
 //! - [`stats`]: per-box ingress counters and the sequence-gap tracker.
 //! - [`net`]: UDP (recvmmsg) and raw Ethernet (AF_PACKET) sockets with a source filter.
 //! - [`notify`]: systemd `sd_notify` over `$NOTIFY_SOCKET`.
+//! - [`logging`]: tracing to standard error, plain under the journal, colours only on a terminal.
 //! - [`control_socket`]: the operator's Unix socket (line-delimited JSON) and its parameter slots.
 
 pub mod alloc_guard;
@@ -19,6 +20,7 @@ pub mod control_socket;
 pub mod daemon;
 pub mod doorbell;
 pub mod histogram;
+pub mod logging;
 pub mod net;
 pub mod notify;
 pub mod queue;

@@ -174,10 +174,7 @@ fn command(sim: &UrSim, line: &str) -> bool {
 #[tokio::main]
 async fn main() -> ExitCode {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    skind::runtime::logging::init(skind::runtime::logging::LogFormat::Text);
     if args.list_variables {
         for n in skind::rtde::types::all_output_names() {
             let t = skind::rtde::types::output_type(&n).map(|t| t.name()).unwrap_or("?");
