@@ -366,7 +366,9 @@ fn record_mode(r: &Record) -> Option<SkinMode> {
 
 #[cfg(test)]
 mod tests {
+    use std::io::Write;
     use std::net::UdpSocket;
+    use std::sync::Mutex;
     use std::time::Duration;
 
     use skin_protocol::{Command, FrameHeader, Status};
@@ -377,7 +379,7 @@ mod tests {
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
-    pub(super) fn handler(box_rx: &UdpSocket) -> (FrameHandler, RecordConsumer<SkinInput>) {
+    fn handler(box_rx: &UdpSocket) -> (FrameHandler, RecordConsumer<SkinInput>) {
         let b = BoxEntry {
             id: 1,
             transport: Transport::Udp,
@@ -405,7 +407,7 @@ mod tests {
     }
 
     /// A heartbeat frame of box 1.
-    pub(super) fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
+    fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
         let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
         let mut buf = [0u8; 256];
         let n = skin_protocol::emit_frame(&header, &[Record::Status(Status::default())], &mut buf).unwrap();
@@ -602,16 +604,6 @@ mod tests {
         assert_eq!(h.counters.keyframe_requests.load(Ordering::Relaxed), 0);
         assert_eq!(h.counters.sequence_gaps.load(Ordering::Relaxed), 3);
     }
-}
-
-#[cfg(test)]
-mod warning_tests {
-    use std::io::Write;
-    use std::net::UdpSocket;
-    use std::sync::Mutex;
-
-    use super::tests::{handler, heartbeat};
-    use super::*;
 
     /// The log lines written while `f` runs.
     fn logged(f: impl FnOnce()) -> String {
