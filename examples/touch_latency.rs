@@ -155,7 +155,7 @@ fn main() {
         let rests = daemon.shared.loop_stats.woken();
         let (mut to_tick, mut to_cmd, mut frame_to_tick, mut frame_to_cmd) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for &t in &touches_ns {
-            let Some(k) = trace.iter().position(|s| s.t_ns >= t && s.active_cells > 0 && s.state_active) else {
+            let Some(k) = trace.iter().position(|s| s.t_ns >= t && s.active_cells > 0 && s.is_active()) else {
                 continue;
             };
             let tick = &trace[k];

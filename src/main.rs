@@ -25,6 +25,12 @@ struct Cli {
     /// Refuse to start without SCHED_FIFO, pinning and locked memory.
     #[arg(long)]
     require_rt: bool,
+    /// Write every tick's trace (state, skin force, q, qd, commands, torques) to this CSV file.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
+    /// With --record: one row per this many milliseconds instead of every tick.
+    #[arg(long, value_name = "MS", default_value_t = 0, requires = "record")]
+    record_every_ms: u64,
     /// Log format.
     #[arg(long, default_value = "text")]
     log_format: LogFormat,
@@ -72,7 +78,11 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let opts = Options { mode, dry_run: cli.dry_run, require_rt: cli.require_rt, control_socket: true, trace: false };
+    let record = cli
+        .record
+        .map(|path| daemon::RecordOptions { path, interval: std::time::Duration::from_millis(cli.record_every_ms) });
+    let opts =
+        Options { mode, dry_run: cli.dry_run, require_rt: cli.require_rt, control_socket: true, trace: false, record };
     // One I/O thread (this one) for every task: the ingress, the RTDE link and the control
     // socket each wake it only when they have work, and no second worker is woken to steal it
     // (a multi-thread runtime woke two threads for many single wake-ups). The control thread is

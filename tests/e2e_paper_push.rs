@@ -166,7 +166,7 @@ fn undisturbed(r: &Run) -> bool {
     let first = t.iter().position(|s| s.active_cells > 0);
     let last = t.iter().rposition(|s| s.active_cells > 0);
     match (first, last) {
-        (Some(a), Some(b)) => t[a..=b].iter().all(|s| s.state_active),
+        (Some(a), Some(b)) => t[a..=b].iter().all(|s| s.is_active()),
         _ => false,
     }
 }
@@ -231,7 +231,7 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
     }
     for (name, r) in [("data", &data), ("event", &event)] {
         let t = &r.summary.trace;
-        let act = t.iter().filter(|s| s.state_active).count();
+        let act = t.iter().filter(|s| s.is_active()).count();
         let cells = t.iter().filter(|s| s.active_cells > 0).count();
         let tau = t.iter().flat_map(|s| s.tau_skin.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
         eprintln!(

@@ -122,6 +122,7 @@ impl ControlHandler for MockHandler {
             last_fault: Some(LastFault { reason: "skin silence".into(), ago_s: 12.5 }),
             // The dispatcher fills it in.
             control_socket: RequestCounters::default(),
+            recording: None,
         }
     }
 

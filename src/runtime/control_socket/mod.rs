@@ -35,7 +35,7 @@ pub use noise::SharedNoise;
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
 pub use proto::{
     Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, LastRtdeError,
-    MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, Reply, Request, RequestCounters, RestStatus, RtdeStatus,
-    StatusReport, ThreadCpu,
+    MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, RecordingStatus, Reply, Request, RequestCounters,
+    RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 pub use server::{ControlHandler, Dispatcher, MAX_CONNECTIONS, bind, serve, socket_path};

@@ -297,6 +297,24 @@ pub struct StatusReport {
     /// Request lines this control socket has answered since the start.
     #[serde(default)]
     pub control_socket: RequestCounters,
+    /// The recording (`skind --record`), when there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingStatus>,
+}
+
+/// The recording of the per-tick trace.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct RecordingStatus {
+    pub path: String,
+    /// Rows written to the file.
+    pub rows: u64,
+    /// Ticks the control thread could not queue for the recorder (it fell behind).
+    pub dropped: u64,
+    /// Rows not written because writing had failed.
+    pub unwritten: u64,
+    /// The write error that stopped the recording.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// Request lines the control socket has answered, by outcome.

@@ -18,6 +18,7 @@ use super::phase::PhaseLock;
 use super::robot_link::{LinkFlags, OutputCommand};
 use crate::config::SkinMode;
 use crate::control::behaviour::Preset;
+use crate::pipeline::supervisor::SupervisorState;
 use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput};
 use crate::rtde::RobotState;
 use crate::runtime::control_socket::{BaselineReader, ParamsReader};
@@ -35,18 +36,30 @@ pub enum ControlRequest {
     Stop,
 }
 
-/// One tick's trace for plots (Fig. 7): pushed to an optional bounded queue, drops counted.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// One tick's trace for plots (Fig. 7) and recordings (`skind --record`): pushed to an optional
+/// bounded queue, drops counted.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TraceSample {
     pub t_ns: u64,
-    /// Largest F_z,i of this tick and its cell index.
+    /// Largest F_z,i of this tick and its cell index (row of the cell table).
     pub fz_max: f64,
     pub fz_cell: usize,
     pub active_cells: usize,
     pub tau_skin: [f64; 6],
+    /// Fused torque of eq. 16.
+    pub tau_sum: [f64; 6],
     pub qd_cmd: [f64; 6],
+    /// The robot state this tick used (NaN when there was none).
     pub q: [f64; 6],
-    pub state_active: bool,
+    pub qd: [f64; 6],
+    pub state: SupervisorState,
+    pub mode: SkinMode,
+}
+
+impl TraceSample {
+    pub fn is_active(&self) -> bool {
+        self.state == SupervisorState::Active
+    }
 }
 
 /// Items drained per box queue per tick at most (bounds the tick's work; the rest waits one
@@ -83,7 +96,7 @@ pub struct ControlLoop {
     was_resting: bool,
     /// The newest robot state this loop read (kept when a read is contended).
     last_robot: Option<Stamped<RobotState>>,
-    last_state: crate::pipeline::supervisor::SupervisorState,
+    last_state: SupervisorState,
 }
 
 impl ControlLoop {
@@ -122,7 +135,7 @@ impl ControlLoop {
             stopped_ticks: 0,
             was_resting: false,
             last_robot: None,
-            last_state: crate::pipeline::supervisor::SupervisorState::Starting,
+            last_state: SupervisorState::Starting,
         }
     }
 
@@ -203,9 +216,12 @@ impl ControlLoop {
                 fz_cell,
                 active_cells: status.torque.active_cells,
                 tau_skin: out.tau_skin,
+                tau_sum: out.tau_sum,
                 qd_cmd: out.qd_cmd,
                 q: robot.map_or([f64::NAN; 6], |r| r.q),
-                state_active: status.state == crate::pipeline::supervisor::SupervisorState::Active,
+                qd: robot.map_or([f64::NAN; 6], |r| r.qd),
+                state: status.state,
+                mode: status.mode,
             });
         }
         if out.stop_program {

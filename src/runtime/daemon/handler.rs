@@ -15,7 +15,8 @@ use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
     Behaviour, BoxCounters as WireBoxCounters, BoxSetupStatus, CellBaseline, ControlHandler, FaultCount, LastFault,
-    LastRtdeError, Params, Percentiles, RequestCounters, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    LastRtdeError, Params, Percentiles, RecordingStatus, RequestCounters, RestStatus, RtdeStatus, StatusReport,
+    ThreadCpu,
 };
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
@@ -169,6 +170,13 @@ impl ControlHandler for DaemonHandler {
             }),
             // The dispatcher fills it in.
             control_socket: RequestCounters::default(),
+            recording: sh.recorder.as_ref().map(|r| RecordingStatus {
+                path: r.path.display().to_string(),
+                rows: r.rows(),
+                dropped: r.dropped(),
+                unwritten: r.unwritten(),
+                error: r.error(),
+            }),
         }
     }
 

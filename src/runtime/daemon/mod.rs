@@ -20,6 +20,7 @@ pub mod handler;
 pub mod ingress;
 pub mod link_thread;
 pub mod phase;
+pub mod recorder;
 pub mod robot_link;
 
 use std::sync::Arc;
@@ -44,6 +45,7 @@ use crate::skin::CellIndex;
 pub use commands::{BoxCommander, BoxSetup};
 pub use control::{ControlLoop, ControlRequest, TraceSample};
 pub use ingress::{FrameHandler, Ingress};
+pub use recorder::{RecordOptions, RecorderStats};
 pub use robot_link::{LinkFlags, OutputCommand, RobotLink};
 
 /// How to run.
@@ -57,8 +59,10 @@ pub struct Options {
     pub require_rt: bool,
     /// Serve the control socket (path from the config or $RUNTIME_DIRECTORY).
     pub control_socket: bool,
-    /// Keep a per-tick trace for plots (bounded; drops counted).
+    /// Keep a per-tick trace for plots (bounded; drops counted), drained by the caller.
     pub trace: bool,
+    /// Write the per-tick trace to a CSV file ([`recorder`]); the caller then drains nothing.
+    pub record: Option<RecordOptions>,
 }
 
 /// One box as the rest of the daemon sees it.
@@ -83,6 +87,8 @@ pub struct Shared {
     pub initial_preset: Preset,
     /// `[runtime] rest_period_ms`.
     pub rest_period_ms: u64,
+    /// The recorder's counters, when recording.
+    pub recorder: Option<Arc<RecorderStats>>,
 }
 
 impl Shared {
@@ -110,6 +116,7 @@ pub struct Daemon {
     shutdown: tokio::sync::watch::Sender<bool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     trace: Option<RecordConsumer<TraceSample>>,
+    recorder: Option<recorder::Recorder>,
     pub rt_applied: rt::RtApplied,
     /// What the RTDE link thread's real-time set-up achieved (core, priority, fall-backs).
     pub link_applied: rt::RtApplied,
@@ -134,6 +141,7 @@ pub enum DaemonError {
     Control(rt::RtError),
     Link(String),
     ControlSocket(String),
+    Record(String),
 }
 
 impl std::fmt::Display for DaemonError {
@@ -143,6 +151,7 @@ impl std::fmt::Display for DaemonError {
             DaemonError::Control(e) => write!(f, "control thread: {e}"),
             DaemonError::Link(e) => write!(f, "{e}"),
             DaemonError::ControlSocket(e) => write!(f, "control socket: {e}"),
+            DaemonError::Record(e) => write!(f, "recording: {e}"),
         }
     }
 }
@@ -163,6 +172,9 @@ impl Daemon {
         let params = Arc::new(ParamsSlot::new(Params { thresholds: config.thresholds, gains: config.gains }));
         let baseline_rows: Vec<[f64; 4]> = cells.iter().map(|c| c.baseline).collect();
         let baselines = Arc::new(BaselineSlot::new(&ids, &baseline_rows));
+        // The recording's file first: a path that cannot be written stops the start here.
+        let record_file =
+            opts.record.as_ref().map(recorder::RecordFile::create).transpose().map_err(DaemonError::Record)?;
 
         // Rung by the ingress when records arrive, to end a rest of the control loop early.
         let doorbell = Arc::new(Doorbell::new());
@@ -210,6 +222,24 @@ impl Daemon {
         let link = Arc::new(LinkFlags::default());
         let loop_stats = Arc::new(LoopStats::new());
         let (req_tx, req_rx) = crossbeam_channel::bounded(64);
+        let (trace_tx, trace_rx) = match (&record_file, opts.trace) {
+            (Some(_), _) => {
+                let (p, c) = record_queue::<TraceSample>(recorder::RECORD_QUEUE_CAPACITY);
+                (Some(p), Some(c))
+            }
+            (None, true) => {
+                let (p, c) = record_queue::<TraceSample>(1 << 16);
+                (Some(p), Some(c))
+            }
+            (None, false) => (None, None),
+        };
+        let (trace_rx, recorder) = match (record_file, trace_rx) {
+            (Some(file), Some(rx)) => {
+                let format = recorder::RowFormat::new(ids.clone(), started_ns);
+                (None, Some(file.start(rx, format).map_err(DaemonError::Record)?))
+            }
+            (_, rx) => (rx, None),
+        };
         let shared = Arc::new(Shared {
             boxes,
             link: link.clone(),
@@ -223,6 +253,7 @@ impl Daemon {
             initial_mode: mode,
             initial_preset: Preset::from_name(&config.control.behaviour).unwrap_or(Preset::Reactive),
             rest_period_ms: config.runtime.rest_period_ms,
+            recorder: recorder.as_ref().map(|r| r.stats.clone()),
         });
 
         let mut tasks = Vec::new();
@@ -264,12 +295,6 @@ impl Daemon {
             }));
         }
 
-        let (trace_tx, trace_rx) = if opts.trace {
-            let (p, c) = record_queue::<TraceSample>(1 << 16);
-            (Some(p), Some(c))
-        } else {
-            (None, None)
-        };
         let pipeline = Pipeline::new(config, mode, opts.dry_run);
         let mut control = ControlLoop::new(
             pipeline,
@@ -359,6 +384,7 @@ impl Daemon {
             shutdown: shutdown_tx,
             tasks,
             trace: trace_rx,
+            recorder,
             rt_applied,
             listen,
         })
@@ -413,6 +439,12 @@ impl Daemon {
             let _ = tokio::task::spawn_blocking(move || c.join()).await;
         }
         self.drain_trace(&mut trace);
+        if let Some(r) = self.recorder.take() {
+            let stats = tokio::task::spawn_blocking(move || r.finish()).await;
+            if let Ok(s) = stats {
+                tracing::info!(path = %s.path.display(), rows = s.rows(), dropped = s.dropped(), "recording ended");
+            }
+        }
         if let Some(mut l) = self.link.take() {
             l.abort();
             let _ = tokio::task::spawn_blocking(move || l.join()).await;

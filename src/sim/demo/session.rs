@@ -148,7 +148,14 @@ pub async fn run_mode(
     }
     let ursim = UrSim::start(sim_cfg).await.map_err(|e| format!("ur-sim: {e}"))?;
     let cfg = loopback_config(config, &ursim)?;
-    let opts = Options { mode: Some(mode), dry_run: false, require_rt: false, control_socket: false, trace: true };
+    let opts = Options {
+        mode: Some(mode),
+        dry_run: false,
+        require_rt: false,
+        control_socket: false,
+        trace: true,
+        record: None,
+    };
     let mut daemon = Daemon::start(&cfg, &opts).await.map_err(|e| format!("daemon: {e}"))?;
     let rt_warnings: Vec<String> =
         daemon.rt_applied.warnings.iter().chain(&daemon.link_applied.warnings).cloned().collect();
@@ -230,7 +237,6 @@ pub async fn run_mode(
             last_live = Instant::now();
             let t_s = (monotonic_ns().saturating_sub(t0_ns)) as f64 * 1e-9;
             let counters = sum_counters(&daemon);
-            let last = raw.last().copied().unwrap_or_default();
             live(&Live {
                 mode: mode_name(mode),
                 t_s,
@@ -238,7 +244,7 @@ pub async fn run_mode(
                 state: p.map_or("-".into(), |p| p.state.name().to_string()),
                 active_cells: p.map_or(0, |p| p.torque.active_cells),
                 qd_norm: p.map_or(0.0, |p| norm(&p.qd_cmd)),
-                fz_max: last.fz_max,
+                fz_max: raw.last().map_or(0.0, |s| s.fz_max),
                 frames: counters.frames,
                 drops: counters.queue_drops,
             });
@@ -293,7 +299,7 @@ pub async fn run_mode(
         Some((_, i)) => displacement(&cfg, i, &q_start, &q_end),
         None => (0.0, 0.0),
     };
-    let faults = trace.windows(2).filter(|w| w[0].sample.state_active && !w[1].sample.state_active).count();
+    let faults = trace.windows(2).filter(|w| w[0].sample.is_active() && !w[1].sample.is_active()).count();
     let dq: Vec<f64> = q_end.iter().zip(&q_start).map(|(a, b)| a - b).collect();
     Ok(ModeRun {
         mode,

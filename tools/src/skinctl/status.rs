@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::runtime::control_socket::{Request, RtdeStatus, StatusReport, ThreadCpu};
+use skind::runtime::control_socket::{RecordingStatus, Request, RtdeStatus, StatusReport, ThreadCpu};
 
 use super::ctl::{SocketArgs, finish, mode_name};
 
@@ -111,6 +111,9 @@ pub fn summary(s: &StatusReport) -> String {
         r.contended_reads
     );
     let _ = writeln!(o, "rtde errors {}", rtde_errors_line(r));
+    if let Some(rec) = &s.recording {
+        let _ = writeln!(o, "recording  {}", recording_line(rec));
+    }
     for b in &s.boxes {
         let heard = match b.last_heard_ms {
             Some(ms) if ms < 10_000.0 => format!("heard {ms:.0} ms ago"),
@@ -178,6 +181,15 @@ fn faults_line(s: &StatusReport) -> String {
 /// `12 s`, `3 min`.
 fn ago(s: f64) -> String {
     if s < 120.0 { format!("{s:.0} s") } else { format!("{:.0} min", s / 60.0) }
+}
+
+/// `/var/log/skind/run.csv   120345 rows   dropped 0`, and the error once writing failed.
+fn recording_line(r: &RecordingStatus) -> String {
+    let mut line = format!("{}   {} rows   dropped {}", r.path, r.rows, r.dropped);
+    if let Some(e) = &r.error {
+        let _ = write!(line, "   STOPPED, {} rows unwritten: {e}", r.unwritten);
+    }
+    line
 }
 
 /// `streams lost 1   connect failures 3   newest 42 s ago: the controller closed the RTDE
