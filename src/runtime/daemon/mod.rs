@@ -222,23 +222,18 @@ impl Daemon {
         let link = Arc::new(LinkFlags::default());
         let loop_stats = Arc::new(LoopStats::new());
         let (req_tx, req_rx) = crossbeam_channel::bounded(64);
-        let (trace_tx, trace_rx) = match (&record_file, opts.trace) {
-            (Some(_), _) => {
+        // The per-tick trace: to the recorder's file, or kept for the caller (the demo).
+        let (trace_tx, trace_rx, recorder) = match record_file {
+            Some(file) => {
                 let (p, c) = record_queue::<TraceSample>(recorder::RECORD_QUEUE_CAPACITY);
-                (Some(p), Some(c))
-            }
-            (None, true) => {
-                let (p, c) = record_queue::<TraceSample>(1 << 16);
-                (Some(p), Some(c))
-            }
-            (None, false) => (None, None),
-        };
-        let (trace_rx, recorder) = match (record_file, trace_rx) {
-            (Some(file), Some(rx)) => {
                 let format = recorder::RowFormat::new(ids.clone(), started_ns);
-                (None, Some(file.start(rx, format).map_err(DaemonError::Record)?))
+                (Some(p), None, Some(file.start(c, format).map_err(DaemonError::Record)?))
             }
-            (_, rx) => (rx, None),
+            None if opts.trace => {
+                let (p, c) = record_queue::<TraceSample>(1 << 16);
+                (Some(p), Some(c), None)
+            }
+            None => (None, None, None),
         };
         let shared = Arc::new(Shared {
             boxes,

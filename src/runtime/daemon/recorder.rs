@@ -215,7 +215,7 @@ impl RecordFile {
                 })
                 .map_err(|e| format!("cannot start the recorder thread: {e}"))?
         };
-        tracing::info!(path = %self.path.display(), "recording every tick's trace");
+        tracing::info!(path = %self.path.display(), every_ms = self.interval.as_millis() as u64, "recording the control loop's trace (every_ms 0: every tick)");
         Ok(Recorder { thread: Some(thread), stop, stats })
     }
 }
