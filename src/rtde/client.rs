@@ -5,6 +5,10 @@
 //! <= 3 (CB3), 500 Hz otherwise, or the configured value if lower; `O` with the state outputs and
 //! the program's registers; `I` with the command registers; `S`. Every reply is awaited with the
 //! connect timeout; TEXT_MESSAGEs that arrive meanwhile go to tracing.
+//!
+//! Stall: [`StateReader::next_state`] reports [`RtdeError::Stalled`] once `stale_after` has passed
+//! since the last data package of the session's output recipe, however many other bytes (text
+//! messages, other recipes, a partial package) arrive meanwhile.
 
 use std::time::Duration;
 
@@ -84,6 +88,9 @@ pub struct StateReader {
     ignored: u64,
     /// Bytes of the newest data package, header included (0 before the first).
     package_len: usize,
+    /// When the newest data package of our recipe was decoded (the session's start before the
+    /// first): the stall deadline counts from here, whatever else arrives meanwhile.
+    last_data_at: tokio::time::Instant,
 }
 
 /// The write side: commands.
@@ -283,6 +290,7 @@ impl RtdeSession {
                 received: 0,
                 ignored: 0,
                 package_len: 0,
+                last_data_at: tokio::time::Instant::now(),
             },
             writer: CommandWriter { wr, buf: Vec::with_capacity(COMMAND_LEN + 8), recipe_id: input_recipe_id, sent: 0 },
             info,
@@ -338,6 +346,7 @@ impl StateReader {
                 ptype::DATA_PACKAGE => match ServerMsg::decode(self.version, fr)? {
                     ServerMsg::Data { recipe_id, fields } if recipe_id == self.recipe_id => {
                         self.received += 1;
+                        self.last_data_at = tokio::time::Instant::now();
                         self.package_len =
                             super::wire::HEADER_LEN + usize::from(self.recipe_id.is_some()) + fields.len();
                         return Ok(Some(decode_state(fields)?));
@@ -355,15 +364,18 @@ impl StateReader {
         Ok(None)
     }
 
-    /// The next data package in order. `Stalled` after `stale_after` without one, `Closed` when
-    /// the controller closes the socket.
+    /// The next data package in order. `Stalled` once `stale_after` has passed since the last data
+    /// package of our recipe (or the session's start), `Closed` when the controller closes the
+    /// socket. One deadline: text messages, packages of another recipe or a package trickling in
+    /// do not move it.
     pub async fn next_state(&mut self) -> Result<RobotState, RtdeError> {
         loop {
             if let Some(s) = self.next_buffered()? {
                 return Ok(s);
             }
+            let deadline = self.last_data_at + self.stale_after;
             let buf = self.fb.spare(4096);
-            let n = match tokio::time::timeout(self.stale_after, self.rd.read(buf)).await {
+            let n = match tokio::time::timeout_at(deadline, self.rd.read(buf)).await {
                 Err(_) => return Err(RtdeError::Stalled { after: self.stale_after }),
                 Ok(r) => r?,
             };

@@ -217,3 +217,49 @@ async fn garbage_from_the_controller_is_a_typed_error() {
     assert!(matches!(e, RtdeError::Connect { .. }), "{e:?}");
     assert!(e.to_string().contains(&format!("127.0.0.1:{port}")));
 }
+
+/// After one data package the controller sends only what is not a data package of our recipe:
+/// a TEXT_MESSAGE every 20 ms, and every tenth a data package for recipe 2. Neither is a robot
+/// state: `next_state` reports `Stalled` once `stale_after`
+/// (300 ms here) has passed since the last data package, not only after a quiet socket.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn text_messages_without_data_are_a_stall() {
+    let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = l.local_addr().unwrap().port();
+    let server = tokio::spawn(async move {
+        let (s, _) = l.accept().await.unwrap();
+        let mut s = fake_controller(s, true, 5, IN_TYPES).await;
+        let mut p = vec![1u8];
+        p.extend(state_fields(40.0, 0.5));
+        s.write_all(&packet(b'U', &p)).await.unwrap();
+        // v2 TEXT_MESSAGE: len, message, len, source, level (2 warning).
+        let mut m = vec![28u8];
+        m.extend_from_slice(b"Pipeline producer overflowed");
+        m.push(4);
+        m.extend_from_slice(b"RTDE");
+        m.push(2);
+        let text = packet(b'M', &m);
+        let mut other = vec![2u8];
+        other.extend(state_fields(40.002, 9.0));
+        let other = packet(b'U', &other);
+        for k in 0..100 {
+            let sent = match k % 10 {
+                3 => s.write_all(&other).await,
+                _ => s.write_all(&text).await,
+            };
+            if sent.is_err() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    let mut c = RtdeSession::connect(&cfg(port)).await.unwrap();
+    assert_eq!(c.next_state().await.unwrap().actual_q[0], 0.5);
+    let r = tokio::time::timeout(Duration::from_secs(2), c.next_state()).await;
+    server.abort();
+    match r {
+        Ok(Err(RtdeError::Stalled { after })) => assert_eq!(after, Duration::from_millis(300)),
+        Ok(other) => panic!("expected a stall, got {other:?}"),
+        Err(_) => panic!("no data package for 2 s, yet next_state (stale_after 300 ms) never reported a stall"),
+    }
+}
