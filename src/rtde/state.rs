@@ -59,7 +59,8 @@ pub mod safety_bits {
 pub mod program_status {
     /// Not written yet (no program, or it has not run a cycle).
     pub const NONE: i32 = 0;
-    /// Waiting for the first command (mode register still 0).
+    /// Waiting for the first command written after the program started (a new counter, mode
+    /// not 0).
     pub const WAITING: i32 = 1;
     /// Looping speedj on the registers.
     pub const RUNNING: i32 = 2;
@@ -113,7 +114,7 @@ pub enum CommandMode {
 }
 
 impl CommandMode {
-    /// Register value (0 = no command yet, the program waits).
+    /// Register value (0 = no command: a waiting program goes on waiting).
     pub fn register(self) -> i32 {
         match self {
             CommandMode::Run => 1,

@@ -201,7 +201,7 @@ pub struct Outbound {
 #[derive(Clone, Debug, PartialEq)]
 pub enum ProgramPhase {
     None,
-    /// skind's program is waiting for the first command.
+    /// skind's program is waiting for the first command written after its start.
     Waiting,
     Running,
     /// Decelerating at `a`, then the program ends, leaving `status` in its status register.
@@ -226,7 +226,8 @@ pub struct Controller {
     pub runtime_state: u32,
     pub program: Option<SkindProgram>,
     pub phase: ProgramPhase,
-    /// The program's run watchdog: the counter it last saw change, and the cycle it changed in.
+    /// The program's run watchdog: the counter it last saw change, and the cycle it changed in
+    /// (while waiting: the counter it found at its start).
     pub run_counter: (i32, u64),
     pub program_name: String,
     pub inputs: Registers,
@@ -435,6 +436,8 @@ impl Controller {
                 // Arming the watchdog counts as a write: it fires 1/f after the last one.
                 self.last_write.insert(p.watchdog_variable.clone(), self.cycle);
                 self.outputs.int[p.out_base as usize + 1] = 1;
+                // The counter the program finds at its start: it waits for another one.
+                self.run_counter = (self.inputs.int[p.in_base as usize], self.cycle);
                 self.program = Some(p);
                 self.phase = ProgramPhase::Waiting;
                 self.program_name = "skind_program".into();
@@ -561,7 +564,9 @@ impl Controller {
         let counter = self.inputs.int[ib];
         match self.phase.clone() {
             ProgramPhase::Waiting => {
-                if mode != 0 {
+                // A fresh command: the counter moved since the program started, mode not 0 (the
+                // inputs keep whatever an earlier session or program left in them).
+                if counter != self.run_counter.0 && mode != 0 {
                     self.phase = ProgramPhase::Running;
                     self.run_counter = (counter, self.cycle);
                     self.outputs.int[p.out_base as usize + 1] = 2;
@@ -712,6 +717,40 @@ mod tests {
             .filter_map(|e| if let SimEvent::Overflow { connection, .. } = e { Some(*connection) } else { None })
             .collect();
         assert_eq!(overflows, [1, 1], "the first overflow and the second (powers of two)");
+    }
+
+    /// As on a real controller, the input registers outlive the RTDE connection that wrote them;
+    /// skind's program, started on such leftovers (mode run, 0.5 rad/s), waits for a counter
+    /// written after its start instead of replaying them, and then runs that command.
+    #[test]
+    fn leftover_inputs_persist_and_a_new_program_waits_for_a_fresh_counter() {
+        let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
+        let _rx = connect(&mut c, 1, 8);
+        let (ib, ob) = (24usize, 24usize);
+        c.inputs.double[ib] = 0.5;
+        c.inputs.double[ib + 6] = 4.0;
+        c.inputs.int[ib] = 7;
+        c.inputs.int[ib + 1] = CommandMode::Run.register();
+        c.drop_connection(1);
+        assert_eq!((c.inputs.int[ib], c.inputs.int[ib + 1], c.inputs.double[ib]), (7, 1, 0.5));
+
+        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        c.load_script(&crate::rtde::render_program(&p).unwrap());
+        for _ in 0..20 {
+            c.tick();
+            // Writes of the same counter feed the hold watchdog but are no new command.
+            c.last_write.insert("input_int_register_24".into(), c.cycle);
+        }
+        assert_eq!(c.phase, ProgramPhase::Waiting);
+        assert_eq!((c.arm.qd[0], c.outputs.int[ob + 1]), (0.0, program_status::WAITING));
+
+        c.inputs.int[ib] = 8;
+        c.inputs.double[ib] = 0.1;
+        c.tick();
+        assert_eq!(c.phase, ProgramPhase::Running);
+        assert_eq!((c.outputs.int[ob], c.outputs.int[ob + 1]), (8, program_status::RUNNING));
+        // speedj towards 0.1 rad/s at 4 rad/s^2: one 2 ms cycle adds 0.008 rad/s.
+        assert!((c.arm.qd[0] - 0.008).abs() < 1e-12, "{}", c.arm.qd[0]);
     }
 
     #[test]
