@@ -1,7 +1,9 @@
 //! The RTDE link against ur-sim when the robot program ends while the connection stays up: a
 //! program its run watchdog ended (status 4: skind's commands stalled) is uploaded again; one an
-//! operator stopped stays stopped. And when the controller goes away: the lost stream and the
-//! failed connects are counted, with the newest error, for `skinctl status`.
+//! operator stopped stays stopped, across a reconnect too. When the stream stalls, the
+//! reconnects never start the arm moving from the input registers' old values. And when the
+//! controller goes away: the lost stream and the failed connects are counted, with the newest
+//! error, for `skinctl status`.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -9,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use skind::config::load;
 use skind::rtde::RobotState;
-use skind::rtde::state::program_status;
+use skind::rtde::state::{program_status, runtime_state};
 use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
@@ -133,5 +135,83 @@ fn a_lost_stream_and_failed_connects_are_counted_with_the_newest_error() {
         assert!(age < Duration::from_secs(5), "{age:?}");
         assert!(message.contains("cannot connect") && message.contains("refused"), "{message}");
         task.abort();
+    });
+}
+
+/// The robot program's starts so far.
+fn skind_starts(ur: &UrSim) -> usize {
+    ur.events().iter().filter(|e| matches!(e, SimEvent::ProgramStarted { skind: true, .. })).count()
+}
+
+/// The controller's RTDE output stalls while connections and scripts are still accepted, with
+/// the arm at 0.5 rad/s. The input registers keep their last values (mode run, 0.5 rad/s) across
+/// RTDE sessions. The run watchdog stops the arm once; the control loop's command is zero from
+/// then on; the link reconnects again and again (each stall ends a session after
+/// `stale_after_ms`). The arm must stay still: no reconnect may start a program that replays the
+/// registers' old velocity.
+#[test]
+fn a_stalled_stream_does_not_restart_motion_from_stale_registers() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
+        feed_until(&mut cmd_w, "the program never played", || flags.playing.load(Ordering::Relaxed)).await;
+        let moving = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0];
+        feed_for(&mut cmd_w, moving, Duration::from_millis(400)).await;
+        assert!(ur.snapshot().qd[0] > 0.45, "moving: {:?}", ur.snapshot().qd);
+
+        ur.set_stall(true);
+        // The control loop goes on commanding until its own stale-state check faults it, then
+        // its fault ramp ends at zero.
+        feed_for(&mut cmd_w, moving, Duration::from_millis(100)).await;
+        // The first stop: 50 ms run watchdog + 0.5/4 s stopj, with room to spare.
+        feed_for(&mut cmd_w, [0.0; 6], Duration::from_millis(400)).await;
+        let (starts_before, losses_before) = (skind_starts(&ur), flags.stream_losses.load(Ordering::Relaxed));
+        let q0 = ur.snapshot().q[0];
+        let mut max_qd = 0.0f64;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_millis(1500) {
+            cmd_w.write(OutputCommand::default(), monotonic_ns());
+            max_qd = max_qd.max(ur.snapshot().qd[0].abs());
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        let moved = (ur.snapshot().q[0] - q0).abs();
+        let (uploads, losses) =
+            (skind_starts(&ur) - starts_before, flags.stream_losses.load(Ordering::Relaxed) - losses_before);
+        task.abort();
+        assert!(losses >= 2, "the stalled stream was not lost and reconnected: {losses} losses");
+        assert_eq!(
+            (uploads, moved < 1e-3, max_qd < 1e-3),
+            (0, true, true),
+            "stalled stream, zero command: the arm moved {moved:.3} rad (peak {max_qd:.2} rad/s) across {uploads} \
+             program uploads and {losses} stream losses"
+        );
+    });
+}
+
+/// An operator stops the program (dashboard `stop`); then the RTDE connection drops once (a
+/// network blip). The reconnect must not override the operator: the program stays ended, not
+/// uploaded again, not playing.
+#[test]
+fn an_operators_stop_survives_a_reconnect() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
+        feed_until(&mut cmd_w, "the program never played", || flags.playing.load(Ordering::Relaxed)).await;
+        ur.with_controller(|c| c.stop_program(4.0));
+        feed_until(&mut cmd_w, "never stopped", || !flags.playing.load(Ordering::Relaxed)).await;
+        feed_for(&mut cmd_w, [0.0; 6], Duration::from_millis(500)).await;
+        assert_eq!(skind_starts(&ur), 1);
+
+        ur.disconnect_all();
+        feed_until(&mut cmd_w, "never reconnected", || flags.stream_losses.load(Ordering::Relaxed) >= 1).await;
+        feed_until(&mut cmd_w, "never reconnected", || flags.connected.load(Ordering::Relaxed)).await;
+        // Longer than the 2 s between two uploads.
+        feed_for(&mut cmd_w, [0.0; 6], Duration::from_millis(2500)).await;
+        let (starts, playing) = (skind_starts(&ur), ur.snapshot().runtime_state == runtime_state::PLAYING);
+        let losses = flags.stream_losses.load(Ordering::Relaxed);
+        task.abort();
+        assert_eq!((starts, playing, losses), (1, false, 1), "an operator's stop was overridden by a reconnect");
     });
 }

@@ -1,8 +1,18 @@
-//! The RTDE task: connects (the whole handshake, with backoff), streams zero-velocity Run
-//! commands, uploads the robot program, and then, for every robot state package, publishes the
-//! state to the control thread and sends the newest command back. Loss of the stream (closed
-//! socket, or no package for `stale_after_ms`) is reported and the whole handshake is redone;
-//! the program is uploaded again (its watchdog has stopped it meanwhile).
+//! The RTDE task: connects (the whole handshake, with backoff), writes one neutral command (mode
+//! Hold, zero velocity), and then, for every robot state package, publishes the state to the
+//! control thread and sends the newest command back; it uploads the robot program when the states
+//! say it is due (below). Loss of the stream (closed socket, or no package for `stale_after_ms`)
+//! is reported and the whole handshake is redone.
+//!
+//! The controller's input registers keep their last values across RTDE sessions, so a new session
+//! first overwrites the last session's command (a velocity, mode Run or Stop) with the neutral
+//! one: a program still running from before the loss holds the arm still, and the program
+//! uploaded next finds nothing to replay (it also waits for a counter written after its start:
+//! docs/robot-program.md). The upload waits for the session's first states: the first session
+//! replaces whatever runs; a later one uploads only if no program plays, none was ended by an
+//! operator, and the command is zero. A stalled stream (no states) therefore never uploads, and a
+//! program ended by an operator (seen ending on a live connection, not by its run watchdog) stays
+//! ended across reconnects until it plays again.
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
 //! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
@@ -87,9 +97,17 @@ impl LinkFlags {
     }
 }
 
-/// At most one program restart per this long: the ended program's status stays in its register
-/// until the new one writes its own.
+/// At most one program upload per this long (across sessions too): the ended program's status
+/// stays in its register, and the runtime state says "not playing", until the new one runs.
 const PROGRAM_RESTART_INTERVAL: Duration = Duration::from_secs(2);
+
+/// The command a new session writes before anything else: the input registers still hold the last
+/// session's (a velocity in mode Run, or Stop). Hold, not 0 ("no command"): a program still
+/// running from before the loss reads anything but Run or Hold as stop and would end; in Hold it
+/// ignores qd and decelerates the arm to rest at `acceleration`.
+fn neutral_command(acceleration: f64, counter: i32) -> VelocityCommand {
+    VelocityCommand { qd: [0.0; 6], acceleration, counter, mode: CommandMode::Hold }
+}
 
 /// The RTDE command for the control loop's newest output: Stop ends the program; while the loop
 /// rests the program holds (its command is zero then anyway); otherwise Run.
@@ -140,6 +158,14 @@ impl RobotLink {
         tokio::spawn(async move { upload_program(&host, port, &program, timeout).await })
     }
 
+    /// Whether the next send carries a zero-velocity Run or Hold command (nothing published yet,
+    /// zero, or stale: [`Self::newest_command`]); not a stop. A program is only uploaded then.
+    fn commands_still(&mut self, stale_after: Duration) -> bool {
+        let Ok(s) = self.command.read() else { return true };
+        let stale = s.age_ns(monotonic_ns()) > stale_after.as_nanos() as u64;
+        !s.value.stop && (stale || s.value.qd.iter().all(|v| *v == 0.0))
+    }
+
     /// The control loop's newest command; zero velocity if it is older than `stale_after` (the
     /// control thread stalled or ended: the robot must not go on at the last velocity).
     fn newest_command(&mut self, stale_after: Duration) -> OutputCommand {
@@ -151,6 +177,20 @@ impl RobotLink {
             return OutputCommand { qd: [0.0; 6], stop: false };
         }
         s.value
+    }
+
+    /// Counts and reports the loss of a session's stream; true when the link is done (the program
+    /// was told to stop), false when it reconnects.
+    fn stream_lost(&self, err: RtdeError) -> bool {
+        self.flags.connected.store(false, Ordering::Relaxed);
+        self.flags.playing.store(false, Ordering::Relaxed);
+        self.flags.stream_losses.fetch_add(1, Ordering::Relaxed);
+        self.flags.note_error(&err);
+        match err {
+            RtdeError::Closed => tracing::error!("RTDE stream lost: the controller closed the connection"),
+            e => tracing::error!("RTDE stream lost: {e}"),
+        }
+        self.flags.program_stopped.load(Ordering::Relaxed)
     }
 
     /// Runs until `stop` resolves to true and the program has been told to stop.
@@ -178,6 +218,13 @@ impl RobotLink {
         };
         let mut backoff = Backoff::default();
         let mut counter: i32 = 0;
+        // Across sessions: the last upload (rate limit), whether the program was uploaded yet
+        // (the first session replaces whatever runs), and whether it was seen ending on a live
+        // connection in a way skind leaves alone (an operator's stop, the hold watchdog, a
+        // protective or emergency stop): it stays ended until it plays again.
+        let mut last_upload: Option<tokio::time::Instant> = None;
+        let mut uploaded = false;
+        let mut left_ended = false;
         loop {
             if *shutdown.borrow() {
                 return;
@@ -211,15 +258,25 @@ impl RobotLink {
             self.flags.frequency_mhz.store((info.frequency * 1000.0) as u64, Ordering::Relaxed);
             self.flags.connected.store(true, Ordering::Relaxed);
             self.flags.playing.store(false, Ordering::Relaxed);
-            // The program is uploaded while zero-velocity Run commands stream, so its watchdog
-            // sees the counter move from its first line on.
-            let mut upload = Some(self.spawn_upload(&program));
-            let mut last_restart: Option<tokio::time::Instant> = None;
+            // Whether this session still has to decide on an upload (at its first states), and
+            // whether the program's run watchdog ended it on this connection.
+            let mut upload_due = true;
+            let mut restart_due = false;
+            let mut upload: Option<tokio::task::JoinHandle<Result<(), RtdeError>>> = None;
             let mut last_state_at = tokio::time::Instant::now();
             let mut was_resting = false;
             let mut low_water = 1usize;
             // Packages per rest period at this session's frequency (at least one).
             let per_rest = ((self.rest_period.as_secs_f64() * info.frequency).floor() as usize).max(1);
+            // Before anything else: overwrite the last session's command in the input registers.
+            counter = counter.wrapping_add(1);
+            if let Err(e) = writer.send(&neutral_command(self.rtde.acceleration, counter)).await {
+                if self.stream_lost(e) {
+                    return;
+                }
+                continue;
+            }
+            self.flags.commands.fetch_add(1, Ordering::Relaxed);
             let err = loop {
                 let mut resting = self.flags.resting.load(Ordering::Relaxed);
                 if resting && !was_resting {
@@ -326,49 +383,69 @@ impl RobotLink {
                 std::sync::atomic::fence(Ordering::SeqCst);
                 self.flags.states.fetch_add(1, Ordering::Relaxed);
                 self.flags.safety_mode.store(state.safety_mode as u64, Ordering::Relaxed);
-                if state.is_playing() && !self.flags.playing.swap(true, Ordering::Relaxed) {
-                    tracing::info!("robot program PLAYING");
+                if state.is_playing() {
+                    left_ended = false;
+                    if !self.flags.playing.swap(true, Ordering::Relaxed) {
+                        tracing::info!("robot program PLAYING");
+                    }
                 }
                 if self.flags.playing.load(Ordering::Relaxed) && !state.is_playing() {
                     self.flags.playing.store(false, Ordering::Relaxed);
                     if self.flags.program_stopped.load(Ordering::Relaxed) {
                         return;
                     }
-                    tracing::warn!(runtime_state = state.runtime_state, "robot program no longer playing");
+                    // The program's run watchdog ended it (skind's commands stalled for
+                    // stale_after_ms): the cause was skind's, so it is uploaded again below. A
+                    // program ended any other way stays ended: skind does not override an
+                    // operator, on this connection or after a reconnect.
+                    if state.program_status == program_status::STOPPED_BY_WATCHDOG {
+                        tracing::warn!(
+                            "robot program ended by its run watchdog (no new command in time): uploading it again"
+                        );
+                        restart_due = true;
+                    } else {
+                        tracing::warn!(
+                            runtime_state = state.runtime_state,
+                            program_status = state.program_status,
+                            "robot program no longer playing: left as it is"
+                        );
+                        left_ended = true;
+                    }
                 }
-                // The program's run watchdog ended it (skind's commands stalled for
-                // stale_after_ms): the cause was skind's, so upload it again, but only once the
-                // command is zero (the fault ramp has ended), so that the new program does not
-                // start the arm moving. It waits for commands; the supervisor decides when motion
-                // resumes. A program ended any other way (an operator's stop, a protective stop)
-                // stays ended.
-                if !state.is_playing()
-                    && state.program_status == program_status::STOPPED_BY_WATCHDOG
-                    && !self.flags.program_stopped.load(Ordering::Relaxed)
+                // The upload: the first session's replaces whatever runs; a later session's only
+                // if no program plays (one that still runs from before the loss goes on with this
+                // session's commands), and a restart after the run watchdog. Never while an
+                // operator's stop holds, and only once the command is zero (the fault ramp has
+                // ended), so that the new program does not start the arm moving: it waits for a
+                // fresh command, and the supervisor decides when motion resumes.
+                if (upload_due || restart_due)
                     && upload.is_none()
-                    && last_restart.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
-                    && self.command.read().is_ok_and(|c| c.value.qd.iter().all(|v| *v == 0.0))
+                    && !left_ended
+                    && !self.flags.program_stopped.load(Ordering::Relaxed)
                 {
-                    tracing::warn!(
-                        "robot program ended by its run watchdog (no new command in time): uploading it again"
-                    );
-                    upload = Some(self.spawn_upload(&program));
-                    last_restart = Some(tokio::time::Instant::now());
-                    self.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
+                    if uploaded && state.is_playing() {
+                        upload_due = false;
+                        restart_due = false;
+                    } else if last_upload.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
+                        && self.commands_still(session_cfg.stale_after)
+                    {
+                        if restart_due {
+                            self.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
+                        } else {
+                            tracing::info!("uploading the robot program");
+                        }
+                        upload = Some(self.spawn_upload(&program));
+                        last_upload = Some(tokio::time::Instant::now());
+                        uploaded = true;
+                        upload_due = false;
+                        restart_due = false;
+                    }
                 }
                 if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
                     break e;
                 }
             };
-            self.flags.connected.store(false, Ordering::Relaxed);
-            self.flags.playing.store(false, Ordering::Relaxed);
-            self.flags.stream_losses.fetch_add(1, Ordering::Relaxed);
-            self.flags.note_error(&err);
-            match err {
-                RtdeError::Closed => tracing::error!("RTDE stream lost: the controller closed the connection"),
-                e => tracing::error!("RTDE stream lost: {e}"),
-            }
-            if self.flags.program_stopped.load(Ordering::Relaxed) {
+            if self.stream_lost(err) {
                 return;
             }
         }
