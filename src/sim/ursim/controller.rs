@@ -564,6 +564,12 @@ impl Controller {
         let counter = self.inputs.int[ib];
         match self.phase.clone() {
             ProgramPhase::Waiting => {
+                // The program it replaced may have left the arm moving: the controller stops that
+                // one (decelerating at its program-stop deceleration), and a waiting program
+                // commands nothing.
+                if !self.arm.is_at_rest() {
+                    self.arm.stop_step(self.stop_deceleration, dt);
+                }
                 // A fresh command: the counter moved since the program started, mode not 0 (the
                 // inputs keep whatever an earlier session or program left in them).
                 if counter != self.run_counter.0 && mode != 0 {
@@ -751,6 +757,37 @@ mod tests {
         assert_eq!((c.outputs.int[ob], c.outputs.int[ob + 1]), (8, program_status::RUNNING));
         // speedj towards 0.1 rad/s at 4 rad/s^2: one 2 ms cycle adds 0.008 rad/s.
         assert!((c.arm.qd[0] - 0.008).abs() < 1e-12, "{}", c.arm.qd[0]);
+    }
+
+    /// A program uploaded while another one moves the arm replaces it: the arm decelerates at the
+    /// program-stop deceleration (10 rad/s^2 here) while the new program waits, and its position
+    /// goes on integrating on the way.
+    #[test]
+    fn a_replaced_program_brings_the_arm_to_rest_while_the_new_one_waits() {
+        let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
+        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let script = crate::rtde::render_program(&p).unwrap();
+        c.load_script(&script);
+        c.inputs.double[24] = 0.5;
+        c.inputs.double[30] = 40.0;
+        c.inputs.int[24] = 1;
+        c.inputs.int[25] = CommandMode::Run.register();
+        for _ in 0..10 {
+            c.tick();
+            c.last_write.insert("input_int_register_24".into(), c.cycle);
+        }
+        assert_eq!(c.arm.qd[0], 0.5);
+        c.load_script(&script);
+        let q0 = c.arm.q[0];
+        // 0.5 rad/s at 10 rad/s^2: 25 cycles of 2 ms, 0.002 * (0.48 + 0.46 + ... + 0) = 0.012 rad.
+        for _ in 0..25 {
+            c.tick();
+            c.last_write.insert("input_int_register_24".into(), c.cycle);
+        }
+        assert_eq!(c.phase, ProgramPhase::Waiting);
+        assert!(c.arm.is_at_rest(), "{:?}", c.arm.qd);
+        let moved = c.arm.q[0] - q0;
+        assert!((moved - 0.012).abs() < 1e-9, "{moved}");
     }
 
     #[test]
