@@ -250,3 +250,126 @@ fn missing_file_is_a_clear_error() {
     let errs = config::load("config/no-such-arm.toml").unwrap_err();
     assert!(errs.to_string().contains("cannot read the file"));
 }
+
+/// Each UDP box binds its listen address: two boxes on one address would fail at start
+/// (EADDRINUSE), so the config is refused, naming both boxes.
+#[test]
+fn two_boxes_on_one_listen_address_are_refused() {
+    let (text, errs) = errors_with(
+        "# Cell pose",
+        "[[skin.box]]\nid = 2\nlisten = \"127.0.0.1:50100\"\nsource = \"127.0.0.2\"\n\n# Cell pose",
+    );
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    let e = &errs[0];
+    assert_eq!(e.key, "skin.box[1].listen");
+    assert_eq!(e.line, text.lines().position(|l| l == "listen = \"127.0.0.1:50100\"").unwrap() + 1);
+    assert!(e.message.contains("boxes 1 and 2 both listen on 127.0.0.1:50100"), "{e}");
+    // Another port, or port 0 (the kernel picks a free one for each), is fine.
+    let ok = minimal().replace(
+        "# Cell pose",
+        "[[skin.box]]\nid = 2\nlisten = \"127.0.0.1:50102\"\nsource = \"127.0.0.2\"\n\n# Cell pose",
+    );
+    config::parse(&ok, MINIMAL).expect("two boxes on two ports");
+    let any = ok.replace("127.0.0.1:50102", "127.0.0.1:0").replace("127.0.0.1:50100", "127.0.0.1:0");
+    config::parse(&any, MINIMAL).expect("two boxes on port 0");
+}
+
+/// Each timeout must cover at least two periods of what it supervises, else the daemon faults on
+/// every frame or state: data-mode frames at 5 Hz (200 ms) against skin_silence_ms = 100, robot
+/// states at 10 Hz (100 ms) against stale_after_ms = 50. Each message names both keys.
+#[test]
+fn timeouts_shorter_than_the_period_they_supervise_are_refused() {
+    let (_, errs) = errors_with("sample_rate_hz = 250.0", "sample_rate_hz = 5.0");
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].key, "runtime.skin_silence_ms");
+    let m = &errs[0].message;
+    assert!(m.contains("at least two sample periods, 400 ms") && m.contains("skin.sample_rate_hz = 5"), "{m}");
+    let ok = minimal().replace("sample_rate_hz = 250.0", "sample_rate_hz = 5.0").replace(
+        "period_us = 2000",
+        "period_us = 2000\nskin_silence_ms = 400",
+    );
+    config::parse(&ok, MINIMAL).expect("skin_silence_ms = 400 covers two 200 ms frames");
+
+    let (_, errs) = errors_with("frequency = 500.0", "frequency = 10.0");
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].key, "rtde.stale_after_ms");
+    let m = &errs[0].message;
+    assert!(m.contains("at least two robot-state periods, 200 ms") && m.contains("rtde.frequency = 10 Hz"), "{m}");
+    // A CB3 sends at most 125 Hz (8 ms), whatever frequency asks for: 16 ms is the least.
+    let (_, errs) = errors_with("frequency = 500.0", "frequency = 500.0\nstale_after_ms = 15");
+    assert!(errs[0].message.contains("at least two robot-state periods, 16 ms"), "{}", errs[0].message);
+    let ok = minimal().replace("frequency = 500.0", "frequency = 500.0\nstale_after_ms = 16");
+    config::parse(&ok, MINIMAL).expect("16 ms covers two CB3 periods");
+}
+
+/// A box sends a heartbeat every 100 ms (protocol/SPEC.md 3.2): a heartbeat timeout below two
+/// of them would fault event mode on one late heartbeat.
+#[test]
+fn a_heartbeat_timeout_below_two_heartbeat_periods_is_refused() {
+    let (_, errs) = errors_with("period_us = 2000", "period_us = 2000\nrest_period_ms = 50\nheartbeat_timeout_ms = 150");
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].key, "runtime.heartbeat_timeout_ms");
+    assert!(errs[0].message.contains("at least two heartbeat periods, 200 ms"), "{}", errs[0].message);
+    let ok = minimal().replace("period_us = 2000", "period_us = 2000\nrest_period_ms = 50\nheartbeat_timeout_ms = 200");
+    config::parse(&ok, MINIMAL).expect("200 ms covers two heartbeats");
+}
+
+/// The reviewer's RTDE case: rtde.frequency = 10 in the shipped arm config is refused by the
+/// config (stale_after_ms = 50 would report every 100 ms state stale and reconnect for ever).
+#[test]
+fn a_low_rtde_frequency_is_refused_by_the_config() {
+    let text = std::fs::read_to_string("config/tomm-right-arm.toml").unwrap();
+    assert!(text.contains("frequency = 500.0"));
+    let text = text.replacen("frequency = 500.0", "frequency = 10.0", 1);
+    let errs = config::parse(&text, "config/tomm-right-arm.toml").unwrap_err().0;
+    assert!(errs.iter().any(|e| e.key == "rtde.stale_after_ms"), "{errs:?}");
+}
+
+/// F_c (Alg. 1) sums three clamped normalised channels: with unit scales it stays below 3, so
+/// f_c_th = 15 (counts where normalised units belong) would never detect a contact.
+#[test]
+fn a_force_threshold_no_reading_can_exceed_is_refused() {
+    let (text, errs) = errors_with("f_c_th = 0.015", "f_c_th = 15");
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!((errs[0].key.as_str(), errs[0].line), ("thresholds.f_c_th", line_of(&text, "f_c_th = 15")));
+    assert!(errs[0].message.contains("above the largest F_c any cell can report (2.9971"), "{}", errs[0].message);
+    // A cell with larger scales reaches further: the bound is the table's.
+    let scaled = text.replacen("translation = [-0.20, 0.0, 0.06]", "translation = [-0.20, 0.0, 0.06]\nscale = [6.0, 6.0, 6.0, 1.0]", 1);
+    config::parse(&scaled, MINIMAL).expect("F_c reaches 17.98 on the scaled cell");
+    let (_, errs) = errors_with("f_p_th = 0.05", "f_p_th = 2");
+    assert_eq!(errs[0].key, "thresholds.f_p_th");
+}
+
+/// A proximity channel reads 0..=65535: no change exceeds 65535, so event mode would never send
+/// a proximity event; refused like the force channel's equivalent.
+#[test]
+fn an_event_delta_proximity_no_change_can_exceed_is_refused() {
+    let (_, errs) = errors_with("sample_rate_hz = 250.0", "sample_rate_hz = 250.0\nevent_delta_proximity = 65535");
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].key, "skin.event_delta_proximity");
+    assert!(errs[0].message.contains("must be below 65535"), "{}", errs[0].message);
+    let ok = minimal().replace("sample_rate_hz = 250.0", "sample_rate_hz = 250.0\nevent_delta_proximity = 65534");
+    config::parse(&ok, MINIMAL).expect("65534 can be exceeded");
+}
+
+/// A cells file with `cell = []` is refused as an empty inline table is ("no cells").
+#[test]
+fn an_empty_cells_file_is_refused_like_an_empty_inline_table() {
+    let dir = std::env::temp_dir().join(format!("skind-config-empty-cells-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("empty.cells.toml"), "cell = []\n").unwrap();
+    let text = minimal();
+    let i = text.find("# Cell pose").unwrap();
+    let j = text.find("[thresholds]").unwrap();
+    let head = text[..i].replace("sample_rate_hz = 250.0", "sample_rate_hz = 250.0\ncells_file = \"empty.cells.toml\"");
+    let from_file = config::parse(&format!("{head}{}", &text[j..]), dir.join("arm.toml"));
+    std::fs::remove_dir_all(&dir).ok();
+    let errs = from_file.expect_err("0 cells from a file").0;
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert!(errs[0].file.ends_with("empty.cells.toml"), "{}", errs[0]);
+    assert_eq!(errs[0].key, "cell");
+    assert!(errs[0].message.starts_with("no cells"), "{}", errs[0]);
+    let inline = config::parse(&format!("{}{}", &text[..i], &text[j..]), MINIMAL).expect_err("0 inline cells").0;
+    assert_eq!(inline.len(), 1, "{inline:?}");
+    assert!(inline[0].message.starts_with("no cells"), "{}", inline[0]);
+}

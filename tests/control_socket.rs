@@ -155,6 +155,29 @@ fn invalid_values_are_refused_whole_with_a_message() {
     assert_eq!(status.control_socket, RequestCounters { requests: 10, malformed: 2, refused: 6 });
 }
 
+/// Values that pass the range checks but would silently disable part of the skin: F_c,th = 15
+/// (counts where normalised units belong; F_c of unit-scale cells is below 3) and a proximity
+/// send-on-delta of 65535 (a 16-bit channel never changes by more). Refused, nothing changed.
+#[test]
+fn thresholds_and_event_deltas_no_reading_can_exceed_are_refused() {
+    let s = start("unreachable");
+    let mut c = client(&s);
+    let r = c.call_raw(&Request::SetParams { values: [("f_c_th".to_string(), 15.0)].into() }).unwrap();
+    let e = r.error.unwrap();
+    assert!(!r.ok && e.contains("f_c_th") && e.contains("above the largest F_c any cell can report (2.9971"), "{e}");
+    let r = c.call_raw(&Request::SetParams { values: [("f_p_th".to_string(), 1.5)].into() }).unwrap();
+    assert!(!r.ok && r.error.unwrap().contains("above the largest F_p any cell can report (1.0000"));
+    // The largest F_c a unit-scale cell reports is still a valid threshold.
+    let r = c.call_raw(&Request::SetParams { values: [("f_c_th".to_string(), 2.99)].into() }).unwrap();
+    assert!(r.ok, "{:?}", r.error);
+    let r = c.call_raw(&Request::SetEventDeltas { force: 5, proximity: 65535 }).unwrap();
+    assert!(!r.ok && r.error.as_deref().unwrap().contains("must be below 65535"), "{:?}", r.error);
+    let r = c.call_raw(&Request::SetEventDeltas { force: 5, proximity: 65534 }).unwrap();
+    assert!(r.ok, "{:?}", r.error);
+    assert_eq!(s.handler.calls(), ["set_params", "set_event_deltas 5 65534"]);
+    assert_eq!(s.handler.slot.load().1.thresholds.f_c_th, 2.99);
+}
+
 #[test]
 fn malformed_and_oversized_lines_get_errors_and_the_connection_goes_on() {
     let s = start("hostile");
@@ -238,7 +261,8 @@ fn sets_through_the_socket_reach_the_tick_whole_and_on_the_next_tick() {
             let mut c = client(&s);
             std::thread::spawn(move || {
                 for i in 0..300 {
-                    let k = f64::from(w * 1000 + i);
+                    // Below 2.997, the largest F_c unit-scale cells reach: every set is valid.
+                    let k = f64::from(w * 1000 + i) * 1e-3;
                     let values = [("f_c_th".into(), k), ("f_z_th".into(), k), ("alpha_c".into(), k)].into();
                     c.call(&Request::SetParams { values }).unwrap();
                 }
@@ -298,7 +322,13 @@ mod hostile {
             prop_assert!(r.ok || r.error.is_some());
             let line = format!(r#"{{"cmd":"set_params","values":{{"{key}":{v}}}}}"#);
             let r = d.handle_line(line.as_bytes());
-            let valid = key != "nope" && value.is_finite() && value >= 0.0;
+            // F_c,th and F_p,th no unit-scale cell can reach (3 * 1023/1024, 65535/65536) are refused.
+            let reach = match key {
+                "f_c_th" => 3.0 * 1023.0 / 1024.0,
+                "thresholds.f_p_th" => 65535.0 / 65536.0,
+                _ => f64::INFINITY,
+            };
+            let valid = key != "nope" && value.is_finite() && value >= 0.0 && value <= reach;
             prop_assert_eq!(r.ok, valid, "{} -> {:?}", line, r.error);
             if valid {
                 // serde_json's default float parser may be 1 ulp off the shortest representation.

@@ -7,6 +7,7 @@
 
 mod error;
 mod locate;
+mod reach;
 mod resolve;
 pub mod schema;
 mod validate;
@@ -17,7 +18,8 @@ pub use schema::{
     BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
 };
 pub use schema::{ControlGains, ControlLimits, ControlWeights, ResolverEntry};
-pub use validate::check_event_delta_force;
+pub use reach::FusionReach;
+pub use validate::{check_event_delta_force, check_event_delta_proximity};
 
 use std::path::Path;
 

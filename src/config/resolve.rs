@@ -205,6 +205,18 @@ fn resolve(src: Source) -> Result<Config, ConfigErrors> {
             file.skin.cells.clone()
         }
     };
+    // Alg. 1's thresholds against what the cells can report (`skinctl thresholds set` checks the
+    // same).
+    if let Some(reach) = super::reach::FusionReach::of_cells(&rows) {
+        let problems = Problems(
+            reach
+                .check(&file.thresholds)
+                .into_iter()
+                .map(|(key, message)| validate::Problem { path: vec![Seg::Key("thresholds"), Seg::Key(key)], message })
+                .collect(),
+        );
+        errors.extend(src.problems(problems));
+    }
     if !errors.is_empty() {
         return Err(ConfigErrors(errors));
     }

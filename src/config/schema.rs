@@ -86,7 +86,8 @@ pub struct SkinSection {
     /// (1/1024 of full scale) since the value it last sent (SET_THRESHOLD).
     #[serde(default = "default_event_delta_force")]
     pub event_delta_force: u16,
-    /// Event mode: the same for the proximity channel [counts of 1/65536].
+    /// Event mode: the same for the proximity channel [counts of 1/65536], at most
+    /// [`MAX_EVENT_DELTA_PROXIMITY`].
     #[serde(default = "default_event_delta_proximity")]
     pub event_delta_proximity: u16,
     /// Cell table file, relative to this file. Exclusive with inline `[[skin.cell]]` rows.
@@ -105,6 +106,18 @@ fn default_sample_rate() -> f64 {
 /// The largest `event_delta_force` that a change can exceed: a force channel reads 0..=1023
 /// counts, and a box sends when a channel moved by more than the threshold.
 pub const MAX_EVENT_DELTA_FORCE: u16 = 1022;
+
+/// The largest `event_delta_proximity` that a change can exceed: a proximity channel reads
+/// 0..=65535 counts.
+pub const MAX_EVENT_DELTA_PROXIMITY: u16 = 65534;
+
+/// How often a box sends a heartbeat (a STATUS record) in every mode [ms] (protocol/SPEC.md 3.2).
+/// `[runtime] heartbeat_timeout_ms` must cover at least two of them.
+pub const BOX_HEARTBEAT_PERIOD_MS: u64 = 100;
+
+/// The slowest RTDE output rate a controller may cap `[rtde] frequency` to: 125 Hz on a CB3
+/// (e-Series: 500 Hz). `stale_after_ms` must cover two periods of `min(frequency, this)`.
+pub const SLOWEST_CONTROLLER_HZ: f64 = 125.0;
 
 fn default_event_delta_force() -> u16 {
     5
@@ -229,7 +242,8 @@ pub struct RtdeSection {
     pub output_register_base: u8,
     pub connect_timeout_ms: u64,
     /// No data package for this long = stream lost; also the robot program's run watchdog (no
-    /// new command for this long while running: the program stops).
+    /// new command for this long while running: the program stops). At least two package periods
+    /// of `min(frequency, 125 Hz)` ([`SLOWEST_CONTROLLER_HZ`]).
     pub stale_after_ms: u64,
     /// The robot program's hold watchdog: while skind's control loop rests the program holds
     /// the arm still and only this watchdog applies, so skind writes a few times a second
@@ -292,9 +306,11 @@ pub struct RuntimeSection {
     pub link_priority: i32,
     /// Capacity of the ingress -> control record queue, per box.
     pub queue_capacity: usize,
-    /// Data mode: no frame from one of the boxes for this long is a fault [ms].
+    /// Data mode: no frame from one of the boxes for this long is a fault [ms]. At least two
+    /// sample periods of `[skin] sample_rate_hz`.
     pub skin_silence_ms: u64,
-    /// Event mode: no heartbeat from one of the boxes for this long is a fault [ms].
+    /// Event mode: no heartbeat from one of the boxes for this long is a fault [ms]. At least two
+    /// heartbeat periods ([`BOX_HEARTBEAT_PERIOD_MS`]).
     pub heartbeat_timeout_ms: u64,
     /// Deceleration of the ramp to zero on a fault [rad/s^2].
     pub fault_deceleration: f64,

@@ -4,7 +4,10 @@
 use std::net::{IpAddr, SocketAddr};
 
 use super::locate::Seg::{self, Index, Key};
-use super::schema::{CellEntry, ConfigFile, JointEntry, MAX_EVENT_DELTA_FORCE, Transport};
+use super::schema::{
+    BOX_HEARTBEAT_PERIOD_MS, CellEntry, ConfigFile, JointEntry, MAX_EVENT_DELTA_FORCE, MAX_EVENT_DELTA_PROXIMITY,
+    SLOWEST_CONTROLLER_HZ, Transport,
+};
 
 /// Behaviour presets known to the controller fusion.
 pub const BEHAVIOURS: &[&str] = &["reactive", "joint-compliant", "joint-spline", "kinesthetic"];
@@ -93,8 +96,26 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
             format!("speedj accepts at most 40 rad/s^2, got {}", r.acceleration),
         );
     }
-    if r.stale_after_ms == 0 {
-        problems.push(p(&[Key("rtde"), Key("stale_after_ms")]), "must be > 0 ms");
+    // A stream counts as lost after `stale_after_ms` without a package: at least two package
+    // periods, so that one late package is not a loss. The controller sends at `frequency` capped
+    // by its own maximum, 125 Hz on a CB3 (the slowest), so a period is at least 8 ms.
+    if r.frequency.is_finite() && r.frequency > 0.0 {
+        let period_ms = 1000.0 / r.frequency.min(SLOWEST_CONTROLLER_HZ);
+        if (r.stale_after_ms as f64) < 2.0 * period_ms {
+            problems.push(
+                p(&[Key("rtde"), Key("stale_after_ms")]),
+                format!(
+                    "must be at least two robot-state periods, {} ms: with rtde.frequency = {} Hz (at most {} Hz \
+                     on a CB3) a state comes every {period_ms} ms, so stale_after_ms = {} would report every \
+                     state stale; got {}",
+                    (2.0 * period_ms).ceil(),
+                    r.frequency,
+                    SLOWEST_CONTROLLER_HZ,
+                    r.stale_after_ms,
+                    r.stale_after_ms
+                ),
+            );
+        }
     }
     if r.hold_watchdog_ms < r.stale_after_ms || r.hold_watchdog_ms > 10_000 {
         problems.push(
@@ -139,11 +160,36 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
         );
     }
     problems.positive(p(&[Key("runtime"), Key("fault_deceleration")]), rt.fault_deceleration, "the fault deceleration");
-    if rt.skin_silence_ms == 0 {
+    // Data mode: a box sends a frame per sample period; a silence shorter than two of them would
+    // fault on every frame (or on one late frame).
+    let rate = file.skin.sample_rate_hz;
+    if rate.is_finite() && rate > 0.0 {
+        let frame_ms = 1000.0 / rate;
+        if (rt.skin_silence_ms as f64) < 2.0 * frame_ms {
+            problems.push(
+                p(&[Key("runtime"), Key("skin_silence_ms")]),
+                format!(
+                    "must be at least two sample periods, {} ms: with skin.sample_rate_hz = {rate} a box sends a \
+                     frame every {frame_ms} ms; got {}",
+                    (2.0 * frame_ms).ceil(),
+                    rt.skin_silence_ms
+                ),
+            );
+        }
+    } else if rt.skin_silence_ms == 0 {
         problems.push(p(&[Key("runtime"), Key("skin_silence_ms")]), "must be > 0 ms");
     }
-    if rt.heartbeat_timeout_ms == 0 {
-        problems.push(p(&[Key("runtime"), Key("heartbeat_timeout_ms")]), "must be > 0 ms");
+    // Event mode: a box sends a heartbeat every BOX_HEARTBEAT_PERIOD_MS (protocol/SPEC.md 3.2).
+    if rt.heartbeat_timeout_ms < 2 * BOX_HEARTBEAT_PERIOD_MS {
+        problems.push(
+            p(&[Key("runtime"), Key("heartbeat_timeout_ms")]),
+            format!(
+                "must be at least two heartbeat periods, {} ms: a box sends a heartbeat every \
+                 {BOX_HEARTBEAT_PERIOD_MS} ms (protocol/SPEC.md 3.2); got {}",
+                2 * BOX_HEARTBEAT_PERIOD_MS,
+                rt.heartbeat_timeout_ms
+            ),
+        );
     }
     if rt.rest_period_ms != 0 {
         let half = rt.heartbeat_timeout_ms / 2;
@@ -390,9 +436,21 @@ fn check_joint(n: usize, j: &JointEntry, problems: &mut Problems) {
 /// `[skin] event_delta_force` (and the control socket's `set_event_deltas`): at most
 /// [`MAX_EVENT_DELTA_FORCE`].
 pub fn check_event_delta_force(force: u16) -> Result<(), String> {
-    if force > MAX_EVENT_DELTA_FORCE {
+    check_event_delta(force, MAX_EVENT_DELTA_FORCE, "a force channel reads 0..=1023 counts")
+}
+
+/// `[skin] event_delta_proximity` (and `set_event_deltas`): at most [`MAX_EVENT_DELTA_PROXIMITY`].
+pub fn check_event_delta_proximity(proximity: u16) -> Result<(), String> {
+    check_event_delta(proximity, MAX_EVENT_DELTA_PROXIMITY, "a proximity channel reads 0..=65535 counts")
+}
+
+/// A box sends a channel when it moved by more than the delta: a delta above `max` (the channel's
+/// range less one) never sends.
+fn check_event_delta(delta: u16, max: u16, range: &str) -> Result<(), String> {
+    if delta > max {
         return Err(format!(
-            "must be below 1023: a force channel reads 0..=1023 counts, so no change exceeds {force} (no event would ever be sent)"
+            "must be below {}: {range}, so no change exceeds {delta} (no event would ever be sent)",
+            u32::from(max) + 1
         ));
     }
     Ok(())
@@ -414,6 +472,9 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
     if let Err(e) = check_event_delta_force(s.event_delta_force) {
         problems.push(p(&[Key("skin"), Key("event_delta_force")]), e);
     }
+    if let Err(e) = check_event_delta_proximity(s.event_delta_proximity) {
+        problems.push(p(&[Key("skin"), Key("event_delta_proximity")]), e);
+    }
     if s.boxes.is_empty() {
         problems.push(p(&[Key("skin")]), "at least one `[[skin.box]]` is needed");
     }
@@ -422,7 +483,7 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
             p(&[Key("skin"), Key("cells_file")]),
             "give the cell table either as `cells_file` or as inline `[[skin.cell]]` rows, not both",
         ),
-        (None, true) => problems.push(p(&[Key("skin")]), "no cells: set `cells_file` or add `[[skin.cell]]` rows"),
+        // No cells at all: [`check_cells`], for inline rows and a cells file alike.
         _ => {}
     }
     for (n, b) in s.boxes.iter().enumerate() {
@@ -435,10 +496,28 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
                 match &b.listen {
                     None => problems
                         .push(at("transport"), "a UDP box needs `listen = \"IP:PORT\"` (the address skind binds)"),
-                    Some(l) if l.parse::<SocketAddr>().is_err() => {
-                        problems.push(at("listen"), format!("`{l}` is not an IP:PORT socket address"))
-                    }
-                    _ => {}
+                    Some(l) => match l.parse::<SocketAddr>() {
+                        Err(_) => problems.push(at("listen"), format!("`{l}` is not an IP:PORT socket address")),
+                        // Each box binds its own socket: a second bind of one address fails at
+                        // start (EADDRINUSE), port 0 (any free port) excepted.
+                        Ok(addr) if addr.port() != 0 => {
+                            let same = s.boxes[..n].iter().find(|o| {
+                                o.transport == Transport::Udp
+                                    && o.listen.as_deref().and_then(|x| x.parse::<SocketAddr>().ok()) == Some(addr)
+                            });
+                            if let Some(o) = same {
+                                problems.push(
+                                    at("listen"),
+                                    format!(
+                                        "boxes {} and {} both listen on {addr}: each box needs its own address \
+                                         (the second could not bind it)",
+                                        o.id, b.id
+                                    ),
+                                );
+                            }
+                        }
+                        Ok(_) => {}
+                    },
                 }
                 if b.source.parse::<IpAddr>().is_err() {
                     problems
@@ -469,7 +548,19 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
 }
 
 /// Checks cell rows; `root` is the path of the array (`skin.cell` or `cell`).
+/// An empty table is refused, inline or in a cells file: a skin without cells senses nothing.
 pub fn check_cells(cells: &[CellEntry], box_ids: &[u16], root: &[Seg], problems: &mut Problems) {
+    if cells.is_empty() {
+        let inline = root.first() == Some(&Key("skin"));
+        problems.push(
+            root.to_vec(),
+            if inline {
+                "no cells: set `cells_file` or add `[[skin.cell]]` rows"
+            } else {
+                "no cells: the cells file has no `[[cell]]` rows (a skin without cells senses nothing)"
+            },
+        );
+    }
     let mut seen = std::collections::HashMap::with_capacity(cells.len());
     for (n, c) in cells.iter().enumerate() {
         let at = |k: &'static str| {

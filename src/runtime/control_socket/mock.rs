@@ -13,7 +13,7 @@ use super::proto::{
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
-use crate::config::SkinMode;
+use crate::config::{FusionReach, SkinMode};
 use crate::runtime::stats::RecordKinds;
 
 /// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.
@@ -36,6 +36,8 @@ pub struct MockHandler {
     pub baselines: Mutex<Vec<CellBaseline>>,
     /// Every mutating call, in order (`set_mode event`, `noise_start`, ...).
     pub calls: Mutex<Vec<String>>,
+    /// What the cells (unit scales) can report; `set_params` refuses thresholds above, as the daemon.
+    pub reach: Option<FusionReach>,
     noise: Mutex<Noise>,
 }
 
@@ -49,6 +51,7 @@ impl MockHandler {
             collecting: AtomicBool::new(false),
             baselines: Mutex::new(Vec::new()),
             calls: Mutex::new(Vec::new()),
+            reach: FusionReach::of_scales(cell_ids.iter().map(|_| [1.0; 4])),
             noise: Mutex::new(Noise { collector: NoiseCollector::new(cell_ids), feeder, fetches: 0, elapsed_s: 0.0 }),
         }
     }
@@ -131,6 +134,7 @@ impl ControlHandler for MockHandler {
     }
 
     fn set_params(&self, params: Params) -> Result<u64, String> {
+        params.validate_within(self.reach.as_ref())?;
         self.log("set_params".into());
         Ok(self.slot.publish(params))
     }

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicU64, Ordering, fence};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Gains, Thresholds};
+use crate::config::{FusionReach, Gains, Thresholds};
 
 /// Keys of the parameters as the config file and the control socket name them.
 pub const PARAM_KEYS: [&str; 7] = ["f_c_th", "f_p_th", "f_z_th", "f_z_e_th", "q_e_th", "alpha_c", "alpha_p"];
@@ -56,6 +56,15 @@ impl Params {
     pub fn validate(&self) -> Result<(), String> {
         let errors: Vec<String> =
             PARAM_KEYS.iter().zip(self.to_words()).filter_map(|(k, v)| check(k, v).err()).collect();
+        if errors.is_empty() { Ok(()) } else { Err(errors.join("; ")) }
+    }
+
+    /// [`Params::validate`], and Alg. 1's thresholds against what the cells can report
+    /// ([`FusionReach`] of the cell table; `None`: no table, no bound).
+    pub fn validate_within(&self, reach: Option<&FusionReach>) -> Result<(), String> {
+        self.validate()?;
+        let errors: Vec<String> =
+            reach.into_iter().flat_map(|r| r.check(&self.thresholds)).map(|(k, m)| format!("{k}: {m}")).collect();
         if errors.is_empty() { Ok(()) } else { Err(errors.join("; ")) }
     }
 

@@ -201,6 +201,9 @@ impl<H: ControlHandler> Dispatcher<H> {
                 if let Err(e) = crate::config::check_event_delta_force(force) {
                     return Reply::error(format!("force = {force}: {e}"));
                 }
+                if let Err(e) = crate::config::check_event_delta_proximity(proximity) {
+                    return Reply::error(format!("proximity = {proximity}: {e}"));
+                }
                 match h.set_event_deltas(force, proximity) {
                     Ok(m) => Reply { message: Some(m), ..Reply::ok() },
                     Err(e) => Reply::error(e),

@@ -10,7 +10,7 @@ use crossbeam_channel::Sender;
 use super::control::ControlRequest;
 use super::{Shared, cpu};
 use crate::calibration::NoiseReport;
-use crate::config::SkinMode;
+use crate::config::{FusionReach, SkinMode};
 use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
@@ -29,6 +29,8 @@ pub struct DaemonHandler {
     /// Rung after each request: a resting control loop takes it at once.
     pub doorbell: Arc<crate::runtime::doorbell::Doorbell>,
     pub cpu: Mutex<cpu::CpuSampler>,
+    /// The largest F_c and F_p the cell table can report: `set_params` refuses thresholds above.
+    pub reach: Option<FusionReach>,
 }
 
 fn percentiles(s: &LatencySummary) -> Percentiles {
@@ -185,7 +187,7 @@ impl ControlHandler for DaemonHandler {
     }
 
     fn set_params(&self, params: Params) -> Result<u64, String> {
-        params.validate()?;
+        params.validate_within(self.reach.as_ref())?;
         Ok(self.shared.params.publish(params))
     }
 

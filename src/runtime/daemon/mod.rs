@@ -349,6 +349,7 @@ impl Daemon {
             requests: req_tx.clone(),
             doorbell: doorbell.clone(),
             cpu: std::sync::Mutex::new(cpu::CpuSampler::new(started_ns)),
+            reach: crate::config::FusionReach::of_scales(config.skin.cells.iter().map(|c| c.scale)),
         });
         if opts.control_socket {
             use crate::runtime::control_socket::{bind, serve, socket_path};
