@@ -59,7 +59,7 @@ fn wrong_type_is_located() {
     assert_eq!(errs.len(), 1);
     assert_eq!(errs[0].line, line_of(&text, "period_us = \"fast\""));
     assert!(errs[0].message.contains("expected a non-negative integer"), "{}", errs[0].message);
-    assert_eq!(errs[0].key, "period_us");
+    assert_eq!(errs[0].key, "runtime.period_us", "the full key path, as the value checks name it");
 }
 
 /// The rest settings: a rest period too long for the heartbeat check, a huge quiet time (no
@@ -249,6 +249,39 @@ fn errors_in_a_cells_file_point_into_that_file() {
 fn missing_file_is_a_clear_error() {
     let errs = config::load("config/no-such-arm.toml").unwrap_err();
     assert!(errs.to_string().contains("cannot read the file"));
+}
+
+/// A serde error about a missing top-level table has no place in the file: it is not reported
+/// under the file's first line (a comment) as its key.
+#[test]
+fn a_missing_section_is_not_reported_under_a_comment_line() {
+    let text = minimal();
+    let i = text.find("[gains]").unwrap();
+    let j = i + text[i..].find("\n\n").expect("a blank line after [gains]");
+    let text = format!("{}{}", &text[..i], &text[j..]);
+    let errs = config::parse(&text, MINIMAL).unwrap_err().0;
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    let e = &errs[0];
+    assert!(e.message.contains("missing field `gains`"), "{e}");
+    assert_eq!((e.key.as_str(), e.line), ("", 0), "no key and no line: {e}");
+    assert_eq!(e.to_string(), "config/minimal.toml: missing field `gains`");
+    // A field missing from a table is reported under that table.
+    let text = minimal();
+    let line = text.lines().find(|l| l.starts_with("alpha_p")).unwrap();
+    let errs = config::parse(&text.replace(line, ""), MINIMAL).unwrap_err().0;
+    assert!(errs[0].message.contains("missing field `alpha_p`"), "{}", errs[0]);
+    assert_eq!(errs[0].key, "gains", "{}", errs[0]);
+}
+
+/// A bad element on its own line of a multi-line array is reported under the array's key path,
+/// at the element's line.
+#[test]
+fn a_bad_element_of_a_multiline_array_names_the_array_key() {
+    let (text, errs) =
+        errors_with("translation = [-0.20, 0.0, 0.06]", "translation = [\n  -0.20,\n  \"x\",\n  0.06,\n]");
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].key, "skin.cell[0].translation[1]", "{}", errs[0]);
+    assert_eq!(errs[0].line, line_of(&text, "\"x\","));
 }
 
 /// Each UDP box binds its listen address: two boxes on one address would fail at start

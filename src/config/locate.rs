@@ -82,3 +82,112 @@ pub fn span_of(doc: &Document<&str>, path: &[Seg]) -> Option<usize> {
     }
     best
 }
+
+/// The dotted key path (`skin.cell[0].translation[1]`) of the innermost key, value or table whose
+/// place in the source holds the byte range `span` (a serde error points at a key, a value or a
+/// whole table), or `None` when nothing smaller than the document holds it (a missing top-level
+/// table).
+pub fn path_at(doc: &Document<&str>, span: std::ops::Range<usize>) -> Option<String> {
+    let mut best: Option<(usize, String)> = None;
+    let mut consider = |range: std::ops::Range<usize>, path: &str| {
+        if range.start <= span.start && span.end <= range.end.max(range.start + 1) {
+            let len = range.end - range.start;
+            if best.as_ref().is_none_or(|(l, _)| len <= *l) {
+                best = Some((len, path.to_string()));
+            }
+        }
+    };
+    walk_table(doc.as_table(), "", &mut consider);
+    best.map(|(_, p)| p)
+}
+
+fn join(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() { key.to_string() } else { format!("{prefix}.{key}") }
+}
+
+/// Offers every key (its key and value together), value, array element and table of `t` below
+/// `prefix`, with its byte range, to `consider`.
+fn walk_table(t: &toml_edit::Table, prefix: &str, consider: &mut impl FnMut(std::ops::Range<usize>, &str)) {
+    for (k, item) in t.iter() {
+        let path = join(prefix, k);
+        let key_span = t.key(k).and_then(|key| key.span());
+        walk_item(item, key_span, &path, consider);
+    }
+}
+
+fn walk_item(
+    item: &Item,
+    key_span: Option<std::ops::Range<usize>>,
+    path: &str,
+    consider: &mut impl FnMut(std::ops::Range<usize>, &str),
+) {
+    match item {
+        Item::Value(v) => {
+            if let (Some(k), Some(s)) = (key_span.clone(), v.span()) {
+                consider(k.start..s.end, path); // `key = value`, a value on later lines included
+            }
+            walk_value(v, path, consider);
+        }
+        Item::Table(t) => {
+            // A `[table]`'s own span is its header; it holds everything up to its last entry.
+            let end = table_end(t);
+            if let Some(h) = t.span() {
+                consider(h.start..end.max(h.end), path);
+            }
+            walk_table(t, path, consider);
+        }
+        Item::ArrayOfTables(a) => {
+            for (i, t) in a.iter().enumerate() {
+                let p = format!("{path}[{i}]");
+                if let Some(h) = t.span() {
+                    consider(h.start..table_end(t).max(h.end), &p);
+                }
+                walk_table(t, &p, consider);
+            }
+        }
+        Item::None => {}
+    }
+    if let Some(k) = key_span {
+        consider(k, path);
+    }
+}
+
+fn walk_value(v: &Value, path: &str, consider: &mut impl FnMut(std::ops::Range<usize>, &str)) {
+    if let Some(s) = v.span() {
+        consider(s, path);
+    }
+    match v {
+        Value::Array(a) => {
+            for (i, e) in a.iter().enumerate() {
+                walk_value(e, &format!("{path}[{i}]"), consider);
+            }
+        }
+        Value::InlineTable(t) => {
+            for (k, e) in t.iter() {
+                let p = join(path, k);
+                if let (Some(ks), Some(s)) = (t.key(k).and_then(|key| key.span()), e.span()) {
+                    consider(ks.start..s.end, &p);
+                }
+                walk_value(e, &p, consider);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// The end of the last entry of a table (its header's end when it has none).
+fn table_end(t: &toml_edit::Table) -> usize {
+    t.iter()
+        .filter_map(|(k, item)| {
+            let value_end = match item {
+                Item::Value(v) => v.span().map(|s| s.end),
+                Item::Table(t) => Some(table_end(t)),
+                Item::ArrayOfTables(a) => a.iter().map(table_end).max(),
+                Item::None => None,
+            };
+            value_end.or_else(|| t.key(k).and_then(|key| key.span()).map(|s| s.end))
+        })
+        .max()
+        .or_else(|| t.span().map(|s| s.end))
+        .unwrap_or(0)
+}

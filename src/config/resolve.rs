@@ -111,24 +111,19 @@ impl Source {
             let (line, column, key) = match e.span() {
                 Some(span) => {
                     let (l, c) = locate::line_col(&self.text, span.start);
-                    (l, c, key_on_line(&self.text, span.start))
+                    match Document::parse(self.text.as_str()) {
+                        // The innermost key, value or table that holds the span; a span that only
+                        // the whole document holds (a missing top-level table) has no key and no
+                        // place.
+                        Ok(doc) => locate::path_at(&doc, span).map_or((0, 0, String::new()), |key| (l, c, key)),
+                        // Not TOML at all: the place of the syntax error.
+                        Err(_) => (l, c, String::new()),
+                    }
                 }
                 None => (0, 0, String::new()),
             };
             ConfigError { file: self.path.clone(), line, column, key, message: plain_types(e.message()) }
         })
-    }
-}
-
-/// The key of the `key = value` line holding byte `pos` (the span of a serde error points at the
-/// key or at the value).
-fn key_on_line(text: &str, pos: usize) -> String {
-    let pos = pos.min(text.len());
-    let start = text[..pos].rfind('\n').map_or(0, |p| p + 1);
-    let line = text[start..].lines().next().unwrap_or("");
-    match line.split_once('=') {
-        Some((k, _)) if !k.trim_start().starts_with('[') => k.trim().to_string(),
-        _ => line.trim().trim_matches(|c| c == '[' || c == ']').to_string(),
     }
 }
 
