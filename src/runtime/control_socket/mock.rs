@@ -103,7 +103,7 @@ impl ControlHandler for MockHandler {
                 connected: true,
                 program_running: true,
                 safety_mode: "normal".into(),
-                state_age_ms: 1.2,
+                state_age_ms: Some(1.2),
                 frequency_hz: 500.0,
                 prompt_sends: 7,
                 stale_commands: 0,

@@ -223,8 +223,11 @@ pub struct RtdeStatus {
     pub program_running: bool,
     /// The controller's safety mode as reported (`"normal"`, `"protective_stop"`, ...).
     pub safety_mode: String,
-    /// Age of the newest robot state at the last tick [ms].
-    pub state_age_ms: f64,
+    /// Age of the newest robot state [ms]; absent (or `null`): no robot state yet (robot off,
+    /// not yet connected). Never infinite: JSON has no infinity, and a status reply must read
+    /// back exactly when the operator needs it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_age_ms: Option<f64>,
     pub frequency_hz: f64,
     /// Commands sent at once on the control loop's ring (phase slip, end of a rest).
     #[serde(default)]
@@ -349,6 +352,38 @@ pub struct LastFault {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Before the first robot state (robot off, not yet connected) the status has no state age:
+    /// the reply reads back whole, and a `null` age (what an infinite one became) reads as none.
+    #[test]
+    fn a_status_reply_without_robot_state_can_be_read_back() {
+        use crate::runtime::control_socket::ControlHandler;
+        use crate::runtime::control_socket::mock::MockHandler;
+        let params = super::super::Params {
+            thresholds: crate::config::Thresholds {
+                f_c_th: 0.015,
+                f_p_th: 0.05,
+                f_z_th: 0.2,
+                f_z_e_th: 0.05,
+                q_e_th: 0.0005,
+            },
+            gains: crate::config::Gains { alpha_c: 40.0, alpha_p: 5.0 },
+        };
+        let mut status = MockHandler::new(params, &[1, 2], None).status();
+        status.rtde.state_age_ms = None;
+        let reply = Reply { status: Some(status.clone()), ..Reply::ok() };
+        let line = serde_json::to_string(&reply).unwrap();
+        assert!(!line.contains("state_age_ms"), "absent without a state: {line}");
+        let back: Reply = serde_json::from_str(&line).expect("the daemon's own reply reads back");
+        assert_eq!(back.status.as_ref(), Some(&status));
+        let with_null = line.replace(r#""safety_mode":"normal""#, r#""safety_mode":"normal","state_age_ms":null"#);
+        assert_ne!(with_null, line);
+        let back: Reply = serde_json::from_str(&with_null).unwrap();
+        assert_eq!(back.status.unwrap().rtde.state_age_ms, None);
+        status.rtde.state_age_ms = Some(2.5);
+        let line = serde_json::to_string(&status).unwrap();
+        assert!(line.contains(r#""state_age_ms":2.5"#), "{line}");
+    }
 
     #[test]
     fn requests_have_the_documented_shape() {

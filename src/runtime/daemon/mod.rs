@@ -92,12 +92,10 @@ pub struct Shared {
 }
 
 impl Shared {
-    /// Age of the newest robot state [ms] (infinite when none).
-    pub fn robot_age_ms(&self, now_ns: u64) -> f64 {
-        match self.robot_state.lock().ok().and_then(|mut r| r.read().ok()) {
-            Some(s) => s.age_ns(now_ns) as f64 * 1e-6,
-            None => f64::INFINITY,
-        }
+    /// Age of the newest robot state [ms]; `None` before the first one.
+    pub fn robot_age_ms(&self, now_ns: u64) -> Option<f64> {
+        let state = self.robot_state.lock().ok().and_then(|mut r| r.read().ok())?;
+        Some(state.age_ns(now_ns) as f64 * 1e-6)
     }
 }
 

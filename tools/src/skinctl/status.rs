@@ -99,11 +99,11 @@ pub fn summary(s: &StatusReport) -> String {
     let r = &s.rtde;
     let _ = writeln!(
         o,
-        "rtde       {}   program {}   safety {}   state age {:.1} ms   {:.0} Hz   prompt sends {}   stale commands zeroed {}   program restarts {}   contended state reads {}",
+        "rtde       {}   program {}   safety {}   {}   {:.0} Hz   prompt sends {}   stale commands zeroed {}   program restarts {}   contended state reads {}",
         if r.connected { "connected" } else { "DISCONNECTED" },
         if r.program_running { "running" } else { "STOPPED" },
         r.safety_mode,
-        r.state_age_ms,
+        state_age(r.state_age_ms),
         r.frequency_hz,
         r.prompt_sends,
         r.stale_commands,
@@ -153,6 +153,14 @@ pub fn summary(s: &StatusReport) -> String {
 }
 
 /// `skind-control 0.7 % (FIFO 80, core 1)`: CPU share and the scheduling the kernel reports.
+/// The age of the newest robot state, or that there is none yet (robot off, not yet connected).
+fn state_age(ms: Option<f64>) -> String {
+    match ms {
+        Some(ms) => format!("state age {ms:.1} ms"),
+        None => "no robot state yet".to_string(),
+    }
+}
+
 fn thread_line(t: &ThreadCpu) -> String {
     let sched = match (t.fifo_priority, t.core) {
         (Some(p), Some(c)) => format!(" (FIFO {p}, core {c})"),
