@@ -115,7 +115,15 @@ fn main() -> ExitCode {
                 clean = summary.stopped_cleanly,
                 "stopped"
             );
-            ExitCode::SUCCESS
+            // A dead control thread or an unfinished stop exits with a failure status, so that
+            // systemd (Restart=on-failure) starts the daemon again.
+            match summary.failure() {
+                Some(why) => {
+                    tracing::error!("exiting with a failure status: {why}");
+                    ExitCode::FAILURE
+                }
+                None => ExitCode::SUCCESS,
+            }
         }
         Err(e) => {
             eprintln!("skind: {e}");

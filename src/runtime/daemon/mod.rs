@@ -131,6 +131,46 @@ pub struct RunSummary {
     pub trace: Vec<TraceSample>,
     /// The controlled stop finished (ramp to zero, stop command sent).
     pub stopped_cleanly: bool,
+    /// The control thread ended on its own before the stop (it can only panic: `panic =
+    /// "unwind"`), so the arm was no longer controlled.
+    pub control_thread_ended: bool,
+}
+
+impl RunSummary {
+    /// Why this run must end with a failure exit status (systemd's `Restart=on-failure` then
+    /// starts the daemon again), or `None` for a clean stop.
+    pub fn failure(&self) -> Option<&'static str> {
+        exit_failure(self.control_thread_ended, self.stopped_cleanly)
+    }
+}
+
+/// [`RunSummary::failure`] as a pure function of its two flags.
+pub fn exit_failure(control_thread_ended: bool, stopped_cleanly: bool) -> Option<&'static str> {
+    if control_thread_ended {
+        Some("the control thread ended on its own (it panicked)")
+    } else if !stopped_cleanly {
+        Some("the controlled stop did not finish in time (no ramp to zero confirmed)")
+    } else {
+        None
+    }
+}
+
+/// When `run`'s loop wakes next: `idle` after `now`, but never after the systemd watchdog ping
+/// that falls due at `last_ping + ping_every`, so that a wake-up for a state change does not push
+/// the ping back (the sleep is not restarted from every wake). A ping held back because the
+/// control loop was unhealthy is retried every tenth of the interval.
+pub fn next_wake(
+    now: tokio::time::Instant,
+    last_ping: tokio::time::Instant,
+    ping_every: Option<Duration>,
+    idle: Duration,
+) -> tokio::time::Instant {
+    let wake = now + idle;
+    match ping_every {
+        Some(w) if last_ping + w > now => wake.min(last_ping + w),
+        Some(w) => wake.min(now + w / 10),
+        None => wake,
+    }
 }
 
 #[derive(Debug)]
@@ -458,6 +498,7 @@ impl Daemon {
             pipeline,
             trace,
             stopped_cleanly,
+            control_thread_ended: false,
         }
     }
 }
@@ -472,7 +513,9 @@ fn rest_periods(rt: &crate::config::RuntimeSection) -> u32 {
 
 /// Runs the daemon until `shutdown` resolves, with systemd notification when `$NOTIFY_SOCKET`
 /// is set: READY=1 once ready, STATUS= on every supervisor state change, WATCHDOG=1 at half of
-/// WATCHDOG_USEC while the control loop is healthy, STOPPING=1 on shutdown.
+/// WATCHDOG_USEC while the control loop is healthy (on time: see [`next_wake`]), STOPPING=1 on
+/// shutdown. Ends early, with `control_thread_ended` set in the summary, when the control thread
+/// ended on its own; the caller exits with a failure status then ([`RunSummary::failure`]).
 pub async fn run(
     config: &Config,
     opts: &Options,
@@ -496,14 +539,17 @@ pub async fn run(
     // watchdog interval), so that a resting daemon is not woken for nothing.
     let status_changes = daemon.status_bell.waiter().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?;
     let idle = watchdog.map_or(Duration::from_secs(1), |w| w.min(Duration::from_secs(1)));
+    let mut control_thread_ended = false;
     loop {
+        let wake = next_wake(tokio::time::Instant::now(), last_ping, watchdog, idle);
         tokio::select! {
             _ = &mut shutdown => break,
             _ = status_changes.wait() => {}
-            _ = tokio::time::sleep(idle) => {}
+            _ = tokio::time::sleep_until(wake) => {}
         }
         if daemon.control.as_ref().is_some_and(|c| c.is_finished()) {
-            tracing::error!("the control thread ended");
+            tracing::error!("the control thread ended on its own (it panicked): stopping with a failure status");
+            control_thread_ended = true;
             break;
         }
         if !ready_sent && daemon.is_ready() {
@@ -541,7 +587,7 @@ pub async fn run(
         }
         let Some(n) = notifier.as_ref() else { continue };
         if let Some(w) = watchdog {
-            if last_ping.elapsed() >= w && daemon.is_healthy() {
+            if tokio::time::Instant::now() >= last_ping + w && daemon.is_healthy() {
                 let _ = n.watchdog();
                 last_ping = tokio::time::Instant::now();
             }
@@ -550,5 +596,40 @@ pub async fn run(
     if let Some(n) = notifier.as_ref() {
         let _ = n.stopping();
     }
-    Ok(daemon.stop(Duration::from_millis(2000)).await)
+    let mut summary = daemon.stop(Duration::from_millis(2000)).await;
+    summary.control_thread_ended = control_thread_ended;
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// WatchdogSec=2s: a ping is due every second. A state change wakes the loop 0.95 s after a
+    /// ping; the next wake must still come at the ping due 1 s after it, not 1 s after the state
+    /// change (1.95 s, 50 ms before systemd aborts the daemon).
+    #[test]
+    fn a_wake_for_a_state_change_does_not_push_the_watchdog_ping_back() {
+        let t0 = tokio::time::Instant::now();
+        let (w, idle) = (Some(Duration::from_secs(1)), Duration::from_secs(1));
+        let ms = Duration::from_millis;
+        assert_eq!(next_wake(t0 + ms(950), t0, w, idle), t0 + ms(1000));
+        assert_eq!(next_wake(t0, t0, w, idle), t0 + ms(1000));
+        // Idle shorter than the time to the ping: the idle wake comes first.
+        assert_eq!(next_wake(t0 + ms(100), t0, w, ms(300)), t0 + ms(400));
+        // A ping held back (unhealthy loop) is retried every 100 ms, not at once in a spin.
+        assert_eq!(next_wake(t0 + ms(1500), t0, w, idle), t0 + ms(1600));
+        // Without a watchdog only the idle period counts.
+        assert_eq!(next_wake(t0 + ms(950), t0, None, idle), t0 + ms(1950));
+    }
+
+    /// A control thread that ended on its own, or a stop that did not finish, exits with a
+    /// failure status (systemd restarts the daemon); only a clean stop is a success.
+    #[test]
+    fn a_dead_control_thread_or_an_unfinished_stop_is_a_failure() {
+        assert_eq!(exit_failure(false, true), None);
+        assert!(exit_failure(true, false).unwrap().contains("control thread ended"));
+        assert!(exit_failure(true, true).unwrap().contains("control thread ended"));
+        assert!(exit_failure(false, false).unwrap().contains("did not finish"));
+    }
 }
