@@ -76,6 +76,8 @@ impl ChannelAcc {
             variance: if n > 1 { self.m2 / (n - 1) as f64 } else { 0.0 },
             min: if n > 0 { self.min } else { 0 },
             max: self.max,
+            // The window holds every sample, so a non-empty histogram always has its P95; the
+            // maximum stands in only for a histogram that is not this module's.
             p95: if n > 0 { Some(self.hist.quantile_upper(0.95).unwrap_or(f64::from(self.max))) } else { None },
             at_zero: self.at_zero,
             at_full_scale: self.at_full,
@@ -94,8 +96,8 @@ pub struct ChannelStats {
     pub variance: f64,
     pub min: u32,
     pub max: u32,
-    /// 95th percentile [counts] (upper edge of its histogram bin; the maximum when it lies beyond
-    /// the histogram's window). `None` without samples.
+    /// 95th percentile [counts] (upper edge of its histogram bin, whose window holds every
+    /// sample). `None` without samples.
     pub p95: Option<f64>,
     /// Samples at 0 and at (or above) `full_scale`.
     pub at_zero: u64,

@@ -27,9 +27,11 @@
 //!   not proposed.
 //!
 //! Percentiles come from a per-channel fixed-bin histogram ([`Histogram`]): 256 bins, one count
-//! wide for forces and [`PROXIMITY_BIN_WIDTH`] counts for proximity, anchored so that the first
-//! sample lies in bin 64. Samples outside the window land in under/overflow counters; a percentile
-//! that falls into the overflow is reported as the maximum seen (conservative).
+//! wide for forces and [`PROXIMITY_BIN_WIDTH`] counts for proximity, placed so that the first
+//! sample lies in bin 64. The window never misses a sample: one outside it re-places the window,
+//! doubling the bin width as often as needed to hold every sample so far. So a glitch (even as the
+//! first sample) costs resolution, never the percentile: a P95 is always the upper edge of the
+//! bin that holds it, at most one bin width above the true one.
 
 mod collector;
 mod histogram;

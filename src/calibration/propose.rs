@@ -367,4 +367,32 @@ mod tests {
         let p = propose(&c.report(false, 0.0, false), &Rule::default(), |_| [1.0; 4]);
         assert_eq!(p.cells[0].flags, vec![CellFlag::Stuck { channel: 1 }, CellFlag::FewSamples { n: 10 }]);
     }
+
+    /// One glitch as the first sample of a collection (the operator's hand just leaving the skin)
+    /// used to anchor the histogram window above every later sample: the 95th percentile fell
+    /// below the window, was reported as the maximum (the glitch, 900 counts), and that one cell
+    /// drove the proposed F_c,th to ~0.87, blinding the skin after `skinctl tune --apply`. The
+    /// window now holds every sample: the proposal is the one without the glitch.
+    #[test]
+    fn a_first_sample_glitch_does_not_blow_up_the_proposed_threshold() {
+        let collect = |glitch: bool| {
+            let mut c = NoiseCollector::new(&[1, 2]);
+            if glitch {
+                c.push(0, [300, 300, 300, 700]);
+            }
+            for k in 0..1250u32 {
+                let f = 4 + (k % 3) as u16;
+                c.push(0, [f, f, f + 1, 700 + (k % 20) as u16]);
+                c.push(1, [f, f + 1, f, 700 + (k % 20) as u16]);
+            }
+            c.report(false, 5.0, false)
+        };
+        let (glitched, clean) = (collect(true), collect(false));
+        let p95 = glitched.cells[0].channels[FC_SUM].p95.unwrap();
+        assert_eq!(p95, 19.0, "1250 of its 1251 force sums are 13, 16 or 19 counts");
+        let p = propose(&glitched, &Rule::default(), |_| [1.0; 4]);
+        let f_c_th = p.f_c_th.unwrap();
+        assert!(f_c_th < 0.05, "F_c,th proposed {f_c_th} ({:.0} counts)", f_c_th * 1024.0);
+        assert_eq!(p.f_c_th, propose(&clean, &Rule::default(), |_| [1.0; 4]).f_c_th);
+    }
 }
