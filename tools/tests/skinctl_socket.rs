@@ -296,6 +296,22 @@ fn tune_apply_sets_thresholds_and_healthy_baselines() {
     assert!(v["error"].as_str().unwrap().contains("need data mode"), "{v}");
 }
 
+/// The proposed thresholds sit just above the noise around the NEW baselines: applied while the
+/// old baselines are in force, idle offsets would count as contact. `tune --apply` sends every
+/// baseline first (300 cells: two requests of at most 256), the thresholds after them.
+#[test]
+fn tune_apply_sends_baselines_before_thresholds() {
+    let ids: Vec<u16> = (1..=300).collect();
+    let s = start("tune-order", &ids, Some(idle_skin_of(300, STUCK_ID)));
+    let (o, v) = tune(&s, &["--apply", "--no-plot"], &s.dir.join("unused.png"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(v["applied"], true);
+    let calls = s.handler.calls();
+    let applied: Vec<&str> = calls.iter().map(String::as_str).filter(|c| !c.starts_with("noise_")).collect();
+    assert_eq!(applied[..3], ["set_baselines 256", "set_baselines 43", "set_params"], "{calls:?}");
+    assert!(applied[3].starts_with("set_event_deltas"), "{calls:?}");
+}
+
 #[test]
 fn tune_table_is_readable() {
     let ids: Vec<u16> = (1..=12).collect();

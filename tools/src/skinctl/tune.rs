@@ -177,14 +177,27 @@ fn apply(c: &mut Client, a: &Args, p: &Proposal) -> Result<(u64, Vec<String>), S
     let (Some(f_c_th), Some(f_p_th)) = (p.f_c_th, p.f_p_th) else {
         return Err("no healthy cell: nothing to apply".into());
     };
-    let values = [("f_c_th".to_string(), f_c_th), ("f_p_th".to_string(), f_p_th)].into();
-    let reply = c.call(&Request::SetParams { values }).map_err(|e| e.to_string())?;
-    let version = reply.version.unwrap_or(0);
+    // Baselines first, thresholds only once every baseline was accepted: the proposed thresholds
+    // sit just above the noise around the NEW baselines, so with the old baselines still in force
+    // an idle cell's offset would count as contact (phantom touches).
     let healthy: Vec<CellBaseline> =
         p.cells.iter().filter(|c| !c.is_broken()).map(|c| CellBaseline { id: c.id, baseline: c.baseline }).collect();
+    let mut accepted = 0;
     for chunk in healthy.chunks(MAX_BASELINES_PER_REQUEST) {
-        c.call(&Request::SetBaselines { cells: chunk.to_vec() }).map_err(|e| format!("baselines: {e}"))?;
+        c.call(&Request::SetBaselines { cells: chunk.to_vec() }).map_err(|e| {
+            format!(
+                "baselines: {e}; the thresholds were NOT changed (new baselines for the first {accepted} of {} \
+                 healthy cells, the rest keep theirs); run tune --apply again",
+                healthy.len()
+            )
+        })?;
+        accepted += chunk.len();
     }
+    let values = [("f_c_th".to_string(), f_c_th), ("f_p_th".to_string(), f_p_th)].into();
+    let reply = c.call(&Request::SetParams { values }).map_err(|e| {
+        format!("thresholds: {e} (the new baselines of all {} healthy cells are in force)", healthy.len())
+    })?;
+    let version = reply.version.unwrap_or(0);
     let mut notes = vec![format!("baselines of {} healthy cells (broken cells kept theirs)", healthy.len())];
     let deltas = p.event_delta_force.zip(p.event_delta_proximity);
     if let Some((force, proximity)) = deltas {
