@@ -312,6 +312,25 @@ fn tune_apply_sends_baselines_before_thresholds() {
     assert!(applied[3].starts_with("set_event_deltas"), "{calls:?}");
 }
 
+/// Duration arguments that are not positive finite seconds (NaN, infinity, zero, negative, one
+/// `Duration` cannot hold) are usage errors, exit 2, naming the argument: never a panic (101).
+#[test]
+fn duration_arguments_that_are_not_seconds_are_usage_errors() {
+    for args in [
+        &["status", "--socket", "/x", "--timeout", "nan"][..],
+        &["status", "--socket", "/x", "--timeout", "inf"],
+        &["status", "--socket", "/x", "--watch", "--interval", "NaN"],
+        &["status", "--socket", "/x", "--watch", "--interval", "0"],
+        &["tune", "--socket", "/x", "--seconds", "1e300"],
+        &["tune", "--socket", "/x", "--seconds=-5"],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_skinctl")).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("invalid value") && err.contains("seconds must be"), "{args:?}: {err}");
+    }
+}
+
 #[test]
 fn tune_table_is_readable() {
     let ids: Vec<u16> = (1..=12).collect();

@@ -23,8 +23,24 @@ pub struct SocketArgs {
     #[arg(long, global = true)]
     pub json: bool,
     /// Seconds to wait for a reply.
-    #[arg(long, global = true, default_value_t = 10.0)]
+    #[arg(long, global = true, default_value_t = 10.0, value_parser = positive_seconds)]
     pub timeout: f64,
+}
+
+/// The most seconds a duration argument takes (`--timeout`, `--interval`, `tune --seconds`):
+/// about 11.6 days, far below what `Duration::from_secs_f64` can hold even tripled.
+pub const MAX_SECONDS: f64 = 1e6;
+
+/// clap value parser for a duration in seconds: a finite number in (0, [`MAX_SECONDS`]]. NaN,
+/// infinity, 0, negative or huge values are usage errors (exit 2), never a panic in
+/// `Duration::from_secs_f64`.
+pub fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number of seconds"))?;
+    if v.is_finite() && v > 0.0 && v <= MAX_SECONDS {
+        Ok(v)
+    } else {
+        Err(format!("seconds must be a finite number in (0, {MAX_SECONDS}], got {s}"))
+    }
 }
 
 impl SocketArgs {
@@ -177,5 +193,16 @@ mod tests {
         let args = SocketArgs { socket: Some("/x.sock".into()), config: Some(cfg), json: false, timeout: 1.0 };
         assert_eq!(args.socket_path().unwrap(), PathBuf::from("/x.sock"));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn seconds_are_positive_finite_and_bounded() {
+        assert_eq!(positive_seconds("2.5"), Ok(2.5));
+        assert_eq!(positive_seconds(" 1e6 "), Ok(1e6));
+        for bad in ["nan", "NaN", "inf", "-inf", "0", "-1", "1e300", "1000001", "soon", ""] {
+            assert!(positive_seconds(bad).is_err(), "{bad} accepted");
+        }
+        // What the callers compute from the largest value still makes a Duration.
+        let _ = Duration::from_secs_f64(MAX_SECONDS * 3.0 + 10.0);
     }
 }

@@ -15,7 +15,7 @@ pub struct Args {
     #[arg(long)]
     pub watch: bool,
     /// Seconds between refreshes with --watch.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = super::ctl::positive_seconds)]
     pub interval: f64,
     /// With --watch: stop after this many refreshes (0 = never).
     #[arg(long, default_value_t = 0)]

@@ -19,7 +19,7 @@ use super::plot::{BLACK, BLUE, Canvas, GREY, RED, WHITE};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Seconds of samples to collect (the daemon's clock).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = super::ctl::positive_seconds)]
     pub seconds: f64,
     /// Milliseconds between progress polls.
     #[arg(long, default_value_t = 250)]
@@ -62,9 +62,6 @@ pub fn run(a: Args) -> ExitCode {
 fn tune(a: &Args) -> Result<(), String> {
     if a.write_config && a.socket.config.is_none() {
         return Err("--write-config needs --config FILE".into());
-    }
-    if !(a.seconds.is_finite() && a.seconds > 0.0) {
-        return Err(format!("--seconds must be > 0, got {}", a.seconds));
     }
     let mut c = a.socket.connect()?;
     let report = collect(&mut c, a)?;
