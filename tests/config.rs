@@ -317,10 +317,9 @@ fn timeouts_shorter_than_the_period_they_supervise_are_refused() {
     assert_eq!(errs[0].key, "runtime.skin_silence_ms");
     let m = &errs[0].message;
     assert!(m.contains("at least two sample periods, 400 ms") && m.contains("skin.sample_rate_hz = 5"), "{m}");
-    let ok = minimal().replace("sample_rate_hz = 250.0", "sample_rate_hz = 5.0").replace(
-        "period_us = 2000",
-        "period_us = 2000\nskin_silence_ms = 400",
-    );
+    let ok = minimal()
+        .replace("sample_rate_hz = 250.0", "sample_rate_hz = 5.0")
+        .replace("period_us = 2000", "period_us = 2000\nskin_silence_ms = 400");
     config::parse(&ok, MINIMAL).expect("skin_silence_ms = 400 covers two 200 ms frames");
 
     let (_, errs) = errors_with("frequency = 500.0", "frequency = 10.0");
@@ -339,7 +338,8 @@ fn timeouts_shorter_than_the_period_they_supervise_are_refused() {
 /// of them would fault event mode on one late heartbeat.
 #[test]
 fn a_heartbeat_timeout_below_two_heartbeat_periods_is_refused() {
-    let (_, errs) = errors_with("period_us = 2000", "period_us = 2000\nrest_period_ms = 50\nheartbeat_timeout_ms = 150");
+    let (_, errs) =
+        errors_with("period_us = 2000", "period_us = 2000\nrest_period_ms = 50\nheartbeat_timeout_ms = 150");
     assert_eq!(errs.len(), 1, "{errs:?}");
     assert_eq!(errs[0].key, "runtime.heartbeat_timeout_ms");
     assert!(errs[0].message.contains("at least two heartbeat periods, 200 ms"), "{}", errs[0].message);
@@ -367,7 +367,11 @@ fn a_force_threshold_no_reading_can_exceed_is_refused() {
     assert_eq!((errs[0].key.as_str(), errs[0].line), ("thresholds.f_c_th", line_of(&text, "f_c_th = 15")));
     assert!(errs[0].message.contains("above the largest F_c any cell can report (2.9971"), "{}", errs[0].message);
     // A cell with larger scales reaches further: the bound is the table's.
-    let scaled = text.replacen("translation = [-0.20, 0.0, 0.06]", "translation = [-0.20, 0.0, 0.06]\nscale = [6.0, 6.0, 6.0, 1.0]", 1);
+    let scaled = text.replacen(
+        "translation = [-0.20, 0.0, 0.06]",
+        "translation = [-0.20, 0.0, 0.06]\nscale = [6.0, 6.0, 6.0, 1.0]",
+        1,
+    );
     config::parse(&scaled, MINIMAL).expect("F_c reaches 17.98 on the scaled cell");
     let (_, errs) = errors_with("f_p_th = 0.05", "f_p_th = 2");
     assert_eq!(errs[0].key, "thresholds.f_p_th");

@@ -13,12 +13,12 @@ pub mod schema;
 mod validate;
 
 pub use error::{ConfigError, ConfigErrors};
+pub use reach::FusionReach;
 pub use resolve::{Cell, Config, SkinConfig};
 pub use schema::{
     BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
 };
 pub use schema::{ControlGains, ControlLimits, ControlWeights, ResolverEntry};
-pub use reach::FusionReach;
 pub use validate::{check_event_delta_force, check_event_delta_proximity};
 
 use std::path::Path;

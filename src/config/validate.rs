@@ -478,13 +478,12 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
     if s.boxes.is_empty() {
         problems.push(p(&[Key("skin")]), "at least one `[[skin.box]]` is needed");
     }
-    match (&s.cells_file, s.cells.is_empty()) {
-        (Some(_), false) => problems.push(
+    // No cells at all is [`check_cells`]'s, for inline rows and a cells file alike.
+    if s.cells_file.is_some() && !s.cells.is_empty() {
+        problems.push(
             p(&[Key("skin"), Key("cells_file")]),
             "give the cell table either as `cells_file` or as inline `[[skin.cell]]` rows, not both",
-        ),
-        // No cells at all: [`check_cells`], for inline rows and a cells file alike.
-        _ => {}
+        );
     }
     for (n, b) in s.boxes.iter().enumerate() {
         let at = |k: &'static str| p(&[Key("skin"), Key("box"), Index(n), Key(k)]);
