@@ -7,17 +7,19 @@
 
 mod error;
 mod locate;
+mod reach;
 mod resolve;
 pub mod schema;
 mod validate;
 
 pub use error::{ConfigError, ConfigErrors};
+pub use reach::FusionReach;
 pub use resolve::{Cell, Config, SkinConfig};
 pub use schema::{
     BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
 };
 pub use schema::{ControlGains, ControlLimits, ControlWeights, ResolverEntry};
-pub use validate::check_event_delta_force;
+pub use validate::{check_event_delta_force, check_event_delta_proximity};
 
 use std::path::Path;
 
