@@ -5,13 +5,18 @@
 //! capture (`-i any`) and raw IPv4. From Ethernet, IPv4/UDP datagrams give their payload (the
 //! skin frame, SPEC.md over UDP) and EtherType 0x88B5 frames give theirs (skin over raw
 //! Ethernet). IP fragments, IPv6 and other protocols are skipped and counted.
+//!
+//! Packets cut by the capture's snap length (`tcpdump -s N`: stored length below the length on
+//! the wire) are skipped and counted too: the reader takes each packet raw and checks its
+//! lengths itself, because `pcap-file`'s checked packets refuse any packet longer than the snap
+//! length, which would end the whole capture at the first one.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use pcap_file::DataLink;
-use pcap_file::pcap::{PcapHeader, PcapPacket, PcapReader, PcapWriter};
+use pcap_file::pcap::{PcapHeader, PcapPacket, PcapReader, PcapWriter, RawPcapPacket};
+use pcap_file::{DataLink, TsResolution};
 
 use super::{Recording, Timed};
 
@@ -91,18 +96,36 @@ fn skin_payload(link: DataLink, data: &[u8]) -> Option<(Ports, &[u8])> {
 /// Reads every skin frame of a capture; `dst_port` keeps only UDP datagrams to that port.
 pub fn read(input: impl Read, dst_port: Option<u16>) -> Result<Capture, PcapError> {
     let mut reader = PcapReader::new(input).map_err(|e| PcapError(format!("not a pcap capture: {e}")))?;
-    let link = reader.header().datalink;
+    let header = reader.header();
     let mut cap = Capture::default();
-    while let Some(p) = reader.next_packet() {
-        let p = p.map_err(|e| PcapError(format!("broken capture after {} frames: {e}", cap.frames.len())))?;
-        match skin_payload(link, &p.data) {
+    while let Some(p) = reader.next_raw_packet() {
+        let broken = |e: &dyn std::fmt::Display, n: usize| PcapError(format!("broken capture after {n} frames: {e}"));
+        let p = p.map_err(|e| broken(&e, cap.frames.len()))?;
+        let ts = timestamp(&p, header.ts_resolution).map_err(|e| broken(&e, cap.frames.len()))?;
+        if p.incl_len < p.orig_len {
+            cap.skipped += 1; // cut by the snap length
+            continue;
+        }
+        match skin_payload(header.datalink, &p.data) {
             Some((ports, payload)) if dst_port.is_none() || ports.is_some_and(|(_, d)| Some(d) == dst_port) => {
-                cap.frames.push(Captured { ts: p.timestamp, ports, payload: payload.to_vec() })
+                cap.frames.push(Captured { ts, ports, payload: payload.to_vec() })
             }
             _ => cap.skipped += 1,
         }
     }
     Ok(cap)
+}
+
+/// A raw packet's capture time; an error for a sub-second part of a second or more.
+fn timestamp(p: &RawPcapPacket<'_>, resolution: TsResolution) -> Result<Duration, &'static str> {
+    let nanos = match resolution {
+        TsResolution::MicroSecond => p.ts_frac.checked_mul(1000),
+        TsResolution::NanoSecond => Some(p.ts_frac),
+    };
+    match nanos {
+        Some(ns) if ns < 1_000_000_000 => Ok(Duration::new(u64::from(p.ts_sec), ns)),
+        _ => Err("a packet's timestamp fraction is a second or more"),
+    }
 }
 
 /// Writes skin frames as Ethernet/IPv4/UDP packets from `src` to `dst` (127.0.0.1 and zero
@@ -209,4 +232,38 @@ pub fn play(capture: &Capture, socket: &UdpSocket, dest: SocketAddr, speed: f64)
     }
     rep.elapsed_s = start.elapsed().as_secs_f64();
     rep
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A capture made with a small snap length (`tcpdump -s 96`) stores a longer packet cut to
+    /// it (incl_len 96, orig_len 200). That packet is skipped and counted; the skin frame after it
+    /// is read.
+    #[test]
+    fn capture_with_a_snaplen_truncated_packet_is_read() {
+        // One whole skin datagram, as Ethernet/IPv4/UDP bytes.
+        let frame = [0x53u8, 0x4b, 1, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0];
+        let mut one = Vec::new();
+        let (src, dst) = ("127.0.0.1:50101".parse().unwrap(), "127.0.0.1:50100".parse().unwrap());
+        write(&mut one, src, dst, [(Duration::from_secs(1), &frame[..])]).unwrap();
+        let mut r = PcapReader::new(&one[..]).unwrap();
+        let whole = r.next_packet().unwrap().unwrap().data.into_owned();
+        assert!(whole.len() <= 96);
+
+        let header = PcapHeader { datalink: DataLink::ETHERNET, snaplen: 96, ..PcapHeader::default() };
+        let mut out = Vec::new();
+        {
+            let mut w = PcapWriter::with_header(&mut out, header).unwrap();
+            let long = [0u8; 200];
+            w.write_packet(&PcapPacket::new(Duration::from_secs(1), 200, &long[..96])).unwrap();
+            w.write_packet(&PcapPacket::new(Duration::new(2, 5_000), whole.len() as u32, &whole)).unwrap();
+        }
+
+        let cap = read(&out[..], None).expect("a capture with a snaplen-truncated packet is a valid capture");
+        assert_eq!((cap.frames.len(), cap.skipped), (1, 1));
+        assert_eq!(cap.frames[0].payload, frame);
+        assert_eq!(cap.frames[0].ts, Duration::new(2, 5_000), "microsecond timestamps kept");
+    }
 }
