@@ -62,6 +62,10 @@ pub const DATA_PER_UDP_FRAME: usize = (MAX_FRAME_UDP - HEADER_LEN) / record::DAT
 pub const DATA_PER_ETHERNET_FRAME: usize = (MAX_FRAME_ETHERNET - HEADER_LEN) / record::DATA_LEN;
 /// EVENT records that fit one UDP frame: (1472 - 20) / 10.
 pub const EVENTS_PER_UDP_FRAME: usize = (MAX_FRAME_UDP - HEADER_LEN) / record::EVENT_LEN;
+/// EVENT records that fit one raw-Ethernet frame: (1500 - 20) / 10. EVENT is the shortest
+/// box -> PC record, so no frame carries more box -> PC records than this (unknown record types,
+/// 2 bytes at least, may come in greater numbers).
+pub const EVENTS_PER_ETHERNET_FRAME: usize = (MAX_FRAME_ETHERNET - HEADER_LEN) / record::EVENT_LEN;
 
 /// Decode a received UDP payload: header checks (magic, version) and record chain, then the records.
 pub fn decode(payload: &[u8]) -> Result<(FrameHeader, Records<'_>)> {

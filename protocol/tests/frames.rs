@@ -237,3 +237,29 @@ fn fill_yields_what_the_iterator_yields() {
     let mut slots = [Record::Unknown { kind: 0, len: 0 }; 8];
     assert_eq!(Frame::new_unchecked(&bytes[..]).records().fill(&mut slots), 2);
 }
+
+/// Records passed over by `fill_kept` take no slot: a frame of 161 two-byte records of a future
+/// type and one DATA record (358 bytes) fills one slot; a kept record beyond the slots is `None`.
+#[test]
+fn fill_kept_gives_unkept_records_no_slot() {
+    let mut records = vec![Record::Unknown { kind: 0x7E, len: 2 }; 161];
+    let sample = CellSample { cell: 7, ..Default::default() };
+    records.push(Record::Data(sample));
+    let mut buf = [0u8; MAX_FRAME];
+    let n = emit_frame(&FrameHeader::default(), &records, &mut buf).unwrap();
+    assert_eq!(n, 20 + 161 * 2 + 16);
+    let mut slots = [Record::Unknown { kind: 0, len: 0 }; 1];
+    let mut passed_over = 0;
+    let (_, mut recs) = decode(&buf[..n]).unwrap();
+    let kept = recs.fill_kept(&mut slots, |r| {
+        let keep = !matches!(r, Record::Unknown { .. });
+        passed_over += usize::from(!keep);
+        keep
+    });
+    assert_eq!((kept, passed_over, slots[0]), (Some(1), 161, Record::Data(sample)));
+    // Two kept records, one slot.
+    let n = emit_frame(&FrameHeader::default(), &[Record::Data(sample); 2], &mut buf).unwrap();
+    let (_, mut recs) = decode(&buf[..n]).unwrap();
+    assert_eq!(recs.fill_kept(&mut slots, |_| true), None);
+    assert_eq!(EVENTS_PER_ETHERNET_FRAME, 148);
+}

@@ -1,8 +1,10 @@
-//! The replay engine: frames are decoded as the daemon's ingress decodes them
-//! (src/runtime/daemon/ingress.rs: source box check, sequence tracking, only DATA / EVENT /
-//! STATUS / KEYFRAME records reach the pipeline, a frame's records follow its `Frame` item), the
-//! newest robot state is held as the RTDE latest-value slot holds it, and every tick runs
-//! [`Pipeline::tick`] at the virtual time given.
+//! The replay engine: frames are accepted as the daemon's ingress accepts them, by the same
+//! [`FrameAcceptor`] (src/runtime/frame_accept.rs: source box check, the record limit, RESTART,
+//! sequence gaps and duplicates; only DATA / EVENT / STATUS / KEYFRAME records reach the
+//! pipeline, a frame's records follow its `Frame` item), the newest robot state is held as the
+//! RTDE latest-value slot holds it, and every tick runs [`Pipeline::tick`] at the virtual time
+//! given. What the replay cannot do is command a box: a frame whose records show another mode
+//! than the replay's (where the daemon sends SET_MODE again) is counted in `other_mode_frames`.
 
 use std::collections::VecDeque;
 
@@ -11,7 +13,8 @@ use skin_protocol::Record;
 use super::{CommandSample, Timed};
 use crate::config::{Config, SkinMode};
 use crate::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
-use crate::runtime::stats::{SeqEvent, SeqTracker};
+use crate::runtime::frame_accept::FrameAcceptor;
+use crate::runtime::stats::BoxCounters;
 
 /// What the replay's ingress did (the daemon's box counters, summed over boxes).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -23,13 +26,28 @@ pub struct ReplayCounters {
     pub foreign_sources: u64,
     pub sequence_gaps: u64,
     pub duplicates: u64,
+    /// Frames with RESTART (the box's sequence starts afresh).
+    pub restarts: u64,
+    /// Frames the box flagged OVERFLOW.
+    pub box_overflows: u64,
+    /// Frames whose records show another mode than the replay's (the daemon would command the box
+    /// again).
+    pub other_mode_frames: u64,
     pub robot_states: u64,
     pub ticks: u64,
 }
 
+/// One configured box: its acceptance state and its counters.
+struct BoxStream {
+    id: u16,
+    accept: FrameAcceptor,
+    counters: BoxCounters,
+}
+
 pub struct Replayer {
     pipeline: Pipeline,
-    boxes: Vec<(u16, SeqTracker)>,
+    mode: SkinMode,
+    boxes: Vec<BoxStream>,
     pending: VecDeque<Timed>,
     robot: Option<RobotInput>,
     counters: ReplayCounters,
@@ -39,7 +57,13 @@ impl Replayer {
     pub fn new(config: &Config, mode: SkinMode) -> Self {
         Self {
             pipeline: Pipeline::new(config, mode, false),
-            boxes: config.skin.boxes.iter().map(|b| (b.id, SeqTracker::new(64))).collect(),
+            mode,
+            boxes: config
+                .skin
+                .boxes
+                .iter()
+                .map(|b| BoxStream { id: b.id, accept: FrameAcceptor::new(), counters: BoxCounters::new() })
+                .collect(),
             pending: VecDeque::new(),
             robot: None,
             counters: ReplayCounters::default(),
@@ -74,26 +98,20 @@ impl Replayer {
             self.counters.malformed_frames += 1;
             return;
         };
-        let Some((_, seq)) = self.boxes.iter_mut().find(|(id, _)| *id == header.box_id) else {
+        let Some(b) = self.boxes.iter_mut().find(|b| b.id == header.box_id) else {
             self.counters.foreign_sources += 1;
             return;
         };
-        self.counters.frames += 1;
-        let event = seq.observe(header.sequence);
-        let gaps = match event {
-            SeqEvent::Duplicate => {
-                self.counters.duplicates += 1;
-                return;
-            }
-            SeqEvent::Gap(g) => g,
-            _ => 0,
+        let Ok(frame) = b.accept.accept(&header, records, &b.counters, arrival_ns) else {
+            return; // a duplicate or too many records: counted
         };
-        self.counters.sequence_gaps += u64::from(gaps);
-        self.pipeline.on_skin(&SkinInput::Frame { box_id: header.box_id, arrival_ns, gaps });
-        for r in records {
-            self.counters.records += 1;
+        if b.accept.other_mode(self.mode).is_some() {
+            self.counters.other_mode_frames += 1;
+        }
+        self.pipeline.on_skin(&SkinInput::Frame { box_id: header.box_id, arrival_ns, gaps: frame.gaps });
+        for r in b.accept.records() {
             if matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_)) {
-                self.pipeline.on_skin(&SkinInput::Record(r));
+                self.pipeline.on_skin(&SkinInput::Record(*r));
             }
         }
     }
@@ -102,7 +120,56 @@ impl Replayer {
         &self.pipeline
     }
 
+    /// The replay's own counters and the box counters, summed over boxes.
     pub fn counters(&self) -> ReplayCounters {
-        self.counters
+        let mut c = self.counters;
+        for b in &self.boxes {
+            let s = b.counters.snapshot(b.id);
+            c.frames += s.frames;
+            c.records += s.records;
+            c.malformed_frames += s.malformed_frames;
+            c.sequence_gaps += s.sequence_gaps;
+            c.duplicates += s.duplicates;
+            c.restarts += s.restarts;
+            c.box_overflows += s.box_overflows;
+        }
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use skin_protocol::{Flags, FrameHeader, Status};
+
+    use super::*;
+
+    fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
+        let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
+        let mut buf = [0u8; 256];
+        let n = skin_protocol::emit_frame(&header, &[Record::Status(Status::default())], &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    /// The ingress resets the box's sequence on a RESTART frame (SPEC.md 3.3), so must the
+    /// replay: a box that reboots 10 frames after it started sends 0 (RESTART), 1..9 again, and
+    /// none of them is a duplicate or a gap.
+    #[test]
+    fn replay_restarts_the_sequence_on_a_restart_frame_as_the_ingress_does() {
+        let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+        let mut r = Replayer::new(&config, SkinMode::Data);
+        let mut t = 1_000_000u64;
+        for seq in 0..10 {
+            r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
+            t += 1_000_000;
+        }
+        r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(0, Flags::RESTART) });
+        for seq in 1..10 {
+            t += 1_000_000;
+            r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
+        }
+        r.tick(t);
+        let c = r.counters();
+        assert_eq!((c.frames, c.duplicates, c.sequence_gaps, c.restarts), (20, 0, 0, 1));
+        assert_eq!(r.pipeline().skin().counters().heartbeats, 20, "every frame applied");
     }
 }

@@ -10,6 +10,7 @@
 //! - [`rt`]: the control thread: pinning, SCHED_FIFO, mlockall, stack pre-fault, absolute deadlines.
 //! - [`alloc_guard`]: counting allocator for tests that prove a tick allocates nothing.
 //! - [`stats`]: per-box ingress counters and the sequence-gap tracker.
+//! - [`frame_accept`]: which frames of a box are applied and their records (ingress and replay).
 //! - [`net`]: UDP (recvmmsg) and raw Ethernet (AF_PACKET) sockets with a source filter.
 //! - [`notify`]: systemd `sd_notify` over `$NOTIFY_SOCKET`.
 //! - [`logging`]: tracing to standard error, plain under the journal, colours only on a terminal.
@@ -19,6 +20,7 @@ pub mod alloc_guard;
 pub mod control_socket;
 pub mod daemon;
 pub mod doorbell;
+pub mod frame_accept;
 pub mod histogram;
 pub mod logging;
 pub mod net;

@@ -283,6 +283,34 @@ impl Records<'_> {
         n
     }
 
+    /// Like [`fill`](Self::fill), but only records for which `keep` is true take a slot of `out`:
+    /// the others are decoded, shown to `keep` and passed over (the slot is reused). A receiver
+    /// sizes `out` for the records it uses and keeps every record of a frame however many short
+    /// unknown records (2 bytes each, SPEC.md 5) come with them. Returns how many records were
+    /// kept, or `None` when more records are kept than `out` holds (the iterator then stands
+    /// after the first that did not fit).
+    #[inline]
+    pub fn fill_kept(&mut self, out: &mut [Record], mut keep: impl FnMut(&Record) -> bool) -> Option<usize> {
+        let cap = out.len();
+        let mut n = 0;
+        let mut spare = Record::Unknown { kind: 0, len: 0 };
+        loop {
+            let slot = match out.get_mut(n) {
+                Some(s) => s,
+                None => &mut spare,
+            };
+            if !self.next_into(slot) {
+                return Some(n);
+            }
+            if keep(slot) {
+                if n == cap {
+                    return None;
+                }
+                n += 1;
+            }
+        }
+    }
+
     #[inline(always)]
     fn next_into(&mut self, slot: &mut Record) -> bool {
         if self.remaining == 0 {

@@ -19,25 +19,23 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skin_protocol::{AckStatus, Flags, Mode, Record, RecordType};
+use skin_protocol::{AckStatus, Record, RecordType};
 
 use super::commands::BoxCommander;
 use crate::config::SkinMode;
 use crate::pipeline::SkinInput;
 use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
+use crate::runtime::frame_accept::{FrameAcceptor, MAX_RECORDS};
 use crate::runtime::net::{AsyncIngress, Source};
 use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
-use crate::runtime::stats::{BoxCounters, RecordKind, SeqEvent, SeqTracker};
+use crate::runtime::stats::BoxCounters;
 use crate::skin::CellIndex;
 
 /// At most one keyframe request per this long: a snapshot of 253 cells is 4 frames, and one
 /// request answers every loss before it [ns].
 pub const KEYFRAME_REQUEST_INTERVAL_NS: u64 = 100_000_000;
-
-/// Records decoded from one frame at most (a 1500-byte frame holds at most 92 DATA records).
-const MAX_RECORDS: usize = 160;
 
 /// Each kind of warning of a box (kernel drops, queue drops, malformed frames, a box in the wrong
 /// mode, a rejected command) is logged at most once per this long; every occurrence is counted
@@ -120,7 +118,8 @@ pub struct FrameHandler {
     pub box_id: u16,
     pub queue: RecordProducer<SkinInput>,
     pub counters: Arc<BoxCounters>,
-    pub seq: SeqTracker,
+    /// Which frames are applied and their records (shared with the replay).
+    pub accept: FrameAcceptor,
     pub index: Arc<CellIndex>,
     pub noise: Arc<SharedNoise>,
     pub commander: Arc<BoxCommander>,
@@ -134,7 +133,6 @@ pub struct FrameHandler {
     queue_warning: Throttle,
     rejected_warning: Throttle,
     malformed_warning: Throttle,
-    records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
 
@@ -154,7 +152,7 @@ impl FrameHandler {
             box_id,
             queue,
             counters,
-            seq: SeqTracker::new(64),
+            accept: FrameAcceptor::new(),
             index,
             noise,
             commander,
@@ -166,7 +164,6 @@ impl FrameHandler {
             queue_warning: Throttle::new(WARNING_INTERVAL_NS),
             rejected_warning: Throttle::new(WARNING_INTERVAL_NS),
             malformed_warning: Throttle::new(WARNING_INTERVAL_NS),
-            records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
     }
@@ -174,7 +171,7 @@ impl FrameHandler {
     /// One datagram / Ethernet payload from an accepted source.
     pub fn on_frame(&mut self, bytes: &[u8], arrival_ns: u64) {
         BoxCounters::add(&self.counters.bytes, bytes.len() as u64);
-        let (header, mut records) = match skin_protocol::decode(bytes) {
+        let (header, records) = match skin_protocol::decode(bytes) {
             Ok(v) => v,
             Err(e) => {
                 BoxCounters::add(&self.counters.malformed_frames, 1);
@@ -194,47 +191,22 @@ impl FrameHandler {
             BoxCounters::add(&self.counters.foreign_sources, 1);
             return;
         }
-        // decode() checked the whole record chain; only a frame with more records than any
-        // 1500-byte frame can hold is left over here.
-        let n = records.fill(&mut self.records);
-        if records.remaining() != 0 {
-            BoxCounters::add(&self.counters.malformed_frames, 1);
-            return;
-        }
-        BoxCounters::add(&self.counters.frames, 1);
-        self.counters.last_frame_ns.store(arrival_ns, Ordering::Relaxed);
-        // SPEC 3.3: a frame with RESTART starts the box's sequence afresh (no gap, no duplicate).
-        let restarted = header.flags.contains(Flags::RESTART);
-        if restarted {
-            self.seq.reset();
-            BoxCounters::add(&self.counters.restarts, 1);
-        }
-        let event = self.seq.observe(header.sequence);
-        self.counters.count_seq(event);
-        if matches!(event, SeqEvent::Duplicate) {
-            return;
-        }
-        let gaps = if let SeqEvent::Gap(g) = event { g } else { 0 };
-        let overflow = header.flags.contains(Flags::OVERFLOW);
-        if overflow {
-            BoxCounters::add(&self.counters.box_overflows, 1);
-        }
-        if gaps > 0 || overflow {
+        let Ok(frame) = self.accept.accept(&header, records, &self.counters, arrival_ns) else {
+            return; // a duplicate, or more records than a 1500-byte frame holds: counted
+        };
+        if frame.frames_lost() {
             self.frames_lost(arrival_ns);
         }
         let commanded = self.commander.commanded_mode();
-        let seen = self.records[..n].iter().filter_map(record_mode).find(|&m| m != commanded);
-        if restarted || seen.is_some() {
-            self.box_mode_differs(arrival_ns, seen, restarted);
+        let seen = self.accept.other_mode(commanded);
+        if frame.restarted || seen.is_some() {
+            self.box_mode_differs(arrival_ns, seen, frame.restarted);
         }
+        let gaps = frame.gaps;
 
         // Only records the control thread uses are queued; ACKs and unknown records end here.
         let mut queued = 0usize;
-        let mut kinds = [0u64; RecordKind::COUNT];
-        for r in &self.records[..n] {
-            if let Some(k) = RecordKind::of(r) {
-                kinds[k as usize] += 1;
-            }
+        for r in self.accept.records() {
             match r {
                 Record::Ack(a) => {
                     self.acked.fetch_max(u64::from(a.sequence), Ordering::Relaxed);
@@ -250,12 +222,6 @@ impl FrameHandler {
                 }
                 Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_) => queued += 1,
                 Record::Command(_) | Record::Unknown { .. } => {}
-            }
-        }
-        BoxCounters::add(&self.counters.records, n as u64);
-        for (counter, &k) in self.counters.kinds.iter().zip(&kinds) {
-            if k > 0 {
-                BoxCounters::add(counter, k);
             }
         }
         if self.queue.free() < queued + 1 {
@@ -277,7 +243,7 @@ impl FrameHandler {
         let collecting = self.noise.is_collecting();
         self.noise_batch.clear();
         let mut news = false;
-        for r in &self.records[..n] {
+        for r in self.accept.records() {
             match r {
                 Record::Data(s) => {
                     if collecting {
@@ -349,21 +315,6 @@ impl FrameHandler {
     }
 }
 
-/// The mode a record shows its cell in (DATA, EVENT, or the mode a KEYFRAME names); `None` for
-/// records that tell nothing about it.
-fn record_mode(r: &Record) -> Option<SkinMode> {
-    match r {
-        Record::Data(_) => Some(SkinMode::Data),
-        Record::Event(_) => Some(SkinMode::Event),
-        Record::Keyframe(k) => match k.mode {
-            Mode::Data => Some(SkinMode::Data),
-            Mode::Event => Some(SkinMode::Event),
-            Mode::Unknown(_) => None,
-        },
-        _ => None,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use std::io::Write;
@@ -371,7 +322,7 @@ mod tests {
     use std::sync::Mutex;
     use std::time::Duration;
 
-    use skin_protocol::{Command, FrameHeader, Status};
+    use skin_protocol::{Command, Flags, FrameHeader, Mode, Status};
 
     use super::*;
     use crate::config::{BoxEntry, Transport};
@@ -578,6 +529,28 @@ mod tests {
             [&c.restarts, &c.duplicates, &c.reordered, &c.sequence_gaps].map(|a| a.load(Ordering::Relaxed));
         assert_eq!(seq_counts, [1, 0, 0, 0], "restarts, duplicates, reordered, gaps");
         assert_eq!(c.frames.load(Ordering::Relaxed), 13, "every frame counted");
+    }
+
+    /// SPEC.md 5: unknown record types are skipped by their length, "It does not drop the
+    /// frame". 161 two-byte records of a future type plus one DATA record is a 358-byte valid v1
+    /// frame; its DATA record reaches the queue.
+    #[test]
+    fn frame_with_many_small_unknown_records_keeps_its_good_records() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        let mut records = vec![Record::Unknown { kind: 0x7E, len: 2 }; 161];
+        records.push(data(1));
+        let bytes = frame(0, Flags::NONE, &records);
+        assert_eq!(bytes.len(), 20 + 161 * 2 + 16);
+        assert!(skin_protocol::decode(&bytes).is_ok(), "the frame is valid v1");
+        h.on_frame(&bytes, 1_000 * MS);
+        let mut got = Vec::new();
+        queue.drain(usize::MAX, |i| got.push(i));
+        assert_eq!(h.counters.malformed_frames.load(Ordering::Relaxed), 0, "a valid frame counted as malformed");
+        assert_eq!(h.counters.frames.load(Ordering::Relaxed), 1);
+        assert_eq!(h.counters.records.load(Ordering::Relaxed), 162, "every record counted");
+        assert_eq!(got.len(), 2, "the Frame marker and the DATA record: {got:?}");
+        assert_eq!(got[1], SkinInput::Record(data(1)));
     }
 
     #[test]

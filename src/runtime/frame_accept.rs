@@ -1,0 +1,225 @@
+//! Frame acceptance of one interface box: which of its decoded frames are applied, and the
+//! records each one gives. One implementation, used by the daemon's ingress
+//! (`runtime::daemon::ingress`) and by the replay (`replay::Replayer`), so that a replay decides
+//! as the daemon decides.
+//!
+//! For a frame whose header names the box ([`FrameAcceptor::accept`]):
+//!
+//! 1. Records: the records the PC uses (DATA, EVENT, STATUS, KEYFRAME, ACK) are kept in at most
+//!    [`MAX_RECORDS`] preallocated slots; records of unknown types (SPEC.md 5) and COMMAND records
+//!    (PC -> box, nothing for the PC) take no slot, so any number of them costs no good record.
+//!    More used records than [`MAX_RECORDS`] only fit a frame longer than a 1500-byte MTU allows
+//!    (SPEC.md 2): that frame is malformed and nothing of it is used.
+//! 2. Sequence (SPEC.md 3.3): a frame with RESTART starts the box's sequence afresh (no gap, no
+//!    duplicate); a duplicate is counted and not applied; a gap is counted and reported.
+//! 3. Counting into the box's [`BoxCounters`]: frames, restarts, sequence events, box overflows;
+//!    for an applied frame its records and their kinds.
+
+use skin_protocol::{Flags, FrameHeader, Mode, Record, Records};
+
+use super::stats::{BoxCounters, RecordKind, SeqEvent, SeqTracker};
+use crate::config::SkinMode;
+
+/// Box -> PC records kept from one frame at most: EVENT, 10 bytes, is the shortest of them, so a
+/// 1500-byte frame holds (1500 - 20) / 10 = 148.
+pub const MAX_RECORDS: usize = skin_protocol::EVENTS_PER_ETHERNET_FRAME;
+
+/// Sequence numbers behind the newest by at most this many are late frames, further behind a
+/// restart of the box's counter ([`SeqTracker`]).
+pub const REORDER_WINDOW: u32 = 64;
+
+/// Why a frame is not applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refused {
+    /// More used records than [`MAX_RECORDS`] (counted in `malformed_frames`).
+    TooManyRecords,
+    /// The sequence number of the newest frame again (counted in `duplicates`).
+    Duplicate,
+}
+
+/// What an applied frame says besides its records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Accepted {
+    /// Sequence numbers skipped before this frame.
+    pub gaps: u32,
+    /// The frame carries RESTART: the box (re)started and forgot every command.
+    pub restarted: bool,
+    /// The box flagged OVERFLOW: it dropped records itself.
+    pub overflow: bool,
+}
+
+impl Accepted {
+    /// Frames of the box may have been lost before this one (a gap or the box's overflow).
+    pub fn frames_lost(&self) -> bool {
+        self.gaps > 0 || self.overflow
+    }
+}
+
+/// Sequence state and record slots of one box; allocates only in [`FrameAcceptor::new`].
+pub struct FrameAcceptor {
+    seq: SeqTracker,
+    records: Vec<Record>,
+    kept: usize,
+}
+
+impl Default for FrameAcceptor {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl FrameAcceptor {
+    pub fn new() -> Self {
+        Self {
+            seq: SeqTracker::new(REORDER_WINDOW),
+            records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
+            kept: 0,
+        }
+    }
+
+    /// Decides on one decoded frame of this box (the caller checked the header's box id) and
+    /// counts it into `counters`. On `Ok` the frame's used records are [`records`](Self::records).
+    pub fn accept(
+        &mut self,
+        header: &FrameHeader,
+        mut records: Records<'_>,
+        counters: &BoxCounters,
+        arrival_ns: u64,
+    ) -> Result<Accepted, Refused> {
+        self.kept = 0;
+        let total = records.remaining();
+        let Some(kept) = records.fill_kept(&mut self.records, is_used) else {
+            BoxCounters::add(&counters.malformed_frames, 1);
+            return Err(Refused::TooManyRecords);
+        };
+        BoxCounters::add(&counters.frames, 1);
+        counters.last_frame_ns.store(arrival_ns, std::sync::atomic::Ordering::Relaxed);
+        // SPEC 3.3: a frame with RESTART starts the box's sequence afresh (no gap, no duplicate).
+        let restarted = header.flags.contains(Flags::RESTART);
+        if restarted {
+            self.seq.reset();
+            BoxCounters::add(&counters.restarts, 1);
+        }
+        let event = self.seq.observe(header.sequence);
+        counters.count_seq(event);
+        if event == SeqEvent::Duplicate {
+            return Err(Refused::Duplicate);
+        }
+        let overflow = header.flags.contains(Flags::OVERFLOW);
+        if overflow {
+            BoxCounters::add(&counters.box_overflows, 1);
+        }
+        self.kept = kept;
+        BoxCounters::add(&counters.records, u64::from(total));
+        let mut kinds = [0u64; RecordKind::COUNT];
+        for r in self.records() {
+            if let Some(k) = RecordKind::of(r) {
+                kinds[k as usize] += 1;
+            }
+        }
+        for (counter, &k) in counters.kinds.iter().zip(&kinds) {
+            if k > 0 {
+                BoxCounters::add(counter, k);
+            }
+        }
+        let gaps = if let SeqEvent::Gap(g) = event { g } else { 0 };
+        Ok(Accepted { gaps, restarted, overflow })
+    }
+
+    /// The used records of the frame last accepted (empty after a refused one), in frame order.
+    pub fn records(&self) -> &[Record] {
+        &self.records[..self.kept]
+    }
+
+    /// The first mode other than `commanded` that the accepted frame's records show their cells
+    /// in (DATA, EVENT, or the mode a KEYFRAME names): the box streams in another mode.
+    pub fn other_mode(&self, commanded: SkinMode) -> Option<SkinMode> {
+        self.records().iter().filter_map(record_mode).find(|&m| m != commanded)
+    }
+}
+
+/// The records the PC uses from a box's frame.
+fn is_used(r: &Record) -> bool {
+    matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_) | Record::Ack(_))
+}
+
+/// The mode a record shows its cell in (DATA, EVENT, or the mode a KEYFRAME names); `None` for
+/// records that tell nothing about it.
+fn record_mode(r: &Record) -> Option<SkinMode> {
+    match r {
+        Record::Data(_) => Some(SkinMode::Data),
+        Record::Event(_) => Some(SkinMode::Event),
+        Record::Keyframe(k) => match k.mode {
+            Mode::Data => Some(SkinMode::Data),
+            Mode::Event => Some(SkinMode::Event),
+            Mode::Unknown(_) => None,
+        },
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use skin_protocol::{CellSample, Modality, Status};
+
+    use super::*;
+
+    fn frame(sequence: u32, flags: Flags, records: &[Record]) -> Vec<u8> {
+        let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
+        let mut buf = [0u8; 1500];
+        let n = skin_protocol::emit_frame(&header, records, &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    fn accept(a: &mut FrameAcceptor, c: &BoxCounters, bytes: &[u8]) -> Result<Accepted, Refused> {
+        let (header, records) = skin_protocol::decode(bytes).unwrap();
+        a.accept(&header, records, c, 1)
+    }
+
+    /// The most EVENT records a 1500-byte frame holds are all kept; one more used record than
+    /// the slots (only in a frame longer than the MTU) makes the frame malformed.
+    #[test]
+    fn a_full_ethernet_frame_of_events_is_kept_and_a_longer_one_refused() {
+        let (mut a, c) = (FrameAcceptor::new(), BoxCounters::new());
+        let event = Record::Event(skin_protocol::Event { cell: 3, modality: Modality::Force, ..Default::default() });
+        let full = frame(0, Flags::NONE, &[event; MAX_RECORDS]);
+        assert_eq!(full.len(), 1500);
+        assert!(accept(&mut a, &c, &full).is_ok());
+        assert_eq!(a.records().len(), 148);
+        let header = FrameHeader { box_id: 1, sequence: 1, ..Default::default() };
+        let mut buf = [0u8; 1600];
+        let n = skin_protocol::emit_frame(&header, &[event; MAX_RECORDS + 1], &mut buf).unwrap();
+        assert_eq!(accept(&mut a, &c, &buf[..n]), Err(Refused::TooManyRecords));
+        assert!(a.records().is_empty());
+        let s = c.snapshot(1);
+        assert_eq!((s.frames, s.records, s.malformed_frames, s.kinds.force_events), (1, 148, 1, 148));
+    }
+
+    #[test]
+    fn a_restart_frame_starts_the_sequence_afresh_and_a_duplicate_is_refused() {
+        let (mut a, c) = (FrameAcceptor::new(), BoxCounters::new());
+        let status = [Record::Status(Status::default())];
+        for seq in 0..10 {
+            assert!(accept(&mut a, &c, &frame(seq, Flags::NONE, &status)).is_ok());
+        }
+        let restart = accept(&mut a, &c, &frame(0, Flags::RESTART, &status)).unwrap();
+        assert_eq!(restart, Accepted { gaps: 0, restarted: true, overflow: false });
+        for seq in 1..10 {
+            assert!(accept(&mut a, &c, &frame(seq, Flags::NONE, &status)).is_ok(), "frame {seq} after the restart");
+        }
+        assert_eq!(accept(&mut a, &c, &frame(9, Flags::NONE, &status)), Err(Refused::Duplicate));
+        let gap = accept(&mut a, &c, &frame(12, Flags::OVERFLOW, &status)).unwrap();
+        assert_eq!((gap.gaps, gap.overflow, gap.frames_lost()), (2, true, true));
+        let s = c.snapshot(1);
+        assert_eq!((s.frames, s.restarts, s.duplicates, s.sequence_gaps, s.box_overflows), (22, 1, 1, 2, 1));
+        assert_eq!(s.kinds.heartbeats, 21, "the duplicate's records are not counted");
+    }
+
+    #[test]
+    fn the_other_mode_is_what_the_records_show() {
+        let (mut a, c) = (FrameAcceptor::new(), BoxCounters::new());
+        let data = Record::Data(CellSample { cell: 1, ..Default::default() });
+        accept(&mut a, &c, &frame(0, Flags::NONE, &[Record::Status(Status::default()), data])).unwrap();
+        assert_eq!((a.other_mode(SkinMode::Event), a.other_mode(SkinMode::Data)), (Some(SkinMode::Data), None));
+    }
+}
