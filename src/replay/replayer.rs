@@ -26,6 +26,9 @@ pub struct ReplayCounters {
     pub foreign_sources: u64,
     pub sequence_gaps: u64,
     pub duplicates: u64,
+    /// Records of unknown types and frames with reserved flag bits (SPEC.md 5).
+    pub unknown_records: u64,
+    pub unknown_flags: u64,
     /// Frames with RESTART (the box's sequence starts afresh).
     pub restarts: u64,
     /// Frames the box flagged OVERFLOW.
@@ -131,6 +134,8 @@ impl Replayer {
             c.sequence_gaps += s.sequence_gaps;
             c.duplicates += s.duplicates;
             c.restarts += s.restarts;
+            c.unknown_records += s.unknown_records;
+            c.unknown_flags += s.unknown_flags;
             c.box_overflows += s.box_overflows;
         }
         c

@@ -12,8 +12,10 @@
 //!    (SPEC.md 2): that frame is malformed and nothing of it is used.
 //! 2. Sequence (SPEC.md 3.3): a frame with RESTART starts the box's sequence afresh (no gap, no
 //!    duplicate); a duplicate is counted and not applied; a gap is counted and reported.
-//! 3. Counting into the box's [`BoxCounters`]: frames, restarts, sequence events, box overflows;
-//!    for an applied frame its records and their kinds.
+//! 3. Counting into the box's [`BoxCounters`]: frames, frames with reserved flag bits
+//!    (`unknown_flags`), restarts, sequence events, box overflows; for an applied frame its
+//!    records, their kinds and its records of unknown types (`unknown_records`), the two counters
+//!    SPEC.md 5 names: they show a box that speaks a later protocol version.
 
 use skin_protocol::{Flags, FrameHeader, Mode, Record, Records};
 
@@ -88,11 +90,19 @@ impl FrameAcceptor {
     ) -> Result<Accepted, Refused> {
         self.kept = 0;
         let total = records.remaining();
-        let Some(kept) = records.fill_kept(&mut self.records, is_used) else {
+        let mut unknown = 0u64;
+        let used = |r: &Record| {
+            unknown += u64::from(matches!(r, Record::Unknown { .. }));
+            is_used(r)
+        };
+        let Some(kept) = records.fill_kept(&mut self.records, used) else {
             BoxCounters::add(&counters.malformed_frames, 1);
             return Err(Refused::TooManyRecords);
         };
         BoxCounters::add(&counters.frames, 1);
+        if header.flags.unknown_bits() != 0 {
+            BoxCounters::add(&counters.unknown_flags, 1);
+        }
         counters.last_frame_ns.store(arrival_ns, std::sync::atomic::Ordering::Relaxed);
         // SPEC 3.3: a frame with RESTART starts the box's sequence afresh (no gap, no duplicate).
         let restarted = header.flags.contains(Flags::RESTART);
@@ -111,6 +121,9 @@ impl FrameAcceptor {
         }
         self.kept = kept;
         BoxCounters::add(&counters.records, u64::from(total));
+        if unknown > 0 {
+            BoxCounters::add(&counters.unknown_records, unknown);
+        }
         let mut kinds = [0u64; RecordKind::COUNT];
         for r in self.records() {
             if let Some(k) = RecordKind::of(r) {

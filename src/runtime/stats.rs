@@ -21,6 +21,12 @@ pub struct BoxCounters {
     pub malformed_frames: AtomicU64,
     pub foreign_sources: AtomicU64,
     pub unknown_cells: AtomicU64,
+    /// Records of a type this version does not know, skipped by their length (SPEC.md 5); in the
+    /// frames applied (as `records`).
+    pub unknown_records: AtomicU64,
+    /// Frames (counted in `frames`) whose header sets reserved flag bits (SPEC.md 5). Either
+    /// counter above 0: the box speaks a later protocol version than this daemon.
+    pub unknown_flags: AtomicU64,
     /// Sequence numbers skipped (sum of [`SeqEvent::Gap`] sizes).
     pub sequence_gaps: AtomicU64,
     pub duplicates: AtomicU64,
@@ -134,6 +140,8 @@ impl BoxCounters {
             malformed_frames: l(&self.malformed_frames),
             foreign_sources: l(&self.foreign_sources),
             unknown_cells: l(&self.unknown_cells),
+            unknown_records: l(&self.unknown_records),
+            unknown_flags: l(&self.unknown_flags),
             sequence_gaps: l(&self.sequence_gaps),
             duplicates: l(&self.duplicates),
             reordered: l(&self.reordered),
@@ -171,6 +179,10 @@ pub struct BoxCountersSnapshot {
     pub malformed_frames: u64,
     pub foreign_sources: u64,
     pub unknown_cells: u64,
+    #[serde(default)]
+    pub unknown_records: u64,
+    #[serde(default)]
+    pub unknown_flags: u64,
     pub sequence_gaps: u64,
     pub duplicates: u64,
     pub reordered: u64,

@@ -72,6 +72,7 @@ fn status_summary_and_json() {
         "{t}"
     );
     assert!(t.contains("box 1      heard 3 ms ago  frames 1000  records 25300"), "{t}");
+    assert!(t.contains("unknown cells 0  unknown records 0  unknown flags 0  gaps 0"), "{t}");
     assert!(
         t.contains(
             "records: data 25290, force events 0, proximity events 0, other events 0, keyframe 0, heartbeats 10"
@@ -85,6 +86,10 @@ fn status_summary_and_json() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["ok"], true);
     assert_eq!(v["status"]["ticks"], 6250);
+    assert_eq!(
+        (&v["status"]["boxes"][0]["unknown_records"], &v["status"]["boxes"][0]["unknown_flags"]),
+        (&0.into(), &0.into())
+    );
 
     let o = skinctl(&s, &["status", "--watch", "--interval", "0.05", "--count", "3", "--json"]);
     assert!(o.status.success());

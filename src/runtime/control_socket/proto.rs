@@ -154,6 +154,13 @@ pub struct BoxCounters {
     pub malformed: u64,
     pub foreign_sources: u64,
     pub unknown_cells: u64,
+    /// Records of a type this daemon does not know, skipped (SPEC.md 5): the box speaks a later
+    /// protocol version.
+    #[serde(default)]
+    pub unknown_records: u64,
+    /// Frames that set reserved header flag bits (SPEC.md 5): a later protocol version too.
+    #[serde(default)]
+    pub unknown_flags: u64,
     pub sequence_gaps: u64,
     pub queue_drops: u64,
     /// Datagrams the kernel dropped before skind read them (receive buffer full, any source).

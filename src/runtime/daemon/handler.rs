@@ -106,6 +106,8 @@ impl ControlHandler for DaemonHandler {
                         malformed: s.malformed_frames,
                         foreign_sources: s.foreign_sources,
                         unknown_cells: s.unknown_cells,
+                        unknown_records: s.unknown_records,
+                        unknown_flags: s.unknown_flags,
                         sequence_gaps: s.sequence_gaps,
                         queue_drops: s.queue_drops,
                         kernel_drops: s.kernel_drops,

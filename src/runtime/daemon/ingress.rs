@@ -553,6 +553,32 @@ mod tests {
         assert_eq!(got[1], SkinInput::Record(data(1)));
     }
 
+    /// SPEC.md 5's forward-compatibility vector (flags 0x84: OVERFLOW and reserved bit 7; a
+    /// record of unknown type 0x7E; an extended DATA record; an EVENT) counts one frame with
+    /// unknown flags and one unknown record, the two counters the spec names, and queues the
+    /// DATA and the EVENT.
+    #[test]
+    fn the_forward_compat_vector_counts_one_unknown_record_and_one_frame_with_unknown_flags() {
+        let spec = include_str!("../../../protocol/SPEC.md");
+        let block = spec.split("```hex name=frame-forward-compat").nth(1).and_then(|b| b.split("```").next()).unwrap();
+        let bytes: Vec<u8> = block.split_whitespace().map(|h| u8::from_str_radix(h, 16).unwrap()).collect();
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        h.on_frame(&bytes, 1_000 * MS);
+        let s = h.counters.snapshot(1);
+        assert_eq!((s.frames, s.records, s.unknown_records, s.unknown_flags), (1, 3, 1, 1), "{s:?}");
+        assert_eq!((s.malformed_frames, s.box_overflows), (0, 1));
+        let mut got = Vec::new();
+        queue.drain(usize::MAX, |i| got.push(i));
+        assert!(
+            matches!(
+                got[..],
+                [SkinInput::Frame { .. }, SkinInput::Record(Record::Data(_)), SkinInput::Record(Record::Event(_))]
+            ),
+            "{got:?}"
+        );
+    }
+
     #[test]
     fn throttle_lets_one_event_through_per_interval() {
         let mut t = Throttle::new(10 * MS);

@@ -122,7 +122,7 @@ pub fn summary(s: &StatusReport) -> String {
         };
         let _ = writeln!(
             o,
-            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  gaps {}  drops {} (kernel {})  box overflows {}  keyframes asked {}  mode re-sent {}",
+            "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  unknown records {}  unknown flags {}  gaps {}  drops {} (kernel {})  box overflows {}  keyframes asked {}  mode re-sent {}",
             b.id,
             b.frames,
             b.records,
@@ -130,6 +130,8 @@ pub fn summary(s: &StatusReport) -> String {
             b.malformed,
             b.foreign_sources,
             b.unknown_cells,
+            b.unknown_records,
+            b.unknown_flags,
             b.sequence_gaps,
             b.queue_drops,
             b.kernel_drops,
