@@ -27,7 +27,7 @@ pub struct SkinCounters {
     pub events: u64,
     pub keyframes: u64,
     pub heartbeats: u64,
-    /// Records naming a cell that is not in the table.
+    /// Records naming a cell that is not in the table (those [`SkinState::addressed_cell`] names).
     pub unknown_cells: u64,
     /// Events of modalities the torque controller does not use (acceleration, temperature).
     pub other_events: u64,
@@ -66,6 +66,19 @@ impl SkinState {
 
     pub fn mode(&self) -> SkinMode {
         self.mode
+    }
+
+    /// The cell whose values a record sets, which [`on_record`](Self::on_record) looks up and
+    /// counts in `unknown_cells` when it is not in the table: DATA, KEYFRAME, and force and
+    /// proximity EVENTs (other modalities are counted in `other_events` only). The ingress's
+    /// per-box `unknown_cells` counts by the same rule, so the two agree.
+    pub fn addressed_cell(record: &Record) -> Option<u16> {
+        match record {
+            Record::Data(s) => Some(s.cell),
+            Record::Keyframe(k) => Some(k.sample.cell),
+            Record::Event(e) if matches!(e.modality, Modality::Force | Modality::Proximity) => Some(e.cell),
+            _ => None,
+        }
     }
 
     /// Applies one record (Alg. 3 / Alg. 5). Returns true for a heartbeat (STATUS).

@@ -23,7 +23,7 @@ use skin_protocol::{AckStatus, Record, RecordType};
 
 use super::commands::BoxCommander;
 use crate::config::SkinMode;
-use crate::pipeline::SkinInput;
+use crate::pipeline::{SkinInput, SkinState};
 use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
 use crate::runtime::frame_accept::{FrameAcceptor, MAX_RECORDS};
@@ -244,21 +244,15 @@ impl FrameHandler {
         self.noise_batch.clear();
         let mut news = false;
         for r in self.accept.records() {
-            match r {
-                Record::Data(s) => {
-                    if collecting {
-                        match self.index.get(s.cell) {
-                            Some(i) => self.noise_batch.push((i, [s.force[0], s.force[1], s.force[2], s.proximity])),
-                            None => BoxCounters::add(&self.counters.unknown_cells, 1),
-                        }
-                    } else if self.index.get(s.cell).is_none() {
-                        BoxCounters::add(&self.counters.unknown_cells, 1);
+            // Unknown cells by the skin state's own rule, so the two counters agree.
+            if let Some(cell) = SkinState::addressed_cell(r) {
+                match (self.index.get(cell), r) {
+                    (None, _) => BoxCounters::add(&self.counters.unknown_cells, 1),
+                    (Some(i), Record::Data(s)) if collecting => {
+                        self.noise_batch.push((i, [s.force[0], s.force[1], s.force[2], s.proximity]))
                     }
+                    _ => {}
                 }
-                Record::Event(e) if self.index.get(e.cell).is_none() => {
-                    BoxCounters::add(&self.counters.unknown_cells, 1);
-                }
-                _ => {}
             }
             if matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_)) {
                 self.queue.push(SkinInput::Record(*r));
@@ -577,6 +571,51 @@ mod tests {
             ),
             "{got:?}"
         );
+    }
+
+    /// The box counter `unknown_cells` counts KEYFRAME records of cells not in the table as it
+    /// counts DATA and EVENT records (a keyframe goes into the skin state the same way).
+    #[test]
+    fn keyframe_of_an_unknown_cell_is_counted_as_an_unknown_cell() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, _queue) = handler(&rx);
+        h.on_frame(&frame(0, Flags::NONE, &[data(99)]), 1_000 * MS);
+        assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), 1, "DATA of cell 99");
+        h.on_frame(&frame(1, Flags::NONE, &[keyframe(99, Mode::Data)]), 1_004 * MS);
+        assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), 2, "KEYFRAME of cell 99");
+    }
+
+    /// The ingress's `unknown_cells` and the skin state's count the same records: every kind of
+    /// record of an unknown cell, fed to both.
+    #[test]
+    fn the_ingress_and_the_skin_state_count_the_same_unknown_cells() {
+        use skin_protocol::Modality;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        let ev = |cell, modality| Record::Event(skin_protocol::Event { cell, modality, ..Default::default() });
+        let records = [
+            data(99),
+            data(1),
+            keyframe(98, Mode::Event),
+            keyframe(2, Mode::Event),
+            ev(97, Modality::Force),
+            ev(96, Modality::Proximity),
+            ev(95, Modality::Acceleration),
+            ev(94, Modality::Temperature),
+            ev(1, Modality::Proximity),
+            Record::Status(Status::default()),
+        ];
+        h.on_frame(&frame(0, Flags::NONE, &records), 1_000 * MS);
+        let mut cfg = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
+        cfg.skin.cells.retain(|c| c.id == 1 || c.id == 2);
+        let mut skin = SkinState::new(&cfg, SkinMode::Data);
+        queue.drain(usize::MAX, |i| {
+            if let SkinInput::Record(r) = i {
+                skin.on_record(&r);
+            }
+        });
+        assert_eq!(skin.counters().unknown_cells, 4, "DATA, KEYFRAME, force and proximity EVENT of unknown cells");
+        assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), skin.counters().unknown_cells);
     }
 
     #[test]
