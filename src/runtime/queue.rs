@@ -5,28 +5,30 @@
 //!
 //! # Full-queue policy
 //!
-//! The producer (the ingress task of one box) never waits for the consumer (the control thread):
-//! when the queue is full, [`RecordProducer::push`] **drops the newest record** (the one being
-//! pushed), counts it and returns `false`. The records already queued stay in order. Dropping the
-//! newest keeps the queue single-producer/single-consumer (dropping the oldest would need the
-//! producer to pop, which rtrb's SPSC contract forbids) and never blocks either side.
+//! This is the one place the policy is described; the ingress and docs/runtime.md refer here.
 //!
-//! What a drop costs depends on the skin mode:
+//! The producer never waits for the consumer, and the consumer never waits for the producer.
+//! What does not fit is **dropped whole, newest first, and counted** ([`QueueCounters::dropped`],
+//! in items); the items already queued stay in order. Dropping the newest keeps the queue
+//! single-producer/single-consumer (dropping the oldest would need the producer to pop, which
+//! rtrb's SPSC contract forbids). Two ways to push:
 //!
-//! - **Data mode**: every cell is re-sent every sample period (4 ms at 250 Hz), so a dropped
-//!   sample is replaced by the next one; the drop is counted and nothing else is needed.
-//! - **Event mode**: a cell only sends when its value changed by more than F_z,e,th (Alg. 5), so a
-//!   dropped event loses state: the control thread would keep the cell's old value until the
-//!   cell changes again. After a drop the ingress must therefore ask the box for a keyframe (a
-//!   full snapshot of every cell). [`RecordProducer::take_dropped`] returns `true` once per burst
-//!   of drops ("dropped since the last check") and clears the flag, so the ingress sends exactly
-//!   one keyframe request per burst.
+//! - [`RecordProducer::push_all`]: a batch of `n` items goes in whole or not at all (one check of
+//!   the free slots, one commit). The skin ingress pushes each frame so, its `Frame` marker and
+//!   its records: a frame is never split, so the control thread never sees half a frame. The
+//!   ingress counts each dropped frame in the box's `queue_drops` (frames) and, since in event
+//!   mode a dropped frame is lost skin state (a cell only sends again when its value changes by
+//!   more than F_z,e,th, Alg. 5), asks the box for a keyframe (a snapshot of every cell).
+//! - [`RecordProducer::push`]: one item; when the queue is full it is dropped and `false`
+//!   returned (the trace recorder's rows).
+//!
+//! In data mode a dropped sample is replaced by the cell's next sample one period later.
 //!
 //! The consumer drains at most a given number of records per tick ([`RecordConsumer::drain`]) so
 //! that a flood cannot make one tick take unbounded time; what is left is taken on the next tick.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Single-writer increment (see [`QueueCounters`]).
 #[inline]
@@ -45,15 +47,16 @@ pub struct QueueCounters {
 }
 
 impl QueueCounters {
-    /// Records accepted into the queue.
+    /// Items accepted into the queue.
     pub fn pushed(&self) -> u64 {
         self.pushed.load(Ordering::Relaxed)
     }
-    /// Records dropped because the queue was full.
+    /// Items dropped because the queue was full (a batch of [`RecordProducer::push_all`] counts
+    /// all its items).
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
     }
-    /// Records taken out by the consumer.
+    /// Items taken out by the consumer.
     pub fn popped(&self) -> u64 {
         self.popped.load(Ordering::Relaxed)
     }
@@ -63,18 +66,13 @@ impl QueueCounters {
 pub fn record_queue<T: Send>(capacity: usize) -> (RecordProducer<T>, RecordConsumer<T>) {
     let (producer, consumer) = rtrb::RingBuffer::new(capacity.max(1));
     let counters = Arc::new(QueueCounters::default());
-    let dropped_flag = Arc::new(AtomicBool::new(false));
-    (
-        RecordProducer { inner: producer, counters: counters.clone(), dropped_flag: dropped_flag.clone() },
-        RecordConsumer { inner: consumer, counters, dropped_flag },
-    )
+    (RecordProducer { inner: producer, counters: counters.clone() }, RecordConsumer { inner: consumer, counters })
 }
 
 /// The ingress end.
 pub struct RecordProducer<T> {
     inner: rtrb::Producer<T>,
     counters: Arc<QueueCounters>,
-    dropped_flag: Arc<AtomicBool>,
 }
 
 impl<T> RecordProducer<T> {
@@ -88,16 +86,27 @@ impl<T> RecordProducer<T> {
             }
             Err(rtrb::PushError::Full(_)) => {
                 bump(&self.counters.dropped, 1);
-                self.dropped_flag.store(true, Ordering::Relaxed);
                 false
             }
         }
     }
 
-    /// `true` if a record was dropped since the last call (then clears the flag). In event mode
-    /// the ingress answers `true` with a keyframe request to the box.
-    pub fn take_dropped(&mut self) -> bool {
-        self.dropped_flag.swap(false, Ordering::Relaxed)
+    /// Pushes the `n` items of `items` whole, or none of them when fewer than `n` slots are free:
+    /// then the `n` are counted as dropped and `false` returned (the full-queue policy above).
+    /// `items` should yield `n` items; extra ones are not taken, missing ones leave the batch
+    /// shorter. Wait-free, one commit for the batch, never allocates.
+    pub fn push_all(&mut self, n: usize, items: impl IntoIterator<Item = T>) -> bool {
+        match self.inner.write_chunk_uninit(n) {
+            Ok(chunk) => {
+                let pushed = chunk.fill_from_iter(items);
+                bump(&self.counters.pushed, pushed as u64);
+                true
+            }
+            Err(rtrb::chunks::ChunkError::TooFewSlots(_)) => {
+                bump(&self.counters.dropped, n as u64);
+                false
+            }
+        }
     }
 
     /// Free slots right now.
@@ -123,7 +132,6 @@ impl<T> RecordProducer<T> {
 pub struct RecordConsumer<T> {
     inner: rtrb::Consumer<T>,
     counters: Arc<QueueCounters>,
-    dropped_flag: Arc<AtomicBool>,
 }
 
 impl<T> RecordConsumer<T> {
@@ -161,12 +169,6 @@ impl<T> RecordConsumer<T> {
         self.inner.is_empty()
     }
 
-    /// `true` if the producer dropped a record that nobody has acknowledged through
-    /// [`RecordProducer::take_dropped`] yet (does not clear the flag).
-    pub fn drop_pending(&self) -> bool {
-        self.dropped_flag.load(Ordering::Relaxed)
-    }
-
     /// `true` once the producer is gone (the ingress task ended).
     pub fn is_abandoned(&self) -> bool {
         self.inner.is_abandoned()
@@ -198,17 +200,32 @@ mod tests {
         assert!(!p.push(101));
         let k = p.counters();
         assert_eq!((k.pushed(), k.dropped()), (4, 2));
-        assert!(c.drop_pending());
-        assert!(p.take_dropped());
-        assert!(!p.take_dropped(), "flag is per burst");
         let mut got = Vec::new();
         assert_eq!(c.drain(usize::MAX, |r| got.push(r)), 4);
         assert_eq!(got, vec![0, 1, 2, 3], "queued records kept, newest dropped");
         assert!(p.push(5));
-        assert!(!p.take_dropped());
         assert_eq!(c.pop(), Some(5));
         assert_eq!(c.pop(), None);
         assert_eq!(k.popped(), 5);
+    }
+
+    /// A batch goes in whole or not at all, and across the ring's wrap-around.
+    #[test]
+    fn push_all_takes_a_whole_batch_or_none_of_it() {
+        let (mut p, mut c) = record_queue::<u32>(8);
+        assert!(p.push_all(5, 0..5));
+        assert!(!p.push_all(4, 10..14), "3 slots free: none of the 4 is pushed");
+        let k = p.counters();
+        assert_eq!((k.pushed(), k.dropped()), (5, 4));
+        assert!(p.push_all(3, 20..23), "exactly the free slots");
+        let mut got = Vec::new();
+        c.drain(usize::MAX, |r| got.push(r));
+        assert_eq!(got, [0, 1, 2, 3, 4, 20, 21, 22]);
+        assert!(p.push_all(8, 30..38), "an empty queue takes its capacity, wrapping round");
+        got.clear();
+        c.drain(usize::MAX, |r| got.push(r));
+        assert_eq!(got, (30..38).collect::<Vec<_>>());
+        assert_eq!((k.pushed(), k.dropped(), k.popped()), (16, 4, 16));
     }
 
     #[test]

@@ -32,6 +32,8 @@ pub struct BoxCounters {
     pub duplicates: AtomicU64,
     pub reordered: AtomicU64,
     pub restarts: AtomicU64,
+    /// Frames dropped whole because the queue to the control thread could not take them
+    /// (runtime::queue's full-queue policy).
     pub queue_drops: AtomicU64,
     /// Datagrams the kernel dropped on this box's socket before skind read them (receive buffer
     /// full; from any source, SO_RXQ_OVFL).

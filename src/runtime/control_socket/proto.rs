@@ -162,6 +162,7 @@ pub struct BoxCounters {
     #[serde(default)]
     pub unknown_flags: u64,
     pub sequence_gaps: u64,
+    /// Frames dropped whole because the queue to the control thread was full.
     pub queue_drops: u64,
     /// Datagrams the kernel dropped before skind read them (receive buffer full, any source).
     #[serde(default)]

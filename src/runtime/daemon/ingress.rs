@@ -1,9 +1,10 @@
 //! The ingress task of one interface box: batched receive -> source check -> decode -> the
 //! bounded SPSC queue to the control thread.
 //!
-//! Full-queue policy: the producer drops the newest item and counts it (`queue_drops`); the
-//! control thread never waits. A frame's records are queued only if the whole frame fits, so a
-//! drop never leaves half a frame behind.
+//! Full-queue policy (described in `runtime::queue`): a frame (its `Frame` marker and its
+//! records) is pushed whole or dropped whole (`RecordProducer::push_all`); a dropped frame is
+//! counted in the box's `queue_drops` (frames) and, in event mode, answered with a keyframe
+//! request. Neither side ever waits.
 //!
 //! Lost events: in event mode a lost frame is lost skin state (a release that never arrives
 //! leaves a cell pushing). Whenever frames may have been lost on the way (a sequence gap, a frame
@@ -220,18 +221,20 @@ impl FrameHandler {
                         );
                     }
                 }
-                Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_) => queued += 1,
-                Record::Command(_) | Record::Unknown { .. } => {}
+                r if is_queued(r) => queued += 1,
+                _ => {}
             }
         }
-        if self.queue.free() < queued + 1 {
-            // The whole frame (its marker and its records) is dropped and counted.
-            BoxCounters::add(&self.counters.queue_drops, queued as u64 + 1);
+        let marker = SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps };
+        let items = self.accept.records().iter().filter(|r| is_queued(r)).map(|r| SkinInput::Record(*r));
+        if !self.queue.push_all(queued + 1, std::iter::once(marker).chain(items)) {
+            // Dropped whole (runtime::queue's policy): one frame lost.
+            BoxCounters::add(&self.counters.queue_drops, 1);
             if self.queue_warning.due(arrival_ns) {
                 tracing::warn!(
                     box_id = self.box_id,
                     records = queued,
-                    dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
+                    frames_dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
                     "skin frame dropped: the queue to the control thread is full (the box sends more \
                      records than the control loop drains, or the loop was held up)"
                 );
@@ -239,7 +242,6 @@ impl FrameHandler {
             self.frames_lost(arrival_ns);
             return;
         }
-        self.queue.push(SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps });
         let collecting = self.noise.is_collecting();
         self.noise_batch.clear();
         let mut news = false;
@@ -254,9 +256,6 @@ impl FrameHandler {
                     _ => {}
                 }
             }
-            if matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_)) {
-                self.queue.push(SkinInput::Record(*r));
-            }
             // Heartbeats (STATUS) alone wait for the next tick; anything that may move the
             // skin state wakes a resting control loop.
             news |= matches!(r, Record::Data(_) | Record::Event(_) | Record::Keyframe(_));
@@ -266,9 +265,6 @@ impl FrameHandler {
         }
         if collecting && !self.noise_batch.is_empty() {
             self.noise.push_batch(arrival_ns, self.noise_batch.iter().copied());
-        }
-        if self.queue.take_dropped() {
-            self.frames_lost(arrival_ns);
         }
     }
 
@@ -307,6 +303,11 @@ impl FrameHandler {
             self.commander.request_keyframe();
         }
     }
+}
+
+/// The records the control thread uses; ACKs end in the ingress.
+fn is_queued(r: &Record) -> bool {
+    matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_))
 }
 
 #[cfg(test)]
@@ -616,6 +617,28 @@ mod tests {
         });
         assert_eq!(skin.counters().unknown_cells, 4, "DATA, KEYFRAME, force and proximity EVENT of unknown cells");
         assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), skin.counters().unknown_cells);
+    }
+
+    /// A frame the queue cannot take is dropped whole: nothing of it is queued, `queue_drops`
+    /// counts one frame (the queue's own counter its 91 items), and in event mode the box is
+    /// asked for a keyframe.
+    #[test]
+    fn a_frame_the_queue_cannot_take_is_dropped_whole_and_counted_as_one_frame() {
+        let rx = box_socket();
+        let (mut h, mut queue) = handler(&rx);
+        h.commander.mark_mode(SkinMode::Event);
+        let records: Vec<Record> = (0..90).map(|i| data(1 + i % 2)).collect();
+        let fit = h.queue.capacity() / 91;
+        for seq in 0..=fit as u32 {
+            h.on_frame(&frame(seq, Flags::NONE, &records), 1_000 * MS + u64::from(seq) * 4 * MS);
+        }
+        assert_eq!(h.counters.queue_drops.load(Ordering::Relaxed), 1, "one frame dropped");
+        assert_eq!(h.counters.frames.load(Ordering::Relaxed), fit as u64 + 1);
+        assert_eq!(h.queue.counters().dropped(), 91, "its marker and its 90 records");
+        assert_eq!(requests_received(&rx), 1, "event mode: a keyframe asked for");
+        let mut markers = 0;
+        let n = queue.drain(usize::MAX, |i| markers += usize::from(matches!(i, SkinInput::Frame { .. })));
+        assert_eq!((n, markers), (fit * 91, fit), "the frames that fitted, whole");
     }
 
     #[test]
