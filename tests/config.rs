@@ -250,3 +250,21 @@ fn missing_file_is_a_clear_error() {
     let errs = config::load("config/no-such-arm.toml").unwrap_err();
     assert!(errs.to_string().contains("cannot read the file"));
 }
+
+/// `runtime.queue_capacity`: the ingress queues whole frames, so the queue must take a few of the
+/// largest (4 x (148 records + marker) = 596); an absurd size (which would be allocated at start:
+/// 10^12 slots are 32 TB) is refused naming the key, not aborted on.
+#[test]
+fn a_queue_capacity_below_four_frames_or_absurdly_large_is_refused() {
+    let (text, errs) = errors_with("period_us = 2000", "period_us = 2000\nqueue_capacity = 1000000000000");
+    let e = errs.iter().find(|e| e.key == "runtime.queue_capacity").expect("queue capacity error");
+    assert_eq!(e.line, line_of(&text, "queue_capacity = 1000000000000"), "{e:?}");
+    assert!(e.message.contains("must be 596..=1048576 records"), "{}", e.message);
+    assert!(e.message.contains("got 1000000000000"), "{}", e.message);
+    let (_, errs) = errors_with("period_us = 2000", "period_us = 2000\nqueue_capacity = 595");
+    assert!(errs.iter().any(|e| e.key == "runtime.queue_capacity"), "one frame short: {errs:?}");
+    for ok in [596, 1 << 20] {
+        let text = minimal().replace("period_us = 2000", &format!("period_us = 2000\nqueue_capacity = {ok}"));
+        assert_eq!(config::parse(&text, MINIMAL).expect("a valid capacity").runtime.queue_capacity, ok);
+    }
+}

@@ -132,10 +132,16 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
             ),
         );
     }
-    if rt.queue_capacity < 16 {
+    // The ingress queues whole frames (runtime::frame_accept, runtime::queue).
+    use crate::runtime::frame_accept::{MAX_QUEUE_CAPACITY, MAX_RECORDS, MIN_QUEUE_CAPACITY};
+    if !(MIN_QUEUE_CAPACITY..=MAX_QUEUE_CAPACITY).contains(&rt.queue_capacity) {
         problems.push(
             p(&[Key("runtime"), Key("queue_capacity")]),
-            format!("must be at least 16 records, got {}", rt.queue_capacity),
+            format!(
+                "must be {MIN_QUEUE_CAPACITY}..={MAX_QUEUE_CAPACITY} records (at least 4 whole frames of {MAX_RECORDS} \
+                 records and their markers), got {}",
+                rt.queue_capacity
+            ),
         );
     }
     problems.positive(p(&[Key("runtime"), Key("fault_deceleration")]), rt.fault_deceleration, "the fault deceleration");

@@ -26,6 +26,17 @@ use crate::config::SkinMode;
 /// 1500-byte frame holds (1500 - 20) / 10 = 148.
 pub const MAX_RECORDS: usize = skin_protocol::EVENTS_PER_ETHERNET_FRAME;
 
+/// Smallest `runtime.queue_capacity` (items per box) the config accepts: four whole frames of
+/// the most records one can give, each with its `Frame` marker. A frame is queued whole or not at
+/// all (runtime::queue), so a queue smaller than one frame would drop every full frame even when
+/// empty; four leave room for a data-mode tick of a full box (253 cells: 3 frames, SPEC.md 3.2)
+/// while the control thread has not drained the previous one.
+pub const MIN_QUEUE_CAPACITY: usize = 4 * (MAX_RECORDS + 1);
+
+/// Largest `runtime.queue_capacity`: 2^20 items (about 40 MiB per box, 16 s of a 253-cell box in
+/// data mode at 250 Hz). More is a typo, not a queue, and would be allocated at start.
+pub const MAX_QUEUE_CAPACITY: usize = 1 << 20;
+
 /// Sequence numbers behind the newest by at most this many are late frames, further behind a
 /// restart of the box's counter ([`SeqTracker`]).
 pub const REORDER_WINDOW: u32 = 64;

@@ -322,6 +322,7 @@ mod tests {
     use super::*;
     use crate::config::{BoxEntry, Transport};
     use crate::runtime::daemon::commands::BoxSetup;
+    use crate::runtime::frame_accept::MIN_QUEUE_CAPACITY;
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
@@ -338,7 +339,8 @@ mod tests {
         let socket = socket2::Socket::from(UdpSocket::bind("127.0.0.1:0").unwrap());
         let setup = BoxSetup { rate_hz: 250, delta_force: 5, delta_proximity: 96 };
         let commander = Arc::new(BoxCommander::new(&b, setup, socket).unwrap());
-        let (producer, consumer) = record_queue::<SkinInput>(64);
+        // The smallest queue the config accepts.
+        let (producer, consumer) = record_queue::<SkinInput>(MIN_QUEUE_CAPACITY);
         let frames = FrameHandler::new(
             1,
             producer,
@@ -639,6 +641,25 @@ mod tests {
         let mut markers = 0;
         let n = queue.drain(usize::MAX, |i| markers += usize::from(matches!(i, SkinInput::Frame { .. })));
         assert_eq!((n, markers), (fit * 91, fit), "the frames that fitted, whole");
+    }
+
+    /// A frame needs its records + 1 free slots, so the smallest queue the config accepts
+    /// (`runtime.queue_capacity`, config/validate.rs) must take full frames even when it holds
+    /// others: here the three frames of a 253-cell data tick (90 + 90 + 73 DATA records, SPEC.md
+    /// 3.2) and the fullest frame there is (148 EVENTs in 1500 bytes), without a drain between.
+    #[test]
+    fn a_full_data_frame_reaches_an_empty_queue_of_a_valid_capacity() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        assert_eq!(h.queue.capacity(), 596);
+        let records = |n: u16| -> Vec<Record> { (0..n).map(|i| data(1 + i % 2)).collect() };
+        let events = vec![event(1); 148];
+        let frames = [records(90), records(90), records(73), events];
+        for (seq, f) in frames.iter().enumerate() {
+            h.on_frame(&frame(seq as u32, Flags::NONE, f), 1_000 * MS + seq as u64 * MS);
+        }
+        assert_eq!(h.counters.queue_drops.load(Ordering::Relaxed), 0, "frames dropped by a queue with room");
+        assert_eq!(queue.drain(usize::MAX, |_| {}), 91 + 91 + 74 + 149);
     }
 
     #[test]
