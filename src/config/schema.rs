@@ -291,6 +291,17 @@ pub enum Recovery {
     Manual,
 }
 
+/// Smallest `runtime.queue_capacity` (items per box) the config accepts: four whole frames of
+/// the most records one can give, each with its `Frame` marker. A frame is queued whole or not at
+/// all (`runtime::queue`, `runtime::frame_accept`), so a queue smaller than one frame would drop
+/// every full frame even when empty; four leave room for a data-mode tick of a full box (253
+/// cells: 3 frames, SPEC.md 3.2) while the control thread has not drained the previous one.
+pub const MIN_QUEUE_CAPACITY: usize = 4 * (skin_protocol::EVENTS_PER_ETHERNET_FRAME + 1);
+
+/// Largest `runtime.queue_capacity`: 2^20 items (about 40 MiB per box, 16 s of a 253-cell box in
+/// data mode at 250 Hz). More is a typo, not a queue, and would be allocated at start.
+pub const MAX_QUEUE_CAPACITY: usize = 1 << 20;
+
 /// `[runtime]`: the control thread and supervision.
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]

@@ -1,9 +1,10 @@
 //! The ingress task of one interface box: batched receive -> source check -> decode -> the
 //! bounded SPSC queue to the control thread.
 //!
-//! Full-queue policy: the producer drops the newest item and counts it (`queue_drops`); the
-//! control thread never waits. A frame's records are queued only if the whole frame fits, so a
-//! drop never leaves half a frame behind.
+//! Full-queue policy (described in `runtime::queue`): a frame (its `Frame` marker and its
+//! records) is pushed whole or dropped whole (`RecordProducer::push_all`); a dropped frame is
+//! counted in the box's `queue_drops` (frames) and, in event mode, answered with a keyframe
+//! request. Neither side ever waits.
 //!
 //! Lost events: in event mode a lost frame is lost skin state (a release that never arrives
 //! leaves a cell pushing). Whenever frames may have been lost on the way (a sequence gap, a frame
@@ -19,25 +20,23 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skin_protocol::{AckStatus, Flags, Mode, Record, RecordType};
+use skin_protocol::{AckStatus, Record, RecordType};
 
 use super::commands::BoxCommander;
 use crate::config::SkinMode;
-use crate::pipeline::SkinInput;
+use crate::pipeline::{SkinInput, SkinState};
 use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
+use crate::runtime::frame_accept::{FrameAcceptor, MAX_RECORDS};
 use crate::runtime::net::{AsyncIngress, Source};
 use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
-use crate::runtime::stats::{BoxCounters, RecordKind, SeqEvent, SeqTracker};
+use crate::runtime::stats::BoxCounters;
 use crate::skin::CellIndex;
 
 /// At most one keyframe request per this long: a snapshot of 253 cells is 4 frames, and one
 /// request answers every loss before it [ns].
 pub const KEYFRAME_REQUEST_INTERVAL_NS: u64 = 100_000_000;
-
-/// Records decoded from one frame at most (a 1500-byte frame holds at most 92 DATA records).
-const MAX_RECORDS: usize = 160;
 
 /// Each kind of warning of a box (kernel drops, queue drops, malformed frames, a box in the wrong
 /// mode, a rejected command) is logged at most once per this long; every occurrence is counted
@@ -120,7 +119,8 @@ pub struct FrameHandler {
     pub box_id: u16,
     pub queue: RecordProducer<SkinInput>,
     pub counters: Arc<BoxCounters>,
-    pub seq: SeqTracker,
+    /// Which frames are applied and their records (shared with the replay).
+    pub accept: FrameAcceptor,
     pub index: Arc<CellIndex>,
     pub noise: Arc<SharedNoise>,
     pub commander: Arc<BoxCommander>,
@@ -134,7 +134,6 @@ pub struct FrameHandler {
     queue_warning: Throttle,
     rejected_warning: Throttle,
     malformed_warning: Throttle,
-    records: Vec<Record>,
     noise_batch: Vec<(usize, [u16; 4])>,
 }
 
@@ -154,7 +153,7 @@ impl FrameHandler {
             box_id,
             queue,
             counters,
-            seq: SeqTracker::new(64),
+            accept: FrameAcceptor::new(),
             index,
             noise,
             commander,
@@ -166,7 +165,6 @@ impl FrameHandler {
             queue_warning: Throttle::new(WARNING_INTERVAL_NS),
             rejected_warning: Throttle::new(WARNING_INTERVAL_NS),
             malformed_warning: Throttle::new(WARNING_INTERVAL_NS),
-            records: vec![Record::Unknown { kind: 0, len: 0 }; MAX_RECORDS],
             noise_batch: Vec::with_capacity(MAX_RECORDS),
         }
     }
@@ -174,7 +172,7 @@ impl FrameHandler {
     /// One datagram / Ethernet payload from an accepted source.
     pub fn on_frame(&mut self, bytes: &[u8], arrival_ns: u64) {
         BoxCounters::add(&self.counters.bytes, bytes.len() as u64);
-        let (header, mut records) = match skin_protocol::decode(bytes) {
+        let (header, records) = match skin_protocol::decode(bytes) {
             Ok(v) => v,
             Err(e) => {
                 BoxCounters::add(&self.counters.malformed_frames, 1);
@@ -194,47 +192,22 @@ impl FrameHandler {
             BoxCounters::add(&self.counters.foreign_sources, 1);
             return;
         }
-        // decode() checked the whole record chain; only a frame with more records than any
-        // 1500-byte frame can hold is left over here.
-        let n = records.fill(&mut self.records);
-        if records.remaining() != 0 {
-            BoxCounters::add(&self.counters.malformed_frames, 1);
-            return;
-        }
-        BoxCounters::add(&self.counters.frames, 1);
-        self.counters.last_frame_ns.store(arrival_ns, Ordering::Relaxed);
-        // SPEC 3.3: a frame with RESTART starts the box's sequence afresh (no gap, no duplicate).
-        let restarted = header.flags.contains(Flags::RESTART);
-        if restarted {
-            self.seq.reset();
-            BoxCounters::add(&self.counters.restarts, 1);
-        }
-        let event = self.seq.observe(header.sequence);
-        self.counters.count_seq(event);
-        if matches!(event, SeqEvent::Duplicate) {
-            return;
-        }
-        let gaps = if let SeqEvent::Gap(g) = event { g } else { 0 };
-        let overflow = header.flags.contains(Flags::OVERFLOW);
-        if overflow {
-            BoxCounters::add(&self.counters.box_overflows, 1);
-        }
-        if gaps > 0 || overflow {
+        let Ok(frame) = self.accept.accept(&header, records, &self.counters, arrival_ns) else {
+            return; // a duplicate, or more records than a 1500-byte frame holds: counted
+        };
+        if frame.frames_lost() {
             self.frames_lost(arrival_ns);
         }
         let commanded = self.commander.commanded_mode();
-        let seen = self.records[..n].iter().filter_map(record_mode).find(|&m| m != commanded);
-        if restarted || seen.is_some() {
-            self.box_mode_differs(arrival_ns, seen, restarted);
+        let seen = self.accept.other_mode(commanded);
+        if frame.restarted || seen.is_some() {
+            self.box_mode_differs(arrival_ns, seen, frame.restarted);
         }
+        let gaps = frame.gaps;
 
         // Only records the control thread uses are queued; ACKs and unknown records end here.
         let mut queued = 0usize;
-        let mut kinds = [0u64; RecordKind::COUNT];
-        for r in &self.records[..n] {
-            if let Some(k) = RecordKind::of(r) {
-                kinds[k as usize] += 1;
-            }
+        for r in self.accept.records() {
             match r {
                 Record::Ack(a) => {
                     self.acked.fetch_max(u64::from(a.sequence), Ordering::Relaxed);
@@ -248,24 +221,20 @@ impl FrameHandler {
                         );
                     }
                 }
-                Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_) => queued += 1,
-                Record::Command(_) | Record::Unknown { .. } => {}
+                r if is_queued(r) => queued += 1,
+                _ => {}
             }
         }
-        BoxCounters::add(&self.counters.records, n as u64);
-        for (counter, &k) in self.counters.kinds.iter().zip(&kinds) {
-            if k > 0 {
-                BoxCounters::add(counter, k);
-            }
-        }
-        if self.queue.free() < queued + 1 {
-            // The whole frame (its marker and its records) is dropped and counted.
-            BoxCounters::add(&self.counters.queue_drops, queued as u64 + 1);
+        let marker = SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps };
+        let items = self.accept.records().iter().filter(|r| is_queued(r)).map(|r| SkinInput::Record(*r));
+        if !self.queue.push_all(queued + 1, std::iter::once(marker).chain(items)) {
+            // Dropped whole (runtime::queue's policy): one frame lost.
+            BoxCounters::add(&self.counters.queue_drops, 1);
             if self.queue_warning.due(arrival_ns) {
                 tracing::warn!(
                     box_id = self.box_id,
                     records = queued,
-                    dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
+                    frames_dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
                     "skin frame dropped: the queue to the control thread is full (the box sends more \
                      records than the control loop drains, or the loop was held up)"
                 );
@@ -273,29 +242,19 @@ impl FrameHandler {
             self.frames_lost(arrival_ns);
             return;
         }
-        self.queue.push(SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps });
         let collecting = self.noise.is_collecting();
         self.noise_batch.clear();
         let mut news = false;
-        for r in &self.records[..n] {
-            match r {
-                Record::Data(s) => {
-                    if collecting {
-                        match self.index.get(s.cell) {
-                            Some(i) => self.noise_batch.push((i, [s.force[0], s.force[1], s.force[2], s.proximity])),
-                            None => BoxCounters::add(&self.counters.unknown_cells, 1),
-                        }
-                    } else if self.index.get(s.cell).is_none() {
-                        BoxCounters::add(&self.counters.unknown_cells, 1);
+        for r in self.accept.records() {
+            // Unknown cells by the skin state's own rule, so the two counters agree.
+            if let Some(cell) = SkinState::addressed_cell(r) {
+                match (self.index.get(cell), r) {
+                    (None, _) => BoxCounters::add(&self.counters.unknown_cells, 1),
+                    (Some(i), Record::Data(s)) if collecting => {
+                        self.noise_batch.push((i, [s.force[0], s.force[1], s.force[2], s.proximity]))
                     }
+                    _ => {}
                 }
-                Record::Event(e) if self.index.get(e.cell).is_none() => {
-                    BoxCounters::add(&self.counters.unknown_cells, 1);
-                }
-                _ => {}
-            }
-            if matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_)) {
-                self.queue.push(SkinInput::Record(*r));
             }
             // Heartbeats (STATUS) alone wait for the next tick; anything that may move the
             // skin state wakes a resting control loop.
@@ -306,9 +265,6 @@ impl FrameHandler {
         }
         if collecting && !self.noise_batch.is_empty() {
             self.noise.push_batch(arrival_ns, self.noise_batch.iter().copied());
-        }
-        if self.queue.take_dropped() {
-            self.frames_lost(arrival_ns);
         }
     }
 
@@ -349,19 +305,9 @@ impl FrameHandler {
     }
 }
 
-/// The mode a record shows its cell in (DATA, EVENT, or the mode a KEYFRAME names); `None` for
-/// records that tell nothing about it.
-fn record_mode(r: &Record) -> Option<SkinMode> {
-    match r {
-        Record::Data(_) => Some(SkinMode::Data),
-        Record::Event(_) => Some(SkinMode::Event),
-        Record::Keyframe(k) => match k.mode {
-            Mode::Data => Some(SkinMode::Data),
-            Mode::Event => Some(SkinMode::Event),
-            Mode::Unknown(_) => None,
-        },
-        _ => None,
-    }
+/// The records the control thread uses; ACKs end in the ingress.
+fn is_queued(r: &Record) -> bool {
+    matches!(r, Record::Data(_) | Record::Event(_) | Record::Status(_) | Record::Keyframe(_))
 }
 
 #[cfg(test)]
@@ -371,11 +317,12 @@ mod tests {
     use std::sync::Mutex;
     use std::time::Duration;
 
-    use skin_protocol::{Command, FrameHeader, Status};
+    use skin_protocol::{Command, Flags, FrameHeader, Mode, Status};
 
     use super::*;
     use crate::config::{BoxEntry, Transport};
     use crate::runtime::daemon::commands::BoxSetup;
+    use crate::runtime::frame_accept::MIN_QUEUE_CAPACITY;
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
@@ -392,7 +339,8 @@ mod tests {
         let socket = socket2::Socket::from(UdpSocket::bind("127.0.0.1:0").unwrap());
         let setup = BoxSetup { rate_hz: 250, delta_force: 5, delta_proximity: 96 };
         let commander = Arc::new(BoxCommander::new(&b, setup, socket).unwrap());
-        let (producer, consumer) = record_queue::<SkinInput>(64);
+        // The smallest queue the config accepts.
+        let (producer, consumer) = record_queue::<SkinInput>(MIN_QUEUE_CAPACITY);
         let frames = FrameHandler::new(
             1,
             producer,
@@ -578,6 +526,140 @@ mod tests {
             [&c.restarts, &c.duplicates, &c.reordered, &c.sequence_gaps].map(|a| a.load(Ordering::Relaxed));
         assert_eq!(seq_counts, [1, 0, 0, 0], "restarts, duplicates, reordered, gaps");
         assert_eq!(c.frames.load(Ordering::Relaxed), 13, "every frame counted");
+    }
+
+    /// SPEC.md 5: unknown record types are skipped by their length, "It does not drop the
+    /// frame". 161 two-byte records of a future type plus one DATA record is a 358-byte valid v1
+    /// frame; its DATA record reaches the queue.
+    #[test]
+    fn frame_with_many_small_unknown_records_keeps_its_good_records() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        let mut records = vec![Record::Unknown { kind: 0x7E, len: 2 }; 161];
+        records.push(data(1));
+        let bytes = frame(0, Flags::NONE, &records);
+        assert_eq!(bytes.len(), 20 + 161 * 2 + 16);
+        assert!(skin_protocol::decode(&bytes).is_ok(), "the frame is valid v1");
+        h.on_frame(&bytes, 1_000 * MS);
+        let mut got = Vec::new();
+        queue.drain(usize::MAX, |i| got.push(i));
+        assert_eq!(h.counters.malformed_frames.load(Ordering::Relaxed), 0, "a valid frame counted as malformed");
+        assert_eq!(h.counters.frames.load(Ordering::Relaxed), 1);
+        assert_eq!(h.counters.records.load(Ordering::Relaxed), 162, "every record counted");
+        assert_eq!(got.len(), 2, "the Frame marker and the DATA record: {got:?}");
+        assert_eq!(got[1], SkinInput::Record(data(1)));
+    }
+
+    /// SPEC.md 5's forward-compatibility vector (flags 0x84: OVERFLOW and reserved bit 7; a
+    /// record of unknown type 0x7E; an extended DATA record; an EVENT) counts one frame with
+    /// unknown flags and one unknown record, the two counters the spec names, and queues the
+    /// DATA and the EVENT.
+    #[test]
+    fn the_forward_compat_vector_counts_one_unknown_record_and_one_frame_with_unknown_flags() {
+        let spec = include_str!("../../../protocol/SPEC.md");
+        let block = spec.split("```hex name=frame-forward-compat").nth(1).and_then(|b| b.split("```").next()).unwrap();
+        let bytes: Vec<u8> = block.split_whitespace().map(|h| u8::from_str_radix(h, 16).unwrap()).collect();
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        h.on_frame(&bytes, 1_000 * MS);
+        let s = h.counters.snapshot(1);
+        assert_eq!((s.frames, s.records, s.unknown_records, s.unknown_flags), (1, 3, 1, 1), "{s:?}");
+        assert_eq!((s.malformed_frames, s.box_overflows), (0, 1));
+        let mut got = Vec::new();
+        queue.drain(usize::MAX, |i| got.push(i));
+        assert!(
+            matches!(
+                got[..],
+                [SkinInput::Frame { .. }, SkinInput::Record(Record::Data(_)), SkinInput::Record(Record::Event(_))]
+            ),
+            "{got:?}"
+        );
+    }
+
+    /// The box counter `unknown_cells` counts KEYFRAME records of cells not in the table as it
+    /// counts DATA and EVENT records (a keyframe goes into the skin state the same way).
+    #[test]
+    fn keyframe_of_an_unknown_cell_is_counted_as_an_unknown_cell() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, _queue) = handler(&rx);
+        h.on_frame(&frame(0, Flags::NONE, &[data(99)]), 1_000 * MS);
+        assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), 1, "DATA of cell 99");
+        h.on_frame(&frame(1, Flags::NONE, &[keyframe(99, Mode::Data)]), 1_004 * MS);
+        assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), 2, "KEYFRAME of cell 99");
+    }
+
+    /// The ingress's `unknown_cells` and the skin state's count the same records: every kind of
+    /// record of an unknown cell, fed to both.
+    #[test]
+    fn the_ingress_and_the_skin_state_count_the_same_unknown_cells() {
+        use skin_protocol::Modality;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        let ev = |cell, modality| Record::Event(skin_protocol::Event { cell, modality, ..Default::default() });
+        let records = [
+            data(99),
+            data(1),
+            keyframe(98, Mode::Event),
+            keyframe(2, Mode::Event),
+            ev(97, Modality::Force),
+            ev(96, Modality::Proximity),
+            ev(95, Modality::Acceleration),
+            ev(94, Modality::Temperature),
+            ev(1, Modality::Proximity),
+            Record::Status(Status::default()),
+        ];
+        h.on_frame(&frame(0, Flags::NONE, &records), 1_000 * MS);
+        let mut cfg = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
+        cfg.skin.cells.retain(|c| c.id == 1 || c.id == 2);
+        let mut skin = SkinState::new(&cfg, SkinMode::Data);
+        queue.drain(usize::MAX, |i| {
+            if let SkinInput::Record(r) = i {
+                skin.on_record(&r);
+            }
+        });
+        assert_eq!(skin.counters().unknown_cells, 4, "DATA, KEYFRAME, force and proximity EVENT of unknown cells");
+        assert_eq!(h.counters.unknown_cells.load(Ordering::Relaxed), skin.counters().unknown_cells);
+    }
+
+    /// A frame the queue cannot take is dropped whole: nothing of it is queued, `queue_drops`
+    /// counts one frame (the queue's own counter its 91 items), and in event mode the box is
+    /// asked for a keyframe.
+    #[test]
+    fn a_frame_the_queue_cannot_take_is_dropped_whole_and_counted_as_one_frame() {
+        let rx = box_socket();
+        let (mut h, mut queue) = handler(&rx);
+        h.commander.mark_mode(SkinMode::Event);
+        let records: Vec<Record> = (0..90).map(|i| data(1 + i % 2)).collect();
+        let fit = h.queue.capacity() / 91;
+        for seq in 0..=fit as u32 {
+            h.on_frame(&frame(seq, Flags::NONE, &records), 1_000 * MS + u64::from(seq) * 4 * MS);
+        }
+        assert_eq!(h.counters.queue_drops.load(Ordering::Relaxed), 1, "one frame dropped");
+        assert_eq!(h.counters.frames.load(Ordering::Relaxed), fit as u64 + 1);
+        assert_eq!(h.queue.counters().dropped(), 91, "its marker and its 90 records");
+        assert_eq!(requests_received(&rx), 1, "event mode: a keyframe asked for");
+        let mut markers = 0;
+        let n = queue.drain(usize::MAX, |i| markers += usize::from(matches!(i, SkinInput::Frame { .. })));
+        assert_eq!((n, markers), (fit * 91, fit), "the frames that fitted, whole");
+    }
+
+    /// A frame needs its records + 1 free slots, so the smallest queue the config accepts
+    /// (`runtime.queue_capacity`, config/validate.rs) must take full frames even when it holds
+    /// others: here the three frames of a 253-cell data tick (90 + 90 + 73 DATA records, SPEC.md
+    /// 3.2) and the fullest frame there is (148 EVENTs in 1500 bytes), without a drain between.
+    #[test]
+    fn a_full_data_frame_reaches_an_empty_queue_of_a_valid_capacity() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut h, mut queue) = handler(&rx);
+        assert_eq!(h.queue.capacity(), 596);
+        let records = |n: u16| -> Vec<Record> { (0..n).map(|i| data(1 + i % 2)).collect() };
+        let events = vec![event(1); 148];
+        let frames = [records(90), records(90), records(73), events];
+        for (seq, f) in frames.iter().enumerate() {
+            h.on_frame(&frame(seq as u32, Flags::NONE, f), 1_000 * MS + seq as u64 * MS);
+        }
+        assert_eq!(h.counters.queue_drops.load(Ordering::Relaxed), 0, "frames dropped by a queue with room");
+        assert_eq!(queue.drain(usize::MAX, |_| {}), 91 + 91 + 74 + 149);
     }
 
     #[test]
