@@ -82,6 +82,24 @@ fn rest_settings_out_of_range_are_located() {
     assert!(config::parse(&ok, MINIMAL).is_ok());
 }
 
+/// The fault ramp and the controlled stop decelerate at `fault_deceleration`: at most speedj's
+/// 40 rad/s^2 (above it the stop's bounds would cross); above the conditioning's accel_max is
+/// allowed (a fault may brake harder than normal motion).
+#[test]
+fn the_fault_deceleration_is_at_most_speedjs_limit() {
+    for bad in ["50.0", "0.0", "-1.0", "nan"] {
+        let (text, errs) = errors_with("period_us = 2000", &format!("period_us = 2000\nfault_deceleration = {bad}"));
+        let e = errs.iter().find(|e| e.key == "runtime.fault_deceleration").expect("fault deceleration error");
+        assert_eq!(e.line, line_of(&text, "fault_deceleration ="), "{e:?}");
+        assert!(e.message.contains("(0, 40] rad/s^2"), "{bad}: {}", e.message);
+        assert_eq!(errs.len(), 1, "{errs:?}");
+    }
+    for ok in ["40.0", "6.0", "0.5"] {
+        let text = minimal().replace("period_us = 2000", &format!("period_us = 2000\nfault_deceleration = {ok}"));
+        assert!(config::parse(&text, MINIMAL).is_ok(), "{ok}");
+    }
+}
+
 /// The box set-up the daemon commands (SET_RATE, SET_THRESHOLD): a whole rate, a force
 /// threshold a change can exceed; the defaults when left out.
 #[test]

@@ -553,3 +553,37 @@ fn the_tick_that_ends_a_rest_integrates_one_nominal_period() {
     let d = woken.qd_cmd.iter().zip(&first.qd_cmd).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
     assert!(d <= 1e-9 * norm(&first.qd_cmd), "woken {:?} vs awake {:?}", woken.qd_cmd, first.qd_cmd);
 }
+
+/// A `fault_deceleration` above speedj's 40 rad/s^2 (the validation rejects it, a config built in
+/// code need not be validated): the controlled stop used to call `clamp(fault_deceleration, 40)`
+/// with min > max and panic on the control thread, even at rest. It must ramp to zero at no more
+/// than 40 rad/s^2 and stop the program.
+#[test]
+fn controlled_stop_with_a_large_fault_deceleration_does_not_panic() {
+    let mut cfg = config();
+    cfg.runtime.fault_deceleration = 50.0;
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    for _ in 0..150 {
+        rig.frame(&[Record::Data(pressed(1, 150))]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+    assert!(norm(&rig.qd) > 0.01, "the arm moves when the stop comes");
+    let stop = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| rig.p.request_stop()));
+    assert!(stop.is_ok(), "request_stop panicked");
+    let mut prev = rig.qd;
+    for _ in 0..100 {
+        rig.frame(&[Record::Data(pressed(1, 150))]);
+        let cmd = rig.tick();
+        for j in 0..6 {
+            let a = (cmd[j] - prev[j]).abs() / (PERIOD_NS as f64 * 1e-9);
+            assert!(a <= skind::pipeline::MAX_STOP_DECELERATION * (1.0 + 1e-9), "joint {j} brakes at {a} rad/s^2");
+        }
+        prev = cmd;
+        if rig.p.is_stopped() {
+            break;
+        }
+    }
+    assert!(rig.p.is_stopped(), "the stop ended in a hold");
+    assert_eq!(rig.qd, [0.0; 6]);
+}

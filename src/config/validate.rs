@@ -138,7 +138,17 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
             format!("must be at least 16 records, got {}", rt.queue_capacity),
         );
     }
-    problems.positive(p(&[Key("runtime"), Key("fault_deceleration")]), rt.fault_deceleration, "the fault deceleration");
+    // The fault ramp and the controlled stop brake at this; speedj takes at most 40 rad/s^2. It may
+    // exceed [control.limits] accel_max: a fault may brake harder than normal motion does.
+    if !(rt.fault_deceleration.is_finite() && rt.fault_deceleration > 0.0 && rt.fault_deceleration <= 40.0) {
+        problems.push(
+            p(&[Key("runtime"), Key("fault_deceleration")]),
+            format!(
+                "the fault deceleration must be in (0, 40] rad/s^2 (speedj's limit), got {}",
+                rt.fault_deceleration
+            ),
+        );
+    }
     if rt.skin_silence_ms == 0 {
         problems.push(p(&[Key("runtime"), Key("skin_silence_ms")]), "must be > 0 ms");
     }

@@ -144,8 +144,9 @@ impl Pipeline {
             skin: SkinState::new(config, mode),
             behaviour: Behaviour::new(config),
             supervisor: Supervisor::new(SupervisorConfig::from_sections(&config.runtime, &config.rtde)),
-            ramp: Ramp::from_runtime(&config.runtime),
-            fault_deceleration: config.runtime.fault_deceleration,
+            // Validation keeps it in (0, 40]; a config built in code is held to speedj's limit too.
+            ramp: Ramp::new(config.runtime.fault_deceleration.min(MAX_STOP_DECELERATION)),
+            fault_deceleration: config.runtime.fault_deceleration.min(MAX_STOP_DECELERATION),
             period_s: config.runtime.period_us as f64 * 1e-6,
             dry_run,
             start_ns: None,
@@ -330,12 +331,14 @@ impl Pipeline {
     /// Controlled stop (SIGTERM, shutdown): ramp the command to zero within [`STOP_TIME_S`],
     /// then report `stop_program`. The ramp decelerates at the configured fault deceleration, or
     /// faster when that would take longer than [`STOP_TIME_S`], never beyond speedj's
-    /// [`MAX_STOP_DECELERATION`].
+    /// [`MAX_STOP_DECELERATION`] (also when an unvalidated config asks for more).
     pub fn request_stop(&mut self) {
         if !self.stopping {
             self.stopping = true;
             let v_max = self.last_cmd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let decel = (v_max / STOP_TIME_S).clamp(self.fault_deceleration, MAX_STOP_DECELERATION);
+            // max, then min: the upper bound wins, whatever the configured value (no clamp, whose
+            // bounds could cross).
+            let decel = (v_max / STOP_TIME_S).max(self.fault_deceleration).min(MAX_STOP_DECELERATION);
             self.ramp = Ramp::new(decel);
             self.ramp.start(self.last_cmd);
         }
