@@ -14,6 +14,12 @@ fn config() -> Config {
     config::load("config/minimal.toml").expect("minimal.toml loads")
 }
 
+/// minimal.toml with `edit` applied to its text, parsed and validated like the file.
+fn config_with(edit: impl FnOnce(String) -> String) -> Config {
+    let text = std::fs::read_to_string("config/minimal.toml").unwrap();
+    config::parse(&edit(text), "config/minimal.toml").expect("the edited minimal.toml validates")
+}
+
 fn robot(now_ns: u64, q: [f64; 6]) -> RobotInput {
     RobotInput { stamp_ns: now_ns, q, qd: [0.0; 6], safety_normal: true, program_playing: true }
 }
@@ -586,4 +592,66 @@ fn controlled_stop_with_a_large_fault_deceleration_does_not_panic() {
     }
     assert!(rig.p.is_stopped(), "the stop ended in a hold");
     assert_eq!(rig.qd, [0.0; 6]);
+}
+
+/// Event mode, F_z,e,th = 0.5 N (every other value minimal.toml's): a hand hovers over cell 1
+/// (proximity: F_z = alpha_p F_p = 1.2 N), backs off (0.3 N, a change of 0.9 N: applied), then
+/// leaves (a change of 0.3 N < F_z,e,th, which Alg. 5 l. 13 alone would drop). The release turns
+/// the cell off and is applied; and a keyframe, the recovery for lost events, restores the true
+/// state of a cell whatever F_z,e,th is.
+#[test]
+fn a_keyframe_clears_a_cell_whose_release_fell_under_the_event_threshold() {
+    use skin_protocol::KeyframeEntry;
+    let cfg = config_with(|t| t.replace("f_z_e_th = 0.05", "f_z_e_th = 0.5 "));
+    let cell = &cfg.skin.cells[0];
+    let raw = |fz: f64| (((fz / cfg.gains.alpha_p) / cell.scale[3] + cell.baseline[3]) * 65536.0).round() as u16;
+    let prox = |v: u16| {
+        Record::Event(Event { cell: cell.id, modality: Modality::Proximity, channel: 0, value: v, time_offset_us: 0 })
+    };
+    let keyframe = |proximity: u16| {
+        Record::Keyframe(KeyframeEntry {
+            sample: CellSample { cell: cell.id, proximity, ..Default::default() },
+            ..Default::default()
+        })
+    };
+    let mut rig = Rig::new(&cfg, SkinMode::Event, false);
+    for _ in 0..20 {
+        rig.frame(&[Record::Status(Status::default())]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+    let fz = |rig: &Rig| rig.p.skin().fz_all()[0];
+    for (v, want) in [(raw(1.2), 1.2), (raw(0.3), 0.3)] {
+        rig.frame(&[Record::Status(Status::default()), prox(v)]);
+        rig.tick();
+        assert!((fz(&rig) - want).abs() < 1e-3, "F_z = {} N, expected {want} N", fz(&rig));
+    }
+    // A keyframe with the same touch changes nothing; one a little off (0.1 N < F_z,e,th) sets
+    // the stored F_z to the box's value: it is the cell's state, not a change.
+    rig.frame(&[Record::Status(Status::default()), keyframe(raw(0.4))]);
+    rig.tick();
+    assert!((fz(&rig) - 0.4).abs() < 1e-3, "the keyframe's F_z, got {} N", fz(&rig));
+    // The release event: lost or not, the keyframes that follow end the touch.
+    let release_lost = [true, false];
+    for lost in release_lost {
+        rig.frame(&[Record::Status(Status::default()), keyframe(raw(0.4))]);
+        rig.tick();
+        if !lost {
+            rig.frame(&[Record::Status(Status::default()), prox(0)]);
+            rig.tick();
+            assert_eq!(rig.p.status().torque.active_cells, 0, "the release event itself is applied");
+        }
+        for _ in 0..200 {
+            rig.frame(&[Record::Status(Status::default()), keyframe(0)]);
+            rig.tick();
+        }
+        let st = rig.p.status();
+        assert_eq!(
+            (st.torque.active_cells, st.tau_skin),
+            (0, [0.0; 6]),
+            "released (event lost: {lost}) and keyframed, still active; the arm moves at {:?} rad/s",
+            rig.qd
+        );
+        assert!(norm(&rig.qd) < 1e-3, "the arm comes to rest, {:?} rad/s", rig.qd);
+    }
 }

@@ -182,14 +182,16 @@ fn event_threshold_and_joint_threshold_follow_alg_5_and_6() {
     let q0 = [0.1, -1.0, 1.2, 0.3, -0.4, 0.5];
     e.update(&q0);
     assert_eq!(e.stats().joint_events, 1); // the first update is always a joint event
-    // A change of exactly F_z,e,th applies (l. 13 ignores only < F_z,e,th); smaller is ignored.
-    assert!(!e.on_event(0, CellEvent::Force(0.099)));
-    assert!(e.on_event(0, CellEvent::Force(0.1)));
-    assert_eq!(e.fz(0), Some(1.0));
-    assert!(!e.on_event(0, CellEvent::Force(0.15)));
+    assert!(e.on_event(0, CellEvent::Force(0.5)));
+    // Between two non-zero values a change of exactly F_z,e,th applies (l. 13 ignores only
+    // < F_z,e,th); smaller is ignored.
+    assert!(!e.on_event(0, CellEvent::Force(0.599)));
+    assert!(e.on_event(0, CellEvent::Force(0.6)));
+    assert_eq!(e.fz(0), Some(6.0));
+    assert!(!e.on_event(0, CellEvent::Force(0.65)));
     assert!(!e.on_event(9, CellEvent::Force(1.0))); // out of range: rejected, no panic
     let s = e.stats();
-    assert_eq!((s.events_applied, s.events_ignored, s.rejected, s.active_cells), (1, 2, 1, 1));
+    assert_eq!((s.events_applied, s.events_ignored, s.rejected, s.active_cells), (2, 2, 1, 1));
     let tau = e.tau();
     assert!(max_abs(&tau) > 0.0);
     // A joint change of exactly q_e,th is no joint event (l. 3 needs > q_e,th).
@@ -208,4 +210,34 @@ fn event_threshold_and_joint_threshold_follow_alg_5_and_6() {
     assert!(e.on_event(0, CellEvent::Force(0.0)));
     assert_eq!(e.tau(), [0.0; DOF]);
     assert_eq!((e.stats().active_cells, e.stats().active_joints, e.stats().k_max), (0, 0, 0));
+}
+
+/// Alg. 5 l. 13 compares the new F_z with the stored one, also when the event turns the cell on
+/// or off. With F_z,e,th = 0.5 N (every other value minimal.toml's) a hand hovers over cell 1
+/// (proximity: F_z = alpha_p F_p = 1.2 N), backs off (0.3 N, a change of 0.9 N), then leaves (a
+/// change of 0.3 N < F_z,e,th): the release must still be applied, or the cell stays active and
+/// its torque stays in tau_skin for ever. Likewise a touch lighter than F_z,e,th is not lost.
+#[test]
+fn a_release_is_never_lost_to_the_event_threshold() {
+    let mut cfg = skind::config::load("config/minimal.toml").unwrap();
+    cfg.thresholds.f_z_e_th = 0.5;
+    let q0 = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0];
+    let mut c = EventController::new(&cfg, Algorithm::ComponentWise);
+    c.update(&q0);
+    let alpha_p = cfg.gains.alpha_p;
+    assert!(c.on_event(0, CellEvent::Proximity(1.2 / alpha_p)));
+    assert!(c.on_event(0, CellEvent::Proximity(0.3 / alpha_p)));
+    assert!(!c.on_event(0, CellEvent::Proximity(0.5 / alpha_p)), "0.2 N < F_z,e,th between two touches");
+    assert!(c.on_event(0, CellEvent::Proximity(0.0)), "the release is applied");
+    let tau = c.update(&q0);
+    assert_eq!(c.stats().active_cells, 0, "the released cell is still active, F_z,0 = {:?}", c.fz(0));
+    assert_eq!((c.fz(0), tau), (Some(0.0), [0.0; DOF]), "tau_skin of a released skin");
+    // A light touch (0.3 N: above F_z,th = 0.2 N, below F_z,e,th) turns the cell on.
+    assert!(c.on_event(0, CellEvent::Proximity(0.3 / alpha_p)));
+    assert_eq!(c.stats().active_cells, 1);
+    assert!(max_abs(&c.update(&q0)) > 0.0);
+    assert!(c.on_event(0, CellEvent::Proximity(0.0)));
+    assert_eq!((c.stats().active_cells, c.update(&q0)), (0, [0.0; DOF]));
+    let s = c.stats();
+    assert_eq!((s.events_applied, s.events_ignored), (5, 1));
 }

@@ -4,7 +4,9 @@
 //! The wire sends force events per channel, while Alg. 5 takes a new F_c (the sum of the three
 //! normalised channels): the last raw value of every channel is kept per cell, and a channel
 //! event recomputes F_c from it. The same raw table seeds the other controller when the mode
-//! switches, so a switch loses nothing.
+//! switches, so a switch loses nothing. In event mode a whole cell state (a KEYFRAME, a DATA
+//! sample, a seed) sets F_z,i exactly, without Alg. 5's event threshold
+//! ([`EventController::on_state`]): keyframes are what repairs lost events.
 
 use skin_protocol::{CellSample, Event, EventMask, Modality, Record};
 
@@ -33,6 +35,17 @@ pub struct SkinCounters {
     pub other_events: u64,
     /// Force events with a channel above 2.
     pub bad_channels: u64,
+}
+
+/// What a record or a request changed in a cell's raw values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Change {
+    /// One force channel (an event).
+    Force,
+    /// The proximity channel (an event).
+    Proximity,
+    /// The whole state: a DATA sample, a KEYFRAME, or the seed of a mode switch or new baselines.
+    State,
 }
 
 pub struct SkinState {
@@ -104,7 +117,7 @@ impl SkinState {
         let Some(i) = self.cell(s.cell) else { return };
         self.raw_force[i] = s.force;
         self.raw_proximity[i] = s.proximity;
-        self.feed(i, true, true);
+        self.feed(i, Change::State);
     }
 
     fn on_event(&mut self, e: &Event) {
@@ -116,33 +129,35 @@ impl SkinState {
                     return;
                 };
                 *ch = e.value;
-                self.feed(i, true, false);
+                self.feed(i, Change::Force);
             }
             Modality::Proximity => {
                 let Some(i) = self.cell(e.cell) else { return };
                 self.raw_proximity[i] = e.value;
-                self.feed(i, false, true);
+                self.feed(i, Change::Proximity);
             }
             _ => self.counters.other_events += 1,
         }
     }
 
-    /// Normalises cell `i`'s raw values and hands the changed ones to the active controller.
-    fn feed(&mut self, i: usize, force: bool, proximity: bool) {
+    /// Normalises cell `i`'s raw values and hands them to the active controller.
+    fn feed(&mut self, i: usize, change: Change) {
         let fc = self.calibration.force(i, self.raw_force[i]).unwrap_or(0.0);
         let fp = self.calibration.proximity(i, self.raw_proximity[i]).unwrap_or(0.0);
-        match self.mode {
-            SkinMode::Data => {
+        match (self.mode, change) {
+            (SkinMode::Data, _) => {
                 self.data.on_sample(i, fc, fp); // Alg. 3
             }
-            SkinMode::Event => {
-                // Alg. 5, once per modality that changed.
-                if force {
-                    self.event.on_event(i, CellEvent::Force(fc));
-                }
-                if proximity {
-                    self.event.on_event(i, CellEvent::Proximity(fp));
-                }
+            // Alg. 5, for the modality that changed.
+            (SkinMode::Event, Change::Force) => {
+                self.event.on_event(i, CellEvent::Force(fc));
+            }
+            (SkinMode::Event, Change::Proximity) => {
+                self.event.on_event(i, CellEvent::Proximity(fp));
+            }
+            // The whole state, without Alg. 5's event threshold: a keyframe repairs lost events.
+            (SkinMode::Event, Change::State) => {
+                self.event.on_state(i, fc, fp);
             }
         }
     }
@@ -162,7 +177,7 @@ impl SkinState {
         }
         self.mode = mode;
         for i in 0..self.raw_force.len() {
-            self.feed(i, true, true);
+            self.feed(i, Change::State);
         }
     }
 
@@ -176,7 +191,7 @@ impl SkinState {
     pub fn set_baselines(&mut self, baselines: &[[f64; 4]]) {
         self.calibration.set_baselines(baselines);
         for i in 0..self.raw_force.len() {
-            self.feed(i, true, true);
+            self.feed(i, Change::State);
         }
     }
 

@@ -6,6 +6,10 @@
 //! returns tau at once unless some |q_p,l - q_l| > q_e,th (a joint event); then it recomputes the
 //! kinematics, the terms of joints 1..=k_max and k in K, every active tau_i, and re-sums tau.
 //!
+//! Deviation from Alg. 5 l. 13: an event that turns a cell on or off is applied whatever its size
+//! (else a release could be lost for good), and `on_state` sets a cell's whole state (keyframes)
+//! exactly; see docs/skin-torque.md.
+//!
 //! Drift: tau is a compensated sum ([`TorqueSum`]) between joint events, a fresh re-sum of the
 //! tau_i at every joint event, and an exact 0 whenever no cell is active.
 //!
@@ -113,7 +117,8 @@ impl EventController {
     }
 
     /// Alg. 5 for cell index `i`. Returns true when the event changed F_z,i (and tau); false
-    /// when it was below F_z,e,th or rejected (index out of range).
+    /// when it was below F_z,e,th (and neither turned the cell on nor off) or rejected (index
+    /// out of range).
     pub fn on_event(&mut self, i: usize, event: CellEvent) -> bool {
         if i >= self.fz.len() {
             self.stats.rejected += 1;
@@ -124,13 +129,38 @@ impl EventController {
             CellEvent::Proximity(v) => self.fp[i] = v, // l. 10
         }
         let fz = self.fusion.fz(self.fc[i], self.fp[i]); // l. 12
-        // l. 13-15 (both values are finite; F_z,e,th = 0 applies every event).
-        if (self.fz[i] - fz).abs() < self.f_z_e_th {
+        // l. 13-15 (both values are finite; F_z,e,th = 0 applies every event), except for an event
+        // that turns the cell on or off: that one is always applied. The paper's test alone drops
+        // the release of a cell whose stored F_z,i is below F_z,e,th (possible whenever F_z,e,th >
+        // F_z,th), and send-on-delta sends nothing more for a released cell: it would stay active,
+        // its torque in tau for ever (docs/skin-torque.md).
+        let switches = (fz > 0.0) != (self.fz[i] > 0.0);
+        if !switches && (self.fz[i] - fz).abs() < self.f_z_e_th {
             self.stats.events_ignored += 1;
             return false;
         }
         self.apply(i, fz);
         self.stats.events_applied += 1;
+        true
+    }
+
+    /// A cell's whole state (a keyframe, a data sample, or the seed on a mode switch or a new
+    /// baseline): F_c,i and F_p,i are replaced and F_z,i is set to their fusion (Alg. 1) whenever it
+    /// differs, without the F_z,e,th test of Alg. 5 l. 13: the state is the box's truth, not a
+    /// change, and it is what repairs a lost event. Returns true when F_z,i (and tau) changed;
+    /// false when it did not or `i` is out of range (counted as rejected).
+    pub fn on_state(&mut self, i: usize, fc: f64, fp: f64) -> bool {
+        if i >= self.fz.len() {
+            self.stats.rejected += 1;
+            return false;
+        }
+        self.fc[i] = fc;
+        self.fp[i] = fp;
+        let fz = self.fusion.fz(fc, fp);
+        if fz == self.fz[i] {
+            return false;
+        }
+        self.apply(i, fz);
         true
     }
 

@@ -13,9 +13,10 @@ pub struct TorqueStats {
     pub k_max: usize,
     /// Data mode: samples applied (Alg. 3).
     pub samples: u64,
-    /// Event mode: events whose F_z change reached F_z,e,th and updated tau (Alg. 5 l. 16-36).
+    /// Event mode: events whose F_z change reached F_z,e,th, or that turned the cell on or off,
+    /// and updated tau (Alg. 5 l. 16-36). Whole cell states (keyframes, seeds) are not counted.
     pub events_applied: u64,
-    /// Event mode: events below F_z,e,th (Alg. 5 l. 13-14).
+    /// Event mode: events below F_z,e,th that neither turned the cell on nor off (Alg. 5 l. 13-14).
     pub events_ignored: u64,
     /// Samples or events with an index out of range, and updates with a non-finite q.
     pub rejected: u64,
