@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
-use skind::control::behaviour::{Conditioner, Flags, Limits};
+use skind::control::behaviour::{Conditioner, Flags, Limits, limit_positions};
 
 fn limits() -> Limits {
     Limits {
@@ -124,4 +124,39 @@ fn the_soft_limit_slows_down_before_the_limit_and_never_crosses_it() {
     }
     assert!(max_q <= 1.0, "crossed the limit: {max_q}");
     assert!(max_q > 0.999, "got close to it: {max_q}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    /// The soft-limit stage on its own (what the fault ramp's output goes through): it only cuts
+    /// a move towards a limit, never reverses or speeds one up, and never lets one period cross.
+    #[test]
+    fn the_position_stage_only_slows_moves_towards_a_limit(
+        qd in proptest::array::uniform6(-3.0..3.0f64),
+        q in proptest::array::uniform6(-1.2..1.2f64),
+    ) {
+        let l = limits();
+        let dt = 0.002;
+        let mut y = qd;
+        let acted = limit_positions(&l, &mut y, &q, dt);
+        prop_assert_eq!(acted, y != qd);
+        for j in 0..6 {
+            prop_assert!(y[j].abs() <= qd[j].abs() && y[j] * qd[j] >= 0.0, "joint {}: {} from {}", j, y[j], qd[j]);
+            let d_up = (l.q_max[j] - q[j]).max(0.0);
+            let d_down = (q[j] - l.q_min[j]).max(0.0);
+            prop_assert!(y[j] <= (2.0 * l.accel_max[j] * d_up).sqrt() + 1e-12);
+            prop_assert!(-y[j] <= (2.0 * l.accel_max[j] * d_down).sqrt() + 1e-12);
+            if (l.q_min[j]..=l.q_max[j]).contains(&q[j]) {
+                let next = q[j] + dt * y[j];
+                prop_assert!(next <= l.q_max[j] + 1e-12 && next >= l.q_min[j] - 1e-12, "joint {} crosses: {}", j, next);
+            } else {
+                prop_assert!(y[j] == 0.0 || (q[j] > l.q_max[j]) == (y[j] < 0.0), "past a limit, only back: {}", y[j]);
+            }
+            // Inside the limits, a move away from q_max is never cut by q_max (and likewise).
+            if (l.q_min[j]..=l.q_max[j]).contains(&q[j]) && qd[j] < 0.0 && qd[j] >= -(2.0 * l.accel_max[j] * d_down).sqrt().min(d_down / dt) {
+                prop_assert_eq!(y[j], qd[j]);
+            }
+        }
+    }
 }

@@ -35,11 +35,13 @@ struct Rig {
     now: u64,
     q: [f64; 6],
     qd: [f64; 6],
+    /// The RTDE link's state passed to every tick.
+    connected: bool,
 }
 
 impl Rig {
     fn new(cfg: &Config, mode: SkinMode, dry_run: bool) -> Self {
-        Self { p: Pipeline::new(cfg, mode, dry_run), now: 1_000_000_000, q: Q0, qd: [0.0; 6] }
+        Self { p: Pipeline::new(cfg, mode, dry_run), now: 1_000_000_000, q: Q0, qd: [0.0; 6], connected: true }
     }
 
     fn frame(&mut self, records: &[Record]) {
@@ -60,7 +62,7 @@ impl Rig {
         let input = TickInput {
             now_ns: self.now,
             robot: Some(RobotInput { qd: self.qd, ..robot(self.now, self.q) }),
-            rtde_connected: true,
+            rtde_connected: self.connected,
             overruns: 0,
         };
         let out = self.p.tick(&input);
@@ -654,4 +656,146 @@ fn a_keyframe_clears_a_cell_whose_release_fell_under_the_event_threshold() {
         );
         assert!(norm(&rig.qd) < 1e-3, "the arm comes to rest, {:?} rad/s", rig.qd);
     }
+}
+
+/// minimal.toml with soft joint limits 0.05 rad either side of [`Q0`] and `fault_deceleration`.
+fn soft_limits_config(fault_deceleration: f64) -> Config {
+    let lo: Vec<String> = Q0.iter().map(|q| format!("{:.6}", q - 0.05)).collect();
+    let hi: Vec<String> = Q0.iter().map(|q| format!("{:.6}", q + 0.05)).collect();
+    let table = format!("\n[control.limits]\nq_min = [{}]\nq_max = [{}]\n", lo.join(", "), hi.join(", "));
+    config_with(|t| {
+        t.replace("period_us = 2000", &format!("period_us = 2000\nfault_deceleration = {fault_deceleration:?}"))
+            + &table
+    })
+}
+
+/// How a fault comes in [`run_to_limit`].
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Fault {
+    None,
+    /// The RTDE link drops (the robot's q still comes in).
+    LinkDown,
+    /// Every robot state from then on is rejected (non-finite q): the ramp's limit stage goes on
+    /// from the last good q advanced by the commands sent since.
+    BadState,
+}
+
+/// How far the arm got past a soft limit, and the hardest per-tick braking of the command in the
+/// fault (rad/s^2), when cell 1 pushes it towards its limits for `press_ticks` and then `fault`
+/// comes.
+fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64) {
+    let (q_min, q_max) = cfg.control.limits.soft_position_limits([(-7.0, 7.0); 6]);
+    let mut rig = Rig::new(cfg, SkinMode::Data, false);
+    for _ in 0..10 {
+        rig.frame(&[Record::Data(pressed(1, 4))]);
+        rig.tick();
+    }
+    assert_eq!(rig.state(), SupervisorState::Active);
+    let (mut past, mut braking) = (0.0f64, 0.0f64);
+    for k in 0..press_ticks + 300 {
+        let faulted = fault != Fault::None && k >= press_ticks;
+        rig.connected = !(faulted && fault == Fault::LinkDown);
+        let before = rig.qd;
+        rig.frame(&[Record::Data(pressed(1, 400))]);
+        let cmd = if faulted && fault == Fault::BadState {
+            rig.now += PERIOD_NS;
+            let r = RobotInput { q: [f64::NAN; 6], ..robot(rig.now, rig.q) };
+            let cmd =
+                rig.p.tick(&TickInput { now_ns: rig.now, robot: Some(r), rtde_connected: true, overruns: 0 }).qd_cmd;
+            rig.qd = cmd;
+            for (q, v) in rig.q.iter_mut().zip(&cmd) {
+                *q += v * PERIOD_NS as f64 * 1e-9;
+            }
+            cmd
+        } else {
+            rig.tick()
+        };
+        if faulted {
+            assert_ne!(rig.state(), SupervisorState::Active, "{fault:?}");
+            for j in 0..6 {
+                if cmd[j].abs() < before[j].abs() {
+                    braking = braking.max((cmd[j] - before[j]).abs() / (PERIOD_NS as f64 * 1e-9));
+                }
+            }
+        }
+        past = (0..6).fold(past, |m, j| m.max(rig.q[j] - q_max[j]).max(q_min[j] - rig.q[j]));
+    }
+    (past, braking)
+}
+
+/// While active, the conditioning lets a joint approach a soft limit at up to sqrt(2 a_max d),
+/// counting on braking at accel_max. A fault's ramp brakes at `fault_deceleration`: below
+/// accel_max (3 < 4 rad/s^2 by default; 1 here too) it used to carry the arm past the limit
+/// (2.5 mrad with the defaults, 57 mrad at 1 rad/s^2). The ramp's output goes through the same
+/// position-limit stage, also when the robot states stop being usable (then at the last good q
+/// advanced by the commands): no excursion past a soft limit at any deceleration, braking harder than
+/// the ramp only as the limit needs, within twice accel_max (the last period before the limit,
+/// as while active; 8 rad/s^2 here).
+#[test]
+fn a_fault_ramp_keeps_the_arm_inside_the_soft_position_limits() {
+    for decel in [1.0, 3.0, 4.0, 6.0] {
+        let cfg = soft_limits_config(decel);
+        let a_max = cfg.control.limits.accel_max.iter().fold(0.0f64, |m, a| m.max(*a));
+        let (no_fault, _) = run_to_limit(&cfg, 600, Fault::None);
+        assert!(no_fault <= 1e-9, "without a fault the conditioning keeps the limits: {no_fault} rad");
+        for fault in [Fault::LinkDown, Fault::BadState] {
+            let mut worst = (0.0f64, 0);
+            let mut hardest = 0.0f64;
+            for press in (5..300).step_by(7) {
+                let (past, braking) = run_to_limit(&cfg, press, fault);
+                if past > worst.0 {
+                    worst = (past, press);
+                }
+                hardest = hardest.max(braking);
+            }
+            assert!(
+                worst.0 <= 1e-9,
+                "fault_deceleration {decel}, {fault:?}: a fault after {} ticks of pressing carries the arm {:.5} rad \
+                 past a soft limit",
+                worst.1,
+                worst.0
+            );
+            let bound = (2.0 * a_max).max(decel);
+            assert!(hardest >= decel * (1.0 - 1e-9), "fault_deceleration {decel}, {fault:?}: braking {hardest}");
+            assert!(hardest <= bound * (1.0 + 1e-9), "fault_deceleration {decel}, {fault:?}: braking at {hardest}");
+        }
+    }
+}
+
+/// Preset and mode switches, rests and a fault and recovery while touched never step the command
+/// faster than accel_max, nor past qd_max.
+#[test]
+fn switches_and_recovery_keep_the_rate_and_velocity_limits() {
+    use skind::control::behaviour::Preset;
+    let cfg = config();
+    let a_max = cfg.control.limits.accel_max;
+    let v_max = cfg.control.limits.qd_max;
+    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    let mut prev = [0.0; 6];
+    let (mut worst_a, mut worst_v) = (0.0f64, 0.0f64);
+    let mut recovered = false;
+    for k in 0..6000usize {
+        if k % 400 == 100 {
+            rig.p.set_preset(Preset::ALL[(k / 400) % 4]);
+        }
+        if k % 1000 == 500 {
+            let m = if rig.p.status().mode == SkinMode::Data { SkinMode::Event } else { SkinMode::Data };
+            rig.p.set_mode(m);
+        }
+        rig.connected = !(3000..3010).contains(&k);
+        let f = if (k / 700) % 2 == 0 { 300 } else { 4 };
+        rig.frame(&[Record::Status(Status::default()), Record::Data(pressed(1 + (k / 1500) as u16 % 4, f))]);
+        let cmd = rig.tick();
+        recovered |= k > 3010 && rig.state() == SupervisorState::Active;
+        for j in 0..6 {
+            worst_a = worst_a.max((cmd[j] - prev[j]).abs() / (PERIOD_NS as f64 * 1e-9) / a_max[j]);
+            worst_v = worst_v.max(cmd[j].abs() / v_max[j]);
+        }
+        prev = cmd;
+    }
+    assert_eq!(rig.p.status().faults.count(FaultReason::RtdeLost), 1);
+    assert!(recovered, "the fault recovered");
+    assert!(worst_a <= 1.0 + 1e-9, "|dv/dt| reached {worst_a} accel_max");
+    assert!(worst_v <= 1.0 + 1e-12, "|v| reached {worst_v} qd_max");
+    assert!(worst_v > 0.1, "the test moved the arm: |v| <= {worst_v} qd_max");
 }

@@ -9,7 +9,8 @@
 //!    RTDE loss or stale state, safety mode, program state, non-finite values, overrun burst);
 //! 3. tau_skin = Alg. 4 / Alg. 6 at the robot's q (the joint-event check is inside Alg. 6);
 //! 4. Active: the behaviour (eq. 16 fusion, torque resolver, conditioning) gives qd_cmd;
-//!    otherwise the fault ramp takes the last command to zero and holds it;
+//!    otherwise the fault ramp takes the last command to zero and holds it, through the
+//!    conditioning's soft position-limit stage (`limit_positions`) at the measured q;
 //! 5. a requested stop ramps to zero too, then asks the robot program to end.
 //!
 //! Rest (event mode only; `[runtime] rest_*`): when no cell is active, the behaviour's reference
@@ -34,7 +35,7 @@ pub use skin_state::{EVENT_MODALITIES, SkinCounters, SkinState};
 
 use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use crate::config::{Config, Gains, SkinMode, Thresholds};
-use crate::control::behaviour::{Behaviour, Flags, Preset};
+use crate::control::behaviour::{Behaviour, Flags, Preset, limit_positions};
 use crate::control::torque::TorqueStats;
 use crate::model::DOF;
 
@@ -120,6 +121,9 @@ pub struct Pipeline {
     sequence_gaps: u64,
     ticks: u64,
     last_cmd: [f64; DOF],
+    /// Where the arm is, for the ramp's position-limit stage (see `track_pose`).
+    pose: Option<[f64; DOF]>,
+    pose_stamp_ns: u64,
     last_tau_skin: [f64; DOF],
     untrusted_command: bool,
     stopping: bool,
@@ -156,6 +160,8 @@ impl Pipeline {
             sequence_gaps: 0,
             ticks: 0,
             last_cmd: [0.0; DOF],
+            pose: None,
+            pose_stamp_ns: 0,
             last_tau_skin: [0.0; DOF],
             untrusted_command: false,
             stopping: false,
@@ -204,6 +210,7 @@ impl Pipeline {
         self.ticks += 1;
 
         let robot = input.robot.filter(RobotInput::is_finite);
+        self.track_pose(robot, dt);
         if self.rest_ended_ns.is_some_and(|t| input.robot.is_some_and(|r| r.stamp_ns >= t)) {
             self.rest_ended_ns = None;
         }
@@ -297,7 +304,14 @@ impl Pipeline {
                     // Leaving Active without a fault transition (a stop request): ramp from here.
                     self.ramp.start(self.last_cmd);
                 }
-                self.ramp.step(dt)
+                // The ramp brakes at its own deceleration, harder only where a soft position
+                // limit needs it: the conditioning let the joint approach it at up to
+                // sqrt(2 a_max d), counting on braking at accel_max.
+                let mut v = self.ramp.step(dt);
+                if let Some(q) = &self.pose {
+                    limit_positions(&self.behaviour.params().limits, &mut v, q, dt);
+                }
+                v
             }
         };
         let qd_cmd = if qd_cmd.iter().all(|v| v.is_finite()) { qd_cmd } else { [0.0; DOF] };
@@ -311,6 +325,28 @@ impl Pipeline {
             tau_skin,
             tau_sum,
             resting: self.resting,
+        }
+    }
+
+    /// Keeps `pose`: the measured q of each new robot state; while no new one arrives (a
+    /// stalled or lost link, a rejected state) the last one advanced by the command sent since, so
+    /// the ramp still brakes before a soft limit.
+    fn track_pose(&mut self, robot: Option<RobotInput>, dt: f64) {
+        match (robot, self.pose.as_mut()) {
+            (Some(r), None) => {
+                self.pose = Some(r.q);
+                self.pose_stamp_ns = r.stamp_ns;
+            }
+            (Some(r), Some(q)) if r.stamp_ns != self.pose_stamp_ns => {
+                *q = r.q;
+                self.pose_stamp_ns = r.stamp_ns;
+            }
+            (_, Some(q)) => {
+                for (qj, v) in q.iter_mut().zip(&self.last_cmd) {
+                    *qj += v * dt;
+                }
+            }
+            (None, None) => {}
         }
     }
 

@@ -1,7 +1,8 @@
 //! Output conditioning of the velocity command, always in this order (libfranka's): low-pass
 //! filter, rate (acceleration) limit, finite check, per-joint velocity clamp, soft joint-position
 //! limits. The last two are safety limits and always hold; the rate limit holds unless the
-//! position limit had to act.
+//! position limit had to act. The position-limit stage, [`limit_positions`], also conditions the
+//! fault ramp's output (the pipeline's ramp to zero on a fault or a controlled stop).
 
 use super::params::Limits;
 use crate::model::DOF;
@@ -74,17 +75,33 @@ impl Conditioner {
             let v = y[j].clamp(-l.qd_max[j], l.qd_max[j]);
             c.velocity_clamped |= v != y[j];
             y[j] = v;
-            // 5. soft joint-position limits: at most the speed from which the joint can still stop
-            // at the rate limit before the limit, and never past it within one period.
-            if q_ok {
-                let up = ((l.q_max[j] - q[j]).max(0.0) * 2.0 * l.accel_max[j]).sqrt().min((l.q_max[j] - q[j]) / dt);
-                let down = ((q[j] - l.q_min[j]).max(0.0) * 2.0 * l.accel_max[j]).sqrt().min((q[j] - l.q_min[j]) / dt);
-                let v = y[j].min(up.max(0.0)).max(-down.max(0.0));
-                c.position_limited |= v != y[j];
-                y[j] = v;
-            }
+        }
+        // 5. soft joint-position limits
+        if q_ok {
+            c.position_limited = limit_positions(l, &mut y, q, dt);
         }
         self.prev = y;
         (y, c)
     }
+}
+
+/// The soft joint-position limit stage (stage 5 of [`Conditioner::apply`], and the fault ramp's
+/// only stage, `pipeline`): for a robot at measured position `q`, each joint's velocity is at most
+/// the speed from which it can still stop at `accel_max` before its limit, sqrt(2 a_max d), and
+/// never takes it past the limit within one period, d / dt. Only moves towards a limit are cut,
+/// never reversed or sped up (|result| <= |qd|, same sign); a joint already past a limit may only
+/// move back. Returns whether it acted. `q` must be finite; a non-finite or non-positive `dt`
+/// counts as 1 ms.
+pub fn limit_positions(limits: &Limits, qd: &mut [f64; DOF], q: &[f64; DOF], dt: f64) -> bool {
+    let l = limits;
+    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 1e-3 };
+    let mut acted = false;
+    for j in 0..DOF {
+        let up = ((l.q_max[j] - q[j]).max(0.0) * 2.0 * l.accel_max[j]).sqrt().min((l.q_max[j] - q[j]) / dt);
+        let down = ((q[j] - l.q_min[j]).max(0.0) * 2.0 * l.accel_max[j]).sqrt().min((q[j] - l.q_min[j]) / dt);
+        let v = qd[j].min(up.max(0.0)).max(-down.max(0.0));
+        acted |= v != qd[j];
+        qd[j] = v;
+    }
+    acted
 }

@@ -32,7 +32,7 @@ pub mod tbg;
 
 use nalgebra::Matrix6;
 
-pub use conditioning::{Conditioned, Conditioner};
+pub use conditioning::{Conditioned, Conditioner, limit_positions};
 pub use fusion::{Contributions, fuse};
 pub use joint::{JointControl, JointReference, JointTerms};
 pub use params::{BehaviourParams, JointGains, Limits, Preset, ResolverParams, Weights};
