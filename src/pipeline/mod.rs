@@ -33,7 +33,9 @@ pub use freshness::{SkinFreshness, Stalest};
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{EVENT_MODALITIES, SkinCounters, SkinState};
 
-use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
+use self::supervisor::{
+    FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState,
+};
 use crate::config::{Config, Gains, SkinMode, Thresholds};
 use crate::control::behaviour::{Behaviour, Flags, Preset, limit_positions};
 use crate::control::torque::TorqueStats;
@@ -380,9 +382,11 @@ impl Pipeline {
         }
     }
 
-    /// Manual recovery from a fault (`skinctl recover`).
-    pub fn request_recovery(&mut self, now_ns: u64) -> Result<(), String> {
-        self.supervisor.request_recovery(now_ns).map(|_| ()).map_err(|e| e.to_string())
+    /// Manual recovery from a fault (`skinctl recover`). The refusal is the supervisor's typed
+    /// (Copy) error: this runs on the control thread, which must not format it (that allocates);
+    /// whoever reports it formats it elsewhere.
+    pub fn request_recovery(&mut self, now_ns: u64) -> Result<(), RequestError> {
+        self.supervisor.request_recovery(now_ns).map(|_| ())
     }
 
     pub fn set_mode(&mut self, mode: SkinMode) {

@@ -153,6 +153,8 @@ impl ControlLoop {
                 ControlRequest::SetMode(m) => self.pipeline.set_mode(m),
                 ControlRequest::SetPreset(p) => self.pipeline.set_preset(p),
                 ControlRequest::Recover => {
+                    // A refusal (the cause is still present) shows in the status the socket
+                    // reports (state and problem); the error is not formatted here.
                     let _ = self.pipeline.request_recovery(now);
                 }
                 ControlRequest::Stop => self.pipeline.request_stop(),
