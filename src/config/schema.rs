@@ -291,6 +291,10 @@ pub enum Recovery {
     Manual,
 }
 
+/// speedj's (and stopj's) acceleration limit on a UR controller [rad/s^2]: no acceleration or
+/// deceleration the daemon commands may exceed it.
+pub const SPEEDJ_MAX_ACCELERATION: f64 = 40.0;
+
 /// Smallest `runtime.queue_capacity` (items per box) the config accepts: four whole frames of
 /// the most records one can give, each with its `Frame` marker. A frame is queued whole or not at
 /// all (`runtime::queue`, `runtime::frame_accept`), so a queue smaller than one frame would drop
@@ -323,7 +327,7 @@ pub struct RuntimeSection {
     /// Event mode: no heartbeat from one of the boxes for this long is a fault [ms]. At least two
     /// heartbeat periods ([`BOX_HEARTBEAT_PERIOD_MS`]).
     pub heartbeat_timeout_ms: u64,
-    /// Deceleration of the ramp to zero on a fault [rad/s^2].
+    /// Deceleration of the ramp to zero on a fault [rad/s^2], in (0, 40] (speedj's limit).
     pub fault_deceleration: f64,
     pub recovery: Recovery,
     /// Event mode: while no cell is active and the arm is at rest, the control loop ticks only

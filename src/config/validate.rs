@@ -6,7 +6,7 @@ use std::net::{IpAddr, SocketAddr};
 use super::locate::Seg::{self, Index, Key};
 use super::schema::{
     BOX_HEARTBEAT_PERIOD_MS, CellEntry, ConfigFile, JointEntry, MAX_EVENT_DELTA_FORCE, MAX_EVENT_DELTA_PROXIMITY,
-    SLOWEST_CONTROLLER_HZ, Transport,
+    MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY, SLOWEST_CONTROLLER_HZ, SPEEDJ_MAX_ACCELERATION, Transport,
 };
 
 /// Behaviour presets known to the controller fusion.
@@ -90,10 +90,10 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
         problems.push(p(&[Key("rtde"), Key("host")]), "must name the robot controller (IP or host name)");
     }
     problems.positive(p(&[Key("rtde"), Key("acceleration")]), r.acceleration, "speedj acceleration");
-    if r.acceleration > 40.0 {
+    if r.acceleration > SPEEDJ_MAX_ACCELERATION {
         problems.push(
             p(&[Key("rtde"), Key("acceleration")]),
-            format!("speedj accepts at most 40 rad/s^2, got {}", r.acceleration),
+            format!("speedj accepts at most {SPEEDJ_MAX_ACCELERATION} rad/s^2, got {}", r.acceleration),
         );
     }
     // A stream counts as lost after `stale_after_ms` without a package: at least two package
@@ -154,7 +154,6 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
         );
     }
     // The ingress queues whole frames (runtime::frame_accept, runtime::queue).
-    use super::schema::{MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY};
     use skin_protocol::EVENTS_PER_ETHERNET_FRAME as MAX_RECORDS;
     if !(MIN_QUEUE_CAPACITY..=MAX_QUEUE_CAPACITY).contains(&rt.queue_capacity) {
         problems.push(
@@ -166,7 +165,17 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
             ),
         );
     }
-    problems.positive(p(&[Key("runtime"), Key("fault_deceleration")]), rt.fault_deceleration, "the fault deceleration");
+    // The fault ramp and the controlled stop brake at this; speedj takes at most 40 rad/s^2. It may
+    // exceed [control.limits] accel_max: a fault may brake harder than normal motion does.
+    let decel = rt.fault_deceleration;
+    if !(decel.is_finite() && decel > 0.0 && decel <= SPEEDJ_MAX_ACCELERATION) {
+        problems.push(
+            p(&[Key("runtime"), Key("fault_deceleration")]),
+            format!(
+                "the fault deceleration must be in (0, {SPEEDJ_MAX_ACCELERATION}] rad/s^2 (speedj's limit), got {decel}"
+            ),
+        );
+    }
     // Data mode: a box sends a frame per sample period; a silence shorter than two of them would
     // fault on every frame (or on one late frame).
     let rate = file.skin.sample_rate_hz;
@@ -302,6 +311,19 @@ fn check_control(file: &ConfigFile, problems: &mut Problems) {
         );
     }
     positive6(problems, at(&["limits", "accel_max"]), &l.accel_max, "acceleration limits [rad/s^2]");
+    // The position stage may brake at twice accel_max in its last period before a soft limit.
+    if let Some(j) = (0..6).find(|&j| 2.0 * l.accel_max[j] > SPEEDJ_MAX_ACCELERATION) {
+        problems.push(
+            at(&["limits", "accel_max"]),
+            format!(
+                "joint {} acceleration limit {} rad/s^2: at most {} (the soft-limit stage brakes at up to twice \
+                 it, and speedj takes at most {SPEEDJ_MAX_ACCELERATION})",
+                j + 1,
+                l.accel_max[j],
+                SPEEDJ_MAX_ACCELERATION / 2.0
+            ),
+        );
+    }
     positive6(problems, at(&["limits", "qd_max"]), &l.qd_max, "velocity limits [rad/s]");
     let robot_qd_max: Option<[f64; 6]> = match file.robot.model.as_str() {
         "ur5" | "ur5e" => Some([core::f64::consts::PI; 6]),

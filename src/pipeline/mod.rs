@@ -9,7 +9,8 @@
 //!    RTDE loss or stale state, safety mode, program state, non-finite values, overrun burst);
 //! 3. tau_skin = Alg. 4 / Alg. 6 at the robot's q (the joint-event check is inside Alg. 6);
 //! 4. Active: the behaviour (eq. 16 fusion, torque resolver, conditioning) gives qd_cmd;
-//!    otherwise the fault ramp takes the last command to zero and holds it;
+//!    otherwise the fault ramp takes the last command to zero and holds it, through the
+//!    conditioning's soft position-limit stage (`limit_positions`) at the measured q;
 //! 5. a requested stop ramps to zero too, then asks the robot program to end.
 //!
 //! Rest (event mode only; `[runtime] rest_*`): when no cell is active, the behaviour's reference
@@ -32,9 +33,11 @@ pub use freshness::{SkinFreshness, Stalest};
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{EVENT_MODALITIES, SkinCounters, SkinState};
 
-use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
+use self::supervisor::{
+    FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState,
+};
 use crate::config::{Config, Gains, SkinMode, Thresholds};
-use crate::control::behaviour::{Behaviour, Flags, Preset};
+use crate::control::behaviour::{Behaviour, Flags, Preset, limit_positions};
 use crate::control::torque::TorqueStats;
 use crate::model::DOF;
 
@@ -47,7 +50,7 @@ pub const STOP_TIME_S: f64 = 0.09;
 pub const REST_DRIFT: f64 = 1e-3;
 
 /// speedj's acceleration limit, the fastest a controlled stop may decelerate [rad/s^2].
-pub const MAX_STOP_DECELERATION: f64 = 40.0;
+pub const MAX_STOP_DECELERATION: f64 = crate::config::schema::SPEEDJ_MAX_ACCELERATION;
 
 /// Behaviour flags that mean the command cannot be trusted: the supervisor faults on them.
 const UNTRUSTED: Flags = Flags(Flags::NON_FINITE.0 | Flags::BAD_STATE.0);
@@ -120,6 +123,9 @@ pub struct Pipeline {
     sequence_gaps: u64,
     ticks: u64,
     last_cmd: [f64; DOF],
+    /// Where the arm is, for the ramp's position-limit stage (see `track_pose`).
+    pose: Option<[f64; DOF]>,
+    pose_stamp_ns: u64,
     last_tau_skin: [f64; DOF],
     untrusted_command: bool,
     stopping: bool,
@@ -144,8 +150,9 @@ impl Pipeline {
             skin: SkinState::new(config, mode),
             behaviour: Behaviour::new(config),
             supervisor: Supervisor::new(SupervisorConfig::from_sections(&config.runtime, &config.rtde)),
-            ramp: Ramp::from_runtime(&config.runtime),
-            fault_deceleration: config.runtime.fault_deceleration,
+            // Validation keeps it in (0, 40]; a config built in code is held to speedj's limit too.
+            ramp: Ramp::new(config.runtime.fault_deceleration.min(MAX_STOP_DECELERATION)),
+            fault_deceleration: config.runtime.fault_deceleration.min(MAX_STOP_DECELERATION),
             period_s: config.runtime.period_us as f64 * 1e-6,
             dry_run,
             start_ns: None,
@@ -155,6 +162,8 @@ impl Pipeline {
             sequence_gaps: 0,
             ticks: 0,
             last_cmd: [0.0; DOF],
+            pose: None,
+            pose_stamp_ns: 0,
             last_tau_skin: [0.0; DOF],
             untrusted_command: false,
             stopping: false,
@@ -203,6 +212,7 @@ impl Pipeline {
         self.ticks += 1;
 
         let robot = input.robot.filter(RobotInput::is_finite);
+        self.track_pose(robot, dt);
         if self.rest_ended_ns.is_some_and(|t| input.robot.is_some_and(|r| r.stamp_ns >= t)) {
             self.rest_ended_ns = None;
         }
@@ -296,7 +306,14 @@ impl Pipeline {
                     // Leaving Active without a fault transition (a stop request): ramp from here.
                     self.ramp.start(self.last_cmd);
                 }
-                self.ramp.step(dt)
+                // The ramp brakes at its own deceleration, harder only where a soft position
+                // limit needs it: the conditioning let the joint approach it at up to
+                // sqrt(2 a_max d), counting on braking at accel_max.
+                let mut v = self.ramp.step(dt);
+                if let Some(q) = &self.pose {
+                    limit_positions(&self.behaviour.params().limits, &mut v, q, dt);
+                }
+                v
             }
         };
         let qd_cmd = if qd_cmd.iter().all(|v| v.is_finite()) { qd_cmd } else { [0.0; DOF] };
@@ -310,6 +327,28 @@ impl Pipeline {
             tau_skin,
             tau_sum,
             resting: self.resting,
+        }
+    }
+
+    /// Keeps `pose`: the measured q of each new robot state; while no new one arrives (a
+    /// stalled or lost link, a rejected state) the last one advanced by the command sent since, so
+    /// the ramp still brakes before a soft limit.
+    fn track_pose(&mut self, robot: Option<RobotInput>, dt: f64) {
+        match (robot, self.pose.as_mut()) {
+            (Some(r), None) => {
+                self.pose = Some(r.q);
+                self.pose_stamp_ns = r.stamp_ns;
+            }
+            (Some(r), Some(q)) if r.stamp_ns != self.pose_stamp_ns => {
+                *q = r.q;
+                self.pose_stamp_ns = r.stamp_ns;
+            }
+            (_, Some(q)) => {
+                for (qj, v) in q.iter_mut().zip(&self.last_cmd) {
+                    *qj += v * dt;
+                }
+            }
+            (None, None) => {}
         }
     }
 
@@ -330,20 +369,24 @@ impl Pipeline {
     /// Controlled stop (SIGTERM, shutdown): ramp the command to zero within [`STOP_TIME_S`],
     /// then report `stop_program`. The ramp decelerates at the configured fault deceleration, or
     /// faster when that would take longer than [`STOP_TIME_S`], never beyond speedj's
-    /// [`MAX_STOP_DECELERATION`].
+    /// [`MAX_STOP_DECELERATION`] (also when an unvalidated config asks for more).
     pub fn request_stop(&mut self) {
         if !self.stopping {
             self.stopping = true;
             let v_max = self.last_cmd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let decel = (v_max / STOP_TIME_S).clamp(self.fault_deceleration, MAX_STOP_DECELERATION);
+            // max, then min: the upper bound wins, whatever the configured value (no clamp, whose
+            // bounds could cross).
+            let decel = (v_max / STOP_TIME_S).max(self.fault_deceleration).min(MAX_STOP_DECELERATION);
             self.ramp = Ramp::new(decel);
             self.ramp.start(self.last_cmd);
         }
     }
 
-    /// Manual recovery from a fault (`skinctl recover`).
-    pub fn request_recovery(&mut self, now_ns: u64) -> Result<(), String> {
-        self.supervisor.request_recovery(now_ns).map(|_| ()).map_err(|e| e.to_string())
+    /// Manual recovery from a fault (`skinctl recover`). The refusal is the supervisor's typed
+    /// (Copy) error: this runs on the control thread, which must not format it (that allocates);
+    /// whoever reports it formats it elsewhere.
+    pub fn request_recovery(&mut self, now_ns: u64) -> Result<(), RequestError> {
+        self.supervisor.request_recovery(now_ns).map(|_| ())
     }
 
     pub fn set_mode(&mut self, mode: SkinMode) {

@@ -50,8 +50,9 @@ pub fn render_program(p: &ProgramParams) -> Result<String, String> {
             p.watchdog_hz, p.hold_watchdog_hz
         ));
     }
-    if !(p.stop_deceleration.is_finite() && p.stop_deceleration > 0.0 && p.stop_deceleration <= 40.0) {
-        return Err(format!("stop deceleration must be in (0, 40] rad/s^2, got {}", p.stop_deceleration));
+    let max = crate::config::schema::SPEEDJ_MAX_ACCELERATION;
+    if !(p.stop_deceleration.is_finite() && p.stop_deceleration > 0.0 && p.stop_deceleration <= max) {
+        return Err(format!("stop deceleration must be in (0, {max}] rad/s^2, got {}", p.stop_deceleration));
     }
     let s = PROGRAM_TEMPLATE
         .replace("{{INPUT_REGISTER_BASE}}", &p.layout.input_base.to_string())
