@@ -40,7 +40,7 @@ struct Run {
     active_seen_before_push: bool,
     /// ur-sim: input packages in mode hold, and watchdog stops of the robot program.
     hold_packages: u64,
-    watchdog_stops: usize,
+    watchdog_stops: Vec<SimEvent>,
 }
 
 fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
@@ -109,11 +109,11 @@ fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
         trace.append(&mut summary.trace);
         summary.trace = trace;
         let hold_packages = ur.with_controller(|c| c.hold_packages);
-        let watchdog_stops = ur
+        let watchdog_stops: Vec<SimEvent> = ur
             .events()
-            .iter()
+            .into_iter()
             .filter(|e| matches!(e, SimEvent::WatchdogStop { .. } | SimEvent::RunWatchdogStop { .. }))
-            .count();
+            .collect();
         drop(ur);
         Run { summary, report, sim, active_seen_before_push: active_seen, hold_packages, watchdog_stops }
     });
@@ -157,11 +157,16 @@ fn check_nothing_lost(name: &str, r: &Run) {
     assert_eq!(p.frames, b.frames - b.duplicates, "{name}: frames reaching the pipeline");
 }
 
-/// No fault from the first to the last contact tick. A fault during the contact (a debug build
-/// on the loaded VM overruns or stalls now and then, in either mode) stops the arm while the
-/// object pushes on; the reaction after the recovery then answers a larger force, so such a
-/// run's response is not comparable with the other mode's.
+/// No fault from the first to the last contact tick, and no watchdog stop of the robot program.
+/// A fault during the contact (a debug build on the loaded VM overruns or stalls now and then, in
+/// either mode) stops the arm while the object pushes on; the reaction after the recovery then
+/// answers a larger force, so such a run's response is not comparable with the other mode's. A
+/// stall of the whole machine longer than the run watchdog's 50 ms ends the robot program, as it
+/// should: such a run is tried again too, and a watchdog stop in every try fails the test.
 fn undisturbed(r: &Run) -> bool {
+    if !r.watchdog_stops.is_empty() {
+        return false;
+    }
     let t = &r.summary.trace;
     let first = t.iter().position(|s| s.active_cells > 0);
     let last = t.iter().rposition(|s| s.active_cells > 0);
@@ -189,7 +194,11 @@ fn comparable_run(mode: SkinMode, scene: Scene) -> (Config, Run) {
         if undisturbed(&r) || attempt == 3 {
             return (config, r);
         }
-        eprintln!("{mode:?}: try {attempt} faulted during the contact ({:?}); running it again", faults(&r));
+        eprintln!(
+            "{mode:?}: try {attempt} disturbed (faults {:?}, robot-program watchdog stops {:?}); running it again",
+            faults(&r),
+            r.watchdog_stops
+        );
         attempt += 1;
     }
 }
@@ -220,7 +229,12 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
             SkinMode::Event => assert!(r.hold_packages > 0, "{name}: the program never held"),
             SkinMode::Data => assert_eq!(r.hold_packages, 0, "{name}"),
         }
-        assert_eq!(r.watchdog_stops, 0, "{name}: a watchdog of the robot program fired");
+        assert!(
+            r.watchdog_stops.is_empty(),
+            "{name}: a watchdog of the robot program fired: {:?}; faults {:?}",
+            r.watchdog_stops,
+            faults(r)
+        );
         assert!(r.summary.trace.iter().any(|s| s.active_cells > 0), "{name}: no active cell");
         // The contact ends: the last second of the trace has no active cell (by time: a resting
         // event-mode loop ticks every rest_period_ms).

@@ -49,7 +49,8 @@ make_config() {
         "$ROOT/config/tomm-right-arm.toml" > "$WORK/arm.toml"
 }
 
-# start_daemon MODE: ur-sim and skind in MODE; sets UR_PID, SKIND_PID.
+# start_daemon MODE: ur-sim and skind in MODE; sets UR_PID, SKIND_PID. SKIND_ARGS adds arguments
+# to skind's command line (e.g. SKIND_ARGS="--record /tmp/rec" to measure a recording run).
 start_daemon() {
     "$BIN/ur-sim" --no-stdin --rtde-port "$P_RTDE" --secondary-port "$P_SCRIPT" --dashboard-port "$P_DASH" \
         > "$WORK/ur-sim.log" 2>&1 &
@@ -61,7 +62,8 @@ start_daemon() {
         cat "$WORK/ur-sim.log" >&2
         exit 1
     fi
-    "$BIN/skind" --config "$WORK/arm.toml" --mode "$1" > "$WORK/skind-$1.log" 2>&1 &
+    # shellcheck disable=SC2086 # SKIND_ARGS is split into words on purpose
+    "$BIN/skind" --config "$WORK/arm.toml" --mode "$1" ${SKIND_ARGS:-} > "$WORK/skind-$1.log" 2>&1 &
     SKIND_PID=$!
     sleep 2
     if ! kill -0 "$SKIND_PID" 2>/dev/null; then
