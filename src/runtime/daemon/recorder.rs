@@ -28,6 +28,9 @@ pub const DRAIN_INTERVAL: Duration = Duration::from_millis(100);
 /// a sample is dropped.
 pub const RECORD_QUEUE_CAPACITY: usize = 1 << 14;
 
+/// The recorder thread's stack.
+const RECORDER_STACK_BYTES: usize = 256 * 1024;
+
 /// What to record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordOptions {
@@ -202,6 +205,9 @@ impl RecordFile {
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("skind-recorder".into())
+                // Under mlockall(MCL_FUTURE) a thread's whole stack is resident: formatting rows
+                // needs little of the default 2 MiB.
+                .stack_size(RECORDER_STACK_BYTES)
                 .spawn(move || {
                     writer.header();
                     loop {
