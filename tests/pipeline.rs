@@ -678,12 +678,16 @@ enum Fault {
     /// Every robot state from then on is rejected (non-finite q): the ramp's limit stage goes on
     /// from the last good q advanced by the commands sent since.
     BadState,
+    /// The arm follows at half the command (a speed slider at 50 %) and the first 40 states of
+    /// the fault are rejected: the dead-reckoned q runs ahead of the arm, and the first good state
+    /// after them loosens the limit stage's cap.
+    SlowArmBadStates,
 }
 
-/// How far the arm got past a soft limit, and the hardest per-tick braking of the command in the
-/// fault (rad/s^2), when cell 1 pushes it towards its limits for `press_ticks` and then `fault`
-/// comes.
-fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64) {
+/// How far the arm got past a soft limit, the hardest per-tick braking of the command in the
+/// fault (rad/s^2), and the most any joint's |command| rose from one fault tick to the next
+/// (rad/s), when cell 1 pushes it towards its limits for `press_ticks` and then `fault` comes.
+fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64, f64) {
     let (q_min, q_max) = cfg.control.limits.soft_position_limits([(-7.0, 7.0); 6]);
     let mut rig = Rig::new(cfg, SkinMode::Data, false);
     for _ in 0..10 {
@@ -691,36 +695,44 @@ fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64) {
         rig.tick();
     }
     assert_eq!(rig.state(), SupervisorState::Active);
-    let (mut past, mut braking) = (0.0f64, 0.0f64);
+    let (mut past, mut braking, mut rise) = (0.0f64, 0.0f64, 0.0f64);
+    let slow = fault == Fault::SlowArmBadStates;
     for k in 0..press_ticks + 300 {
         let faulted = fault != Fault::None && k >= press_ticks;
+        let rejected = faulted && (fault == Fault::BadState || (slow && k < press_ticks + 40));
         rig.connected = !(faulted && fault == Fault::LinkDown);
         let before = rig.qd;
         rig.frame(&[Record::Data(pressed(1, 400))]);
-        let cmd = if faulted && fault == Fault::BadState {
+        let cmd = if rejected || (slow && faulted) {
             rig.now += PERIOD_NS;
-            let r = RobotInput { q: [f64::NAN; 6], ..robot(rig.now, rig.q) };
+            let q = if rejected { [f64::NAN; 6] } else { rig.q };
+            let r = RobotInput { q, ..robot(rig.now, rig.q) };
             let cmd =
                 rig.p.tick(&TickInput { now_ns: rig.now, robot: Some(r), rtde_connected: true, overruns: 0 }).qd_cmd;
             rig.qd = cmd;
+            let follows = if slow { 0.5 } else { 1.0 };
             for (q, v) in rig.q.iter_mut().zip(&cmd) {
-                *q += v * PERIOD_NS as f64 * 1e-9;
+                *q += follows * v * PERIOD_NS as f64 * 1e-9;
             }
             cmd
         } else {
             rig.tick()
         };
         if faulted {
+            if slow && !rejected && rig.state() == SupervisorState::Active {
+                break; // the states are good again and the supervisor recovered: the fault is over
+            }
             assert_ne!(rig.state(), SupervisorState::Active, "{fault:?}");
             for j in 0..6 {
                 if cmd[j].abs() < before[j].abs() {
                     braking = braking.max((cmd[j] - before[j]).abs() / (PERIOD_NS as f64 * 1e-9));
                 }
+                rise = rise.max(cmd[j].abs() - before[j].abs());
             }
         }
         past = (0..6).fold(past, |m, j| m.max(rig.q[j] - q_max[j]).max(q_min[j] - rig.q[j]));
     }
-    (past, braking)
+    (past, braking, rise)
 }
 
 /// While active, the conditioning lets a joint approach a soft limit at up to sqrt(2 a_max d),
@@ -730,19 +742,21 @@ fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64) {
 /// position-limit stage, also when the robot states stop being usable (then at the last good q
 /// advanced by the commands): no excursion past a soft limit at any deceleration, braking harder than
 /// the ramp only as the limit needs, within twice accel_max (the last period before the limit,
-/// as while active; 8 rad/s^2 here).
+/// as while active; 8 rad/s^2 here). A ramp the stage slowed goes on from the slowed value: the
+/// command never rises in the fault, also when a good state after dead reckoning loosens the cap.
 #[test]
 fn a_fault_ramp_keeps_the_arm_inside_the_soft_position_limits() {
     for decel in [1.0, 3.0, 4.0, 6.0] {
         let cfg = soft_limits_config(decel);
         let a_max = cfg.control.limits.accel_max.iter().fold(0.0f64, |m, a| m.max(*a));
-        let (no_fault, _) = run_to_limit(&cfg, 600, Fault::None);
+        let (no_fault, _, _) = run_to_limit(&cfg, 600, Fault::None);
         assert!(no_fault <= 1e-9, "without a fault the conditioning keeps the limits: {no_fault} rad");
-        for fault in [Fault::LinkDown, Fault::BadState] {
+        for fault in [Fault::LinkDown, Fault::BadState, Fault::SlowArmBadStates] {
             let mut worst = (0.0f64, 0);
             let mut hardest = 0.0f64;
             for press in (5..300).step_by(7) {
-                let (past, braking) = run_to_limit(&cfg, press, fault);
+                let (past, braking, rise) = run_to_limit(&cfg, press, fault);
+                assert!(rise <= 1e-12, "fault_deceleration {decel}, {fault:?}: the command rose by {rise} rad/s");
                 if past > worst.0 {
                     worst = (past, press);
                 }

@@ -309,9 +309,15 @@ impl Pipeline {
                 // The ramp brakes at its own deceleration, harder only where a soft position
                 // limit needs it: the conditioning let the joint approach it at up to
                 // sqrt(2 a_max d), counting on braking at accel_max.
-                let mut v = self.ramp.step(dt);
+                let ramped = self.ramp.step(dt);
+                let mut v = ramped;
                 if let Some(q) = &self.pose {
                     limit_positions(&self.behaviour.params().limits, &mut v, q, dt);
+                }
+                // Slowed by a limit: the ramp goes on from there, so the command never rises
+                // again when a later state loosens the cap (dead-reckoned q can run ahead).
+                if v != ramped {
+                    self.ramp.start(v);
                 }
                 v
             }
@@ -330,9 +336,9 @@ impl Pipeline {
         }
     }
 
-    /// Keeps `pose`: the measured q of each new robot state; while no new one arrives (a
-    /// stalled or lost link, a rejected state) the last one advanced by the command sent since, so
-    /// the ramp still brakes before a soft limit.
+    /// Keeps `pose`: the measured q of each new robot state; while no new one arrives (stale or
+    /// rejected states) the last one advanced by the command sent since, so the ramp still brakes
+    /// before a soft limit (as far as its commands reach the robot: docs/runtime.md).
     fn track_pose(&mut self, robot: Option<RobotInput>, dt: f64) {
         match (robot, self.pose.as_mut()) {
             (Some(r), None) => {
