@@ -76,13 +76,18 @@ impl ChannelAcc {
             variance: if n > 1 { self.m2 / (n - 1) as f64 } else { 0.0 },
             min: if n > 0 { self.min } else { 0 },
             max: self.max,
-            // The window holds every sample, so a non-empty histogram always has its P95; the
-            // maximum stands in only for a histogram that is not this module's.
+            // The P95 is unknown only when more than 5 % of the samples lie outside the window
+            // (touches, not noise): the maximum then stands in, conservatively.
             p95: if n > 0 { Some(self.hist.quantile_upper(0.95).unwrap_or(f64::from(self.max))) } else { None },
             at_zero: self.at_zero,
             at_full_scale: self.at_full,
             full_scale: self.full,
-            histogram: with_hist.then(|| self.hist.clone()),
+            histogram: with_hist.then(|| {
+                // A report's histogram has its window, even before the samples it waits for.
+                let mut h = self.hist.clone();
+                h.place();
+                h
+            }),
         }
     }
 }
@@ -96,8 +101,8 @@ pub struct ChannelStats {
     pub variance: f64,
     pub min: u32,
     pub max: u32,
-    /// 95th percentile [counts] (upper edge of its histogram bin, whose window holds every
-    /// sample). `None` without samples.
+    /// 95th percentile [counts] (upper edge of its histogram bin), or the maximum when more
+    /// than 5 % of the samples lie outside the histogram's window. `None` without samples.
     pub p95: Option<f64>,
     /// Samples at 0 and at (or above) `full_scale`.
     pub at_zero: u64,
@@ -254,8 +259,61 @@ mod tests {
                 assert_eq!(ch.histogram.as_ref().unwrap().total(), 0);
             }
         }
-        // A fresh window: the first sample after a reset anchors it again.
+        // A fresh window: the samples after a reset place it again.
         c.push(0, [500, 0, 0, 0]);
         assert_eq!(c.report(true, 0.0, false).cells[0].channels[0].p95, Some(500.0));
+    }
+
+    /// The daemon keeps one NoiseCollector and `reset()`s it for each `skinctl tune`: a first
+    /// collection with a touch must leave nothing behind (no coarser bins, no other window), so a
+    /// second, clean collection reports what a fresh collector reports.
+    #[test]
+    fn a_reset_collection_is_binned_as_finely_as_a_new_one() {
+        let idle = |c: &mut NoiseCollector| {
+            for k in 0..1250u16 {
+                let f = 4 + k % 3; // sums 13, 16, 19
+                c.push(0, [f, f, f + 1, 700]);
+            }
+        };
+        let mut fresh = NoiseCollector::new(&[1]);
+        idle(&mut fresh);
+        let mut reused = NoiseCollector::new(&[1]);
+        reused.push(0, [700, 700, 700, 700]); // a touch in the first collection
+        idle(&mut reused);
+        reused.reset();
+        idle(&mut reused);
+        let (r, f) = (reused.report(false, 5.0, true), fresh.report(false, 5.0, true));
+        assert_eq!(r.cells[0].channels[FC_SUM].p95, Some(19.0));
+        assert_eq!(r, f, "a second collection after reset() differs from a fresh one");
+    }
+
+    /// A touch of one cell in the middle of an idle collection leaves that cell's force-sum P95
+    /// at the noise's (it is one sample in 1251): the window does not widen for it.
+    #[test]
+    fn a_touch_during_the_collection_leaves_the_p95_at_the_noise() {
+        let mut c = NoiseCollector::new(&[1]);
+        for k in 0..1250u16 {
+            if k == 600 {
+                c.push(0, [700, 700, 700, 700]);
+            }
+            let f = 4 + k % 3;
+            c.push(0, [f, f, f + 1, 700]);
+        }
+        let s = &c.report(false, 5.0, true).cells[0].channels[FC_SUM];
+        assert_eq!((s.p95, s.max), (Some(19.0), 2100));
+        assert_eq!(s.histogram.as_ref().map(|h| (h.width, h.overflow)), Some((1, 1)));
+    }
+
+    /// More than 5 % of the samples outside the window (a skin touched for much of the tune):
+    /// the P95 is unknown from the histogram and the maximum stands in, conservatively.
+    #[test]
+    fn a_skin_touched_for_much_of_the_collection_reports_the_maximum_as_p95() {
+        let mut c = NoiseCollector::new(&[1]);
+        for k in 0..1000u16 {
+            let f = if k % 10 == 9 { 600 } else { 4 };
+            c.push(0, [f, f, f, 700]);
+        }
+        let s = &c.report(false, 5.0, false).cells[0].channels[FC_SUM];
+        assert_eq!((s.p95, s.max), (Some(1800.0), 1800));
     }
 }

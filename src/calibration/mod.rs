@@ -27,11 +27,15 @@
 //!   not proposed.
 //!
 //! Percentiles come from a per-channel fixed-bin histogram ([`Histogram`]): 256 bins, one count
-//! wide for forces and [`PROXIMITY_BIN_WIDTH`] counts for proximity, placed so that the first
-//! sample lies in bin 64. The window never misses a sample: one outside it re-places the window,
-//! doubling the bin width as often as needed to hold every sample so far. So a glitch (even as the
-//! first sample) costs resolution, never the percentile: a P95 is always the upper edge of the
-//! bin that holds it, at most one bin width above the true one.
+//! wide for forces and [`PROXIMITY_BIN_WIDTH`] counts for proximity, placed once, after the first
+//! 32 samples, so that their median lies in bin 64; the window never moves or widens. A sample
+//! outside it is counted exactly as under- or overflow. So a glitch as the first sample cannot
+//! place the window above the noise (it does not move a median of 32), and a later touch (one
+//! cell brushed once) does not coarsen the bins: a glitch or a touch costs neither resolution nor
+//! the percentile, and F_c,th stays what it is without it. A P95 is the upper edge of the bin
+//! that holds it (exact for one-count bins); only when more than 5 % of a channel's samples lie
+//! outside the window (a skin touched for much of the collection) is its P95 unknown, and the
+//! maximum stands in, conservatively (a higher threshold, never a skin that fires on its noise).
 
 mod collector;
 mod histogram;

@@ -372,7 +372,8 @@ mod tests {
     /// used to anchor the histogram window above every later sample: the 95th percentile fell
     /// below the window, was reported as the maximum (the glitch, 900 counts), and that one cell
     /// drove the proposed F_c,th to ~0.87, blinding the skin after `skinctl tune --apply`. The
-    /// window now holds every sample: the proposal is the one without the glitch.
+    /// window is now placed at the median of the first 32 samples and the glitch is an overflow:
+    /// the proposal is the one without the glitch.
     #[test]
     fn a_first_sample_glitch_does_not_blow_up_the_proposed_threshold() {
         let collect = |glitch: bool| {
