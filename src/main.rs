@@ -28,7 +28,8 @@ struct Cli {
     /// Write every tick's trace (state, skin force, q, qd, commands, torques) to this CSV file.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
-    /// With --record: one row per this many milliseconds instead of every tick.
+    /// With --record: one row per this many milliseconds (rounded up to whole control periods)
+    /// instead of every tick.
     #[arg(long, value_name = "MS", default_value_t = 0, requires = "record")]
     record_every_ms: u64,
     /// Log format.

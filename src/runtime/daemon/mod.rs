@@ -265,7 +265,14 @@ impl Daemon {
             Some(file) => {
                 let (p, c) = record_queue::<TraceSample>(recorder::RECORD_QUEUE_CAPACITY);
                 let format = recorder::RowFormat::new(ids.clone(), started_ns);
-                (Some(p), None, Some(file.start(c, format).map_err(DaemonError::Record)?))
+                (
+                    Some(p),
+                    None,
+                    Some(
+                        file.start(c, format, Duration::from_micros(config.runtime.period_us))
+                            .map_err(DaemonError::Record)?,
+                    ),
+                )
             }
             None if opts.trace => {
                 let (p, c) = record_queue::<TraceSample>(1 << 16);

@@ -134,25 +134,44 @@ impl RowFormat {
     }
 }
 
-/// Keeps one sample per interval (all of them for a zero interval).
+/// Keeps one sample per interval, rounded up to whole control periods (every sample for an
+/// interval of at most one period).
 #[derive(Debug, Clone, Copy)]
 struct Decimator {
+    /// The interval asked for, rounded up to a multiple of the period [ns]; 0 keeps every tick.
     interval_ns: u64,
+    /// Half a control period [ns]: ticks wake a little early or late.
+    slack_ns: u64,
     last_ns: Option<u64>,
 }
 
 impl Decimator {
+    /// One row per `interval_ns` at ticks every `period_ns`. The interval is rounded up to whole
+    /// periods (3 ms at a 2 ms period keeps a row every 4 ms, never every tick) and a tick within
+    /// half a period of it counts, so wake-up jitter below half a period neither drops nor adds a
+    /// row.
+    fn new(interval_ns: u64, period_ns: u64) -> Self {
+        let period_ns = period_ns.max(1);
+        let interval_ns =
+            if interval_ns <= period_ns { 0 } else { interval_ns.div_ceil(period_ns).saturating_mul(period_ns) };
+        Self { interval_ns, slack_ns: period_ns / 2, last_ns: None }
+    }
+
     fn keep(&mut self, t_ns: u64) -> bool {
-        // Ticks wake a little early or late: a tick within a millisecond of the interval counts.
         let due = match self.last_ns {
             None => true,
-            Some(last) => t_ns.saturating_sub(last).saturating_add(1_000_000) >= self.interval_ns,
+            Some(_) if self.interval_ns == 0 => true,
+            Some(last) => t_ns.saturating_sub(last).saturating_add(self.slack_ns) > self.interval_ns,
         };
         if due {
             self.last_ns = Some(t_ns);
         }
         due
     }
+}
+
+fn nanos(d: Duration) -> u64 {
+    d.as_nanos().min(u128::from(u64::MAX)) as u64
 }
 
 /// The file, created before anything starts so that a bad path stops the daemon at once.
@@ -180,8 +199,14 @@ impl RecordFile {
         &self.path
     }
 
-    /// Writes the header and starts the recorder thread on `trace`.
-    pub fn start(self, trace: RecordConsumer<TraceSample>, format: RowFormat) -> Result<Recorder, String> {
+    /// Writes the header and starts the recorder thread on `trace`, whose samples come once per
+    /// control period `period` (`[runtime] period_us`).
+    pub fn start(
+        self,
+        trace: RecordConsumer<TraceSample>,
+        format: RowFormat,
+        period: Duration,
+    ) -> Result<Recorder, String> {
         let stats = Arc::new(RecorderStats {
             path: self.path.clone(),
             rows: AtomicU64::new(0),
@@ -194,10 +219,7 @@ impl RecordFile {
             file: self.file,
             format,
             trace,
-            decimator: Decimator {
-                interval_ns: self.interval.as_nanos().min(u128::from(u64::MAX)) as u64,
-                last_ns: None,
-            },
+            decimator: Decimator::new(nanos(self.interval), nanos(period)),
             stats: stats.clone(),
             failed: false,
         };
@@ -353,6 +375,9 @@ mod tests {
     use crate::pipeline::fault::FaultReason;
     use crate::runtime::queue::record_queue;
 
+    /// The control period of the recorder tests.
+    const PERIOD: Duration = Duration::from_millis(2);
+
     fn sample(t_ms: u64) -> TraceSample {
         TraceSample {
             t_ns: 5_000_000_000 + t_ms * 1_000_000,
@@ -433,14 +458,42 @@ mod tests {
 
     #[test]
     fn an_interval_keeps_one_tick_per_interval_despite_wake_up_jitter() {
-        let mut d = Decimator { interval_ns: 10_000_000, last_ns: None };
+        let mut d = Decimator::new(10_000_000, 2_000_000);
         // 2 ms ticks, each 0.3 ms early or late.
         let kept: Vec<u64> =
             (0..50u64).map(|k| k * 2_000_000 + if k % 2 == 0 { 300_000 } else { 0 }).filter(|&t| d.keep(t)).collect();
         assert_eq!(kept.len(), 10, "{kept:?}");
         assert!(kept.windows(2).all(|w| (w[1] - w[0]).abs_diff(10_000_000) <= 300_000), "{kept:?}");
-        let mut every = Decimator { interval_ns: 0, last_ns: None };
+        let mut every = Decimator::new(0, 2_000_000);
         assert!((0..20u64).all(|k| every.keep(k * 2_000_000)));
+    }
+
+    /// `--record-every-ms 3` or `5` at the 2 ms control period: one row per 4 or 6 ms (the
+    /// interval rounded up to whole periods), even with ticks 0.3 ms early or late; never every
+    /// tick, never rows closer than the interval asked for.
+    #[test]
+    fn an_interval_longer_than_the_period_never_keeps_every_tick() {
+        for (interval_ms, gap_ms) in [(3u64, 4u64), (5, 6), (4, 4)] {
+            let mut d = Decimator::new(interval_ms * 1_000_000, 2_000_000);
+            let kept: Vec<u64> = (0..300u64)
+                .map(|k| k * 2_000_000 + if k % 2 == 0 { 300_000 } else { 0 })
+                .filter(|&t| d.keep(t))
+                .collect();
+            assert_eq!(kept.len() as u64, 600 / gap_ms, "--record-every-ms {interval_ms}: {kept:?}");
+            assert!(
+                kept.windows(2).all(|w| (w[1] - w[0]).abs_diff(gap_ms * 1_000_000) <= 300_000),
+                "--record-every-ms {interval_ms}: {kept:?}"
+            );
+        }
+    }
+
+    /// An interval of at most one period keeps every tick, even a tick that wakes early.
+    #[test]
+    fn an_interval_of_at_most_one_period_keeps_every_tick() {
+        for interval_ns in [1_000_000, 2_000_000] {
+            let mut d = Decimator::new(interval_ns, 2_000_000);
+            assert!((0..50u64).all(|k| d.keep(k * 2_000_000 + if k % 2 == 0 { 300_000 } else { 0 })));
+        }
     }
 
     #[test]
@@ -452,7 +505,7 @@ mod tests {
         for k in 0..100 {
             tx.push(sample(2 * k));
         }
-        let recorder = file.start(rx, format()).unwrap();
+        let recorder = file.start(rx, format(), PERIOD).unwrap();
         for k in 100..150 {
             while tx.free() == 0 {
                 std::thread::yield_now();
@@ -478,7 +531,7 @@ mod tests {
         for k in 0..40 {
             tx.push(sample(2 * k));
         }
-        let stats = file.start(rx, format()).unwrap().finish();
+        let stats = file.start(rx, format(), PERIOD).unwrap().finish();
         assert_eq!(stats.rows(), 0);
         assert_eq!(stats.unwritten(), 40);
         let e = stats.error().expect("the error is kept");
