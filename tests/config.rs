@@ -361,9 +361,49 @@ fn timeouts_shorter_than_the_period_they_supervise_are_refused() {
     assert!(m.contains("at least two robot-state periods, 200 ms") && m.contains("rtde.frequency = 10 Hz"), "{m}");
     // A CB3 sends at most 125 Hz (8 ms), whatever frequency asks for: 16 ms is the least.
     let (_, errs) = errors_with("frequency = 500.0", "frequency = 500.0\nstale_after_ms = 15");
-    assert!(errs[0].message.contains("at least two robot-state periods, 16 ms"), "{}", errs[0].message);
+    let m = &errs[0].message;
+    assert!(m.contains("at least two robot-state periods, 16 ms"), "{m}");
+    assert!(m.contains("on a CB3 controller (robot.model = \"ur5\") (at most 125 Hz) a state comes every 8 ms"), "{m}");
     let ok = minimal().replace("frequency = 500.0", "frequency = 500.0\nstale_after_ms = 16");
     config::parse(&ok, MINIMAL).expect("16 ms covers two CB3 periods");
+}
+
+/// An e-Series controller streams robot states at up to 500 Hz (2 ms): with rtde.frequency = 500,
+/// stale_after_ms = 10 covers five of them and loads; below two periods (4 ms) it is refused with
+/// the e-Series rate in the message, not the CB3's.
+#[test]
+fn an_e_series_config_with_a_10_ms_stale_limit_loads() {
+    let e_series = |stale: &str| {
+        minimal()
+            .replace("model = \"ur5\" ", "model = \"ur5e\"")
+            .replace("frequency = 500.0", &format!("frequency = 500.0\nstale_after_ms = {stale}"))
+    };
+    let text = e_series("10");
+    assert!(text.contains("model = \"ur5e\"") && text.contains("stale_after_ms = 10"));
+    let c = config::parse(&text, MINIMAL).unwrap_or_else(|e| panic!("{:?}", e.0));
+    assert_eq!(c.rtde.stale_after_ms, 10);
+    let errs = config::parse(&e_series("3"), MINIMAL).unwrap_err().0;
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].key, "rtde.stale_after_ms");
+    let m = &errs[0].message;
+    assert!(m.contains("at least two robot-state periods, 4 ms"), "{m}");
+    assert!(
+        m.contains("e-Series controller (robot.model = \"ur5e\") (at most 500 Hz) a state comes every 2 ms"),
+        "{m}"
+    );
+}
+
+/// A custom model may sit on a CB3: the check assumes the slower 125 Hz and says so.
+#[test]
+fn a_custom_model_is_held_to_the_cb3_state_rate() {
+    let text = minimal()
+        .replace("model = \"ur5\" ", "model = \"custom\"")
+        .replace("frequency = 500.0", "frequency = 500.0\nstale_after_ms = 10");
+    let errs = config::parse(&text, MINIMAL).unwrap_err().0;
+    let stale = errs.iter().find(|e| e.key == "rtde.stale_after_ms").unwrap_or_else(|| panic!("{errs:?}"));
+    let m = &stale.message;
+    assert!(m.contains("at least two robot-state periods, 16 ms"), "{m}");
+    assert!(m.contains("assumed for robot.model = \"custom\""), "{m}");
 }
 
 /// A box sends a heartbeat every 100 ms (protocol/SPEC.md 3.2): a heartbeat timeout below two

@@ -116,8 +116,11 @@ pub const MAX_EVENT_DELTA_PROXIMITY: u16 = 65534;
 pub const BOX_HEARTBEAT_PERIOD_MS: u64 = 100;
 
 /// The slowest RTDE output rate a controller may cap `[rtde] frequency` to: 125 Hz on a CB3
-/// (e-Series: 500 Hz). `stale_after_ms` must cover two periods of `min(frequency, this)`.
+/// (`robot.model = "ur5"`), assumed too for `"custom"`. `stale_after_ms` must cover two periods of
+/// `min(frequency, the model's controller rate)`.
 pub const SLOWEST_CONTROLLER_HZ: f64 = 125.0;
+/// The RTDE output rate of an e-Series controller (`robot.model = "ur5e"`): up to 500 Hz.
+pub const E_SERIES_CONTROLLER_HZ: f64 = 500.0;
 
 fn default_event_delta_force() -> u16 {
     5
@@ -243,7 +246,8 @@ pub struct RtdeSection {
     pub connect_timeout_ms: u64,
     /// No data package for this long = stream lost; also the robot program's run watchdog (no
     /// new command for this long while running: the program stops). At least two package periods
-    /// of `min(frequency, 125 Hz)` ([`SLOWEST_CONTROLLER_HZ`]).
+    /// of `min(frequency, controller rate)`: 125 Hz ([`SLOWEST_CONTROLLER_HZ`]) for a CB3 `"ur5"`
+    /// and for `"custom"`, 500 Hz ([`E_SERIES_CONTROLLER_HZ`]) for an e-Series `"ur5e"`.
     pub stale_after_ms: u64,
     /// The robot program's hold watchdog: while skind's control loop rests the program holds
     /// the arm still and only this watchdog applies, so skind writes a few times a second

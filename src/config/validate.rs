@@ -5,8 +5,9 @@ use std::net::{IpAddr, SocketAddr};
 
 use super::locate::Seg::{self, Index, Key};
 use super::schema::{
-    BOX_HEARTBEAT_PERIOD_MS, CellEntry, ConfigFile, JointEntry, MAX_EVENT_DELTA_FORCE, MAX_EVENT_DELTA_PROXIMITY,
-    MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY, SLOWEST_CONTROLLER_HZ, SPEEDJ_MAX_ACCELERATION, Transport,
+    BOX_HEARTBEAT_PERIOD_MS, CellEntry, ConfigFile, E_SERIES_CONTROLLER_HZ, JointEntry, MAX_EVENT_DELTA_FORCE,
+    MAX_EVENT_DELTA_PROXIMITY, MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY, SLOWEST_CONTROLLER_HZ, SPEEDJ_MAX_ACCELERATION,
+    Transport,
 };
 
 /// Behaviour presets known to the controller fusion.
@@ -98,19 +99,24 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
     }
     // A stream counts as lost after `stale_after_ms` without a package: at least two package
     // periods, so that one late package is not a loss. The controller sends at `frequency` capped
-    // by its own maximum, 125 Hz on a CB3 (the slowest), so a period is at least 8 ms.
+    // by its own maximum: 125 Hz on a CB3 ("ur5"), 500 Hz on an e-Series ("ur5e"); a "custom"
+    // model may be either, so the slower one is assumed.
     if r.frequency.is_finite() && r.frequency > 0.0 {
-        let period_ms = 1000.0 / r.frequency.min(SLOWEST_CONTROLLER_HZ);
+        let (controller_hz, controller) = match file.robot.model.as_str() {
+            "ur5e" => (E_SERIES_CONTROLLER_HZ, "an e-Series controller (robot.model = \"ur5e\")"),
+            "ur5" => (SLOWEST_CONTROLLER_HZ, "a CB3 controller (robot.model = \"ur5\")"),
+            _ => (SLOWEST_CONTROLLER_HZ, "a CB3 controller, assumed for robot.model = \"custom\" (the slower kind)"),
+        };
+        let period_ms = 1000.0 / r.frequency.min(controller_hz);
         if (r.stale_after_ms as f64) < 2.0 * period_ms {
             problems.push(
                 p(&[Key("rtde"), Key("stale_after_ms")]),
                 format!(
-                    "must be at least two robot-state periods, {} ms: with rtde.frequency = {} Hz (at most {} Hz \
-                     on a CB3) a state comes every {period_ms} ms, so stale_after_ms = {} would report every \
-                     state stale; got {}",
+                    "must be at least two robot-state periods, {} ms: with rtde.frequency = {} Hz on {controller} \
+                     (at most {controller_hz} Hz) a state comes every {period_ms} ms, so stale_after_ms = {} \
+                     would report every state stale; got {}",
                     (2.0 * period_ms).ceil(),
                     r.frequency,
-                    SLOWEST_CONTROLLER_HZ,
                     r.stale_after_ms,
                     r.stale_after_ms
                 ),
