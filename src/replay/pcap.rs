@@ -7,7 +7,8 @@
 //! Ethernet). IP fragments, IPv6 and other protocols are skipped and counted.
 //!
 //! Packets cut by the capture's snap length (`tcpdump -s N`: stored length below the length on
-//! the wire) are skipped and counted too: the reader takes each packet raw and checks its
+//! the wire) are skipped and counted apart, in `truncated` (a `tcpdump -s 96` capture keeps the
+//! short heartbeats and cuts every data frame: the count says why only heartbeats replay): the reader takes each packet raw and checks its
 //! lengths itself, because `pcap-file`'s checked packets refuse any packet longer than the snap
 //! length, which would end the whole capture at the first one.
 
@@ -38,8 +39,10 @@ pub struct Captured {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Capture {
     pub frames: Vec<Captured>,
-    /// Packets that were not a skin frame (other protocols, fragments, truncated, other ports).
+    /// Packets that were not a skin frame (other protocols, fragments, other ports).
     pub skipped: u64,
+    /// Packets cut by the capture's snap length (stored shorter than on the wire), not read.
+    pub truncated: u64,
 }
 
 #[derive(Debug)]
@@ -103,7 +106,7 @@ pub fn read(input: impl Read, dst_port: Option<u16>) -> Result<Capture, PcapErro
         let p = p.map_err(|e| broken(&e, cap.frames.len()))?;
         let ts = timestamp(&p, header.ts_resolution).map_err(|e| broken(&e, cap.frames.len()))?;
         if p.incl_len < p.orig_len {
-            cap.skipped += 1; // cut by the snap length
+            cap.truncated += 1; // cut by the snap length
             continue;
         }
         match skin_payload(header.datalink, &p.data) {
@@ -239,8 +242,8 @@ mod tests {
     use super::*;
 
     /// A capture made with a small snap length (`tcpdump -s 96`) stores a longer packet cut to
-    /// it (incl_len 96, orig_len 200). That packet is skipped and counted; the skin frame after it
-    /// is read.
+    /// it (incl_len 96, orig_len 200). That packet is counted as truncated, apart from packets of
+    /// other protocols (an ARP packet here); the skin frame after it is read.
     #[test]
     fn capture_with_a_snaplen_truncated_packet_is_read() {
         // One whole skin datagram, as Ethernet/IPv4/UDP bytes.
@@ -258,11 +261,14 @@ mod tests {
             let mut w = PcapWriter::with_header(&mut out, header).unwrap();
             let long = [0u8; 200];
             w.write_packet(&PcapPacket::new(Duration::from_secs(1), 200, &long[..96])).unwrap();
+            let mut arp = [0u8; 42];
+            arp[12..14].copy_from_slice(&0x0806u16.to_be_bytes());
+            w.write_packet(&PcapPacket::new(Duration::from_secs(1), 42, &arp)).unwrap();
             w.write_packet(&PcapPacket::new(Duration::new(2, 5_000), whole.len() as u32, &whole)).unwrap();
         }
 
         let cap = read(&out[..], None).expect("a capture with a snaplen-truncated packet is a valid capture");
-        assert_eq!((cap.frames.len(), cap.skipped), (1, 1));
+        assert_eq!((cap.frames.len(), cap.skipped, cap.truncated), (1, 1, 1));
         assert_eq!(cap.frames[0].payload, frame);
         assert_eq!(cap.frames[0].ts, Duration::new(2, 5_000), "microsecond timestamps kept");
     }

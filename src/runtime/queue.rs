@@ -15,8 +15,9 @@
 //!
 //! - [`RecordProducer::push_all`]: a batch of `n` items goes in whole or not at all (one check of
 //!   the free slots, one commit). The skin ingress pushes each frame so, its `Frame` marker and
-//!   its records: a frame is never split, so the control thread never sees half a frame. The
-//!   ingress counts each dropped frame in the box's `queue_drops` (frames) and, since in event
+//!   its records: the queue only ever holds whole frames (none is dropped in part). The control
+//!   thread drains at most `DRAIN_PER_TICK` items per box per tick, so after a backlog a tick may
+//!   take the first part of a frame and the next tick the rest. The ingress counts each dropped frame in the box's `queue_drops` (frames) and, since in event
 //!   mode a dropped frame is lost skin state (a cell only sends again when its value changes by
 //!   more than F_z,e,th, Alg. 5), asks the box for a keyframe (a snapshot of every cell).
 //! - [`RecordProducer::push`]: one item; when the queue is full it is dropped and `false`

@@ -53,16 +53,41 @@ fn replay(args: &Args) -> Result<(), String> {
         (Some(a), Some(b)) => b.ts.saturating_sub(a.ts).as_secs_f64(),
         _ => 0.0,
     };
-    eprintln!(
-        "replaying {} frames ({} other packets skipped) spanning {span:.3} s to {dest} at speed {}",
-        capture.frames.len(),
-        capture.skipped,
-        args.speed
-    );
+    eprintln!("replaying {} spanning {span:.3} s to {dest} at speed {}", read_line(&capture), args.speed);
     let r = pcap::play(&capture, &socket, dest, args.speed);
     println!(
-        "{{\"frames\":{},\"bytes\":{},\"send_errors\":{},\"late\":{},\"skipped\":{},\"elapsed_s\":{:.3}}}",
-        r.sent, r.bytes, r.send_errors, r.late, capture.skipped, r.elapsed_s
+        "{{\"frames\":{},\"bytes\":{},\"send_errors\":{},\"late\":{},\"skipped\":{},\"truncated\":{},\"elapsed_s\":{:.3}}}",
+        r.sent, r.bytes, r.send_errors, r.late, capture.skipped, capture.truncated, r.elapsed_s
     );
     if r.send_errors > 0 { Err(format!("{} frames could not be sent", r.send_errors)) } else { Ok(()) }
+}
+
+/// What the capture gave: `12 frames (3 other packets skipped)`, and the packets the snap length
+/// cut, with what to do about them (a `tcpdump -s 96` capture keeps only the short heartbeats).
+fn read_line(capture: &pcap::Capture) -> String {
+    let mut line = format!("{} frames ({} other packets skipped", capture.frames.len(), capture.skipped);
+    if capture.truncated > 0 {
+        line += &format!(
+            ", {} cut by the capture's snap length and not replayed: capture with tcpdump -s 0",
+            capture.truncated
+        );
+    }
+    line + ")"
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_read_line_counts_packets_cut_by_the_snap_length_apart() {
+        let mut c = pcap::Capture { skipped: 3, ..pcap::Capture::default() };
+        assert_eq!(read_line(&c), "0 frames (3 other packets skipped)");
+        c.truncated = 40;
+        assert_eq!(
+            read_line(&c),
+            "0 frames (3 other packets skipped, 40 cut by the capture's snap length and not replayed: capture \
+             with tcpdump -s 0)"
+        );
+    }
 }

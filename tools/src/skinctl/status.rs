@@ -154,7 +154,6 @@ pub fn summary(s: &StatusReport) -> String {
     o
 }
 
-/// `skind-control 0.7 % (FIFO 80, core 1)`: CPU share and the scheduling the kernel reports.
 /// The age of the newest robot state, or that there is none yet (robot off, not yet connected).
 fn state_age(ms: Option<f64>) -> String {
     match ms {
@@ -163,6 +162,7 @@ fn state_age(ms: Option<f64>) -> String {
     }
 }
 
+/// `skind-control 0.7 % (FIFO 80, core 1)`: CPU share and the scheduling the kernel reports.
 fn thread_line(t: &ThreadCpu) -> String {
     let sched = match (t.fifo_priority, t.core) {
         (Some(p), Some(c)) => format!(" (FIFO {p}, core {c})"),
