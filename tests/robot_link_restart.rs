@@ -1,13 +1,19 @@
 //! The RTDE link against ur-sim when the robot program ends while the connection stays up: a
-//! program its run watchdog ended (status 4: skind's commands stalled) is uploaded again; one an
-//! operator stopped stays stopped, across a reconnect too. When the stream stalls, the
+//! program its run watchdog ended (status 4: skind's commands stalled) is uploaded again, and
+//! tried again while the upload is refused; one an operator stopped (or an e-stop ended) stays
+//! stopped, across a reconnect too, until an operator re-arms the link. An arm powered off when
+//! skind starts gets the program once it is powered on. When the stream stalls, the
 //! reconnects never start the arm moving from the input registers' old values. And when the
 //! controller goes away: the lost stream and the failed connects are counted, with the newest
 //! error, for `skinctl status`.
 
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
 
 use skind::config::load;
 use skind::rtde::RobotState;
@@ -48,8 +54,16 @@ struct Link {
 }
 
 fn start_link(ur: &UrSim) -> Link {
+    start_link_via(ur, None)
+}
+
+/// [`start_link`], with the program uploaded to `script_port` instead of ur-sim's secondary port.
+fn start_link_via(ur: &UrSim, script_port: Option<u16>) -> Link {
     let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-    let config = loopback_config(&config, ur).unwrap();
+    let mut config = loopback_config(&config, ur).unwrap();
+    if let Some(port) = script_port {
+        config.rtde.script_port = port;
+    }
     let (state_w, _state_r) = slot::<RobotState>();
     let (cmd, cmd_r) = slot::<OutputCommand>();
     let flags = Arc::new(LinkFlags::default());
@@ -213,5 +227,129 @@ fn an_operators_stop_survives_a_reconnect() {
         let losses = flags.stream_losses.load(Ordering::Relaxed);
         task.abort();
         assert_eq!((starts, playing, losses), (1, false, 1), "an operator's stop was overridden by a reconnect");
+    });
+}
+
+/// Hands the scripts that arrive on `listener` on to ur-sim's secondary interface at `to`:
+/// `count` of them, then it drops the listener (its port refuses connections from then on).
+async fn forward_scripts(listener: TcpListener, to: SocketAddr, count: Option<usize>) {
+    let mut forwarded = 0;
+    while count.is_none_or(|c| forwarded < c) {
+        let (mut upload, _) = listener.accept().await.unwrap();
+        let mut script = Vec::new();
+        upload.read_to_end(&mut script).await.unwrap();
+        let mut secondary = TcpStream::connect(to).await.unwrap();
+        secondary.write_all(&script).await.unwrap();
+        secondary.shutdown().await.unwrap();
+        forwarded += 1;
+    }
+}
+
+/// An emergency stop ends the program (its status register still says 2, not 4: not skind's
+/// cause); the operator releases it and powers the arm on; the RTDE connection then drops once (a
+/// network blip). Nothing is uploaded on its own (an operator must decide), and ur-sim's `play`
+/// cannot restart the ended script (as on a real UR). The operator's re-arm (`skinctl recover`
+/// sets [`LinkFlags::rearm`]) uploads it, and it plays.
+#[test]
+fn an_operators_rearm_uploads_the_program_after_an_estop_and_a_reconnect() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
+        feed_until(&mut cmd_w, "the program never played", || flags.playing.load(Ordering::Relaxed)).await;
+        ur.emergency_stop();
+        feed_until(&mut cmd_w, "never stopped", || !flags.playing.load(Ordering::Relaxed)).await;
+        ur.clear_safety();
+        ur.power_on();
+        let played = ur.with_controller(|c| c.play());
+        feed_for(&mut cmd_w, [0.0; 6], Duration::from_millis(300)).await;
+        ur.disconnect_all();
+        feed_until(&mut cmd_w, "never lost", || flags.stream_losses.load(Ordering::Relaxed) >= 1).await;
+        feed_until(&mut cmd_w, "never reconnected", || flags.connected.load(Ordering::Relaxed)).await;
+        // Longer than the 2 s between two uploads.
+        feed_for(&mut cmd_w, [0.0; 6], Duration::from_millis(2500)).await;
+        assert_eq!(
+            (played, skind_starts(&ur), flags.playing.load(Ordering::Relaxed)),
+            (false, 1, false),
+            "(play restarted the script, program starts, playing) before the re-arm: no upload without an operator"
+        );
+
+        flags.rearm.store(true, Ordering::Relaxed);
+        feed_until(&mut cmd_w, "the re-armed program never played", || flags.playing.load(Ordering::Relaxed)).await;
+        let (starts, losses) = (skind_starts(&ur), flags.stream_losses.load(Ordering::Relaxed));
+        let taken = !flags.rearm.load(Ordering::Relaxed);
+        task.abort();
+        assert_eq!((starts, losses, taken), (2, 1, true), "(program starts, stream losses, re-arm taken)");
+    });
+}
+
+/// skind starts while the arm is still powered off. Nothing is uploaded while the controller
+/// would reject it; once the operator powers the arm on and releases the brakes, the program is
+/// uploaded and plays, on the same connection.
+#[test]
+fn an_arm_powered_on_after_skind_started_gets_the_program() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        ur.with_controller(|c| c.robot_mode = skind::rtde::state::robot_mode::POWER_OFF);
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
+        feed_until(&mut cmd_w, "never connected", || flags.states.load(Ordering::Relaxed) > 10).await;
+        feed_for(&mut cmd_w, [0.0; 6], Duration::from_millis(500)).await;
+        let rejected = |ur: &UrSim| ur.events().iter().filter(|e| matches!(e, SimEvent::ScriptRejected { .. })).count();
+        assert_eq!(
+            (rejected(&ur), skind_starts(&ur), flags.playing.load(Ordering::Relaxed)),
+            (0, 0, false),
+            "(rejected uploads, program starts, playing) while the arm is powered off"
+        );
+
+        ur.power_on();
+        feed_until(&mut cmd_w, "the program never played after power-on", || flags.playing.load(Ordering::Relaxed))
+            .await;
+        let (starts, losses) = (skind_starts(&ur), flags.stream_losses.load(Ordering::Relaxed));
+        task.abort();
+        assert_eq!((rejected(&ur), starts, losses), (0, 1, 0), "(rejected uploads, program starts, stream losses)");
+    });
+}
+
+/// The run watchdog ends the program (status 4) and the secondary port refuses the restart
+/// upload. The failure is counted and the upload tried again every 2 s (the connection stays up);
+/// once the port takes scripts again, the next try goes through and the program plays.
+#[test]
+fn a_refused_restart_upload_is_retried() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
+        let secondary = ur.secondary_addr().unwrap();
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let port = listener.local_addr().unwrap().port();
+        // The first upload goes through; then the port refuses.
+        let first = tokio::spawn(forward_scripts(listener, secondary, Some(1)));
+        let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link_via(&ur, Some(port));
+        feed_until(&mut cmd_w, "the program never played", || flags.playing.load(Ordering::Relaxed)).await;
+        first.await.unwrap();
+        ur.with_controller(|c| {
+            c.phase = ProgramPhase::Stopping { a: 4.0, status: program_status::STOPPED_BY_WATCHDOG }
+        });
+        feed_until(&mut cmd_w, "never stopped", || !flags.playing.load(Ordering::Relaxed)).await;
+        // Two refused tries, 2 s apart.
+        feed_until(&mut cmd_w, "the refused upload was not tried again", || {
+            flags.upload_failures.load(Ordering::Relaxed) >= 2
+        })
+        .await;
+        assert_eq!((skind_starts(&ur), flags.playing.load(Ordering::Relaxed)), (1, false));
+        let (_, message) = flags.last_error().expect("the failed upload is the newest error");
+        assert!(message.contains("cannot connect") && message.contains("refused"), "{message}");
+
+        let listener = TcpListener::bind(("127.0.0.1", port)).await.unwrap();
+        tokio::spawn(forward_scripts(listener, secondary, None));
+        feed_until(&mut cmd_w, "the program was not restarted", || flags.playing.load(Ordering::Relaxed)).await;
+        let counts = (
+            skind_starts(&ur),
+            flags.upload_failures.load(Ordering::Relaxed),
+            flags.program_restarts.load(Ordering::Relaxed),
+            flags.stream_losses.load(Ordering::Relaxed),
+        );
+        task.abort();
+        assert_eq!(counts, (2, 2, 3, 0), "(program starts, failed uploads, restart tries, stream losses)");
     });
 }

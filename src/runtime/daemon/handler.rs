@@ -242,6 +242,16 @@ impl ControlHandler for DaemonHandler {
         match self.pipeline_status().map(|p| p.state) {
             Some(crate::pipeline::supervisor::SupervisorState::Faulted(r)) => {
                 self.request(ControlRequest::Recover)?;
+                // The operator's decision also re-arms the robot link: a program an operator, an
+                // e-stop or a protective stop ended is uploaded again once the arm can run it.
+                self.shared.link.rearm.store(true, Ordering::Relaxed);
+                if matches!(r, crate::pipeline::supervisor::FaultReason::ProgramNotPlaying) {
+                    return Ok(format!(
+                        "recovery from `{r}` requested: the robot program is uploaded again once the arm can run it \
+                         (powered on, brakes released, no safety stop); with recovery = \"manual\", recover again \
+                         once it plays"
+                    ));
+                }
                 Ok(format!("recovery from `{r}` requested; it proceeds once every check passes"))
             }
             Some(s) => Err(format!("nothing to recover from: the supervisor is {}", s.name())),

@@ -10,9 +10,13 @@
 //! uploaded next finds nothing to replay (it also waits for a counter written after its start:
 //! docs/robot-program.md). The upload waits for the session's first states: the first session
 //! replaces whatever runs; a later one uploads only if no program plays, none was ended by an
-//! operator, and the command is zero. A stalled stream (no states) therefore never uploads, and a
+//! operator, and the command is zero; and only while the arm can run a program (robot mode
+//! RUNNING, brakes released; safety mode normal or reduced). An upload stays due until the
+//! program is seen PLAYING: a failed or rejected one is tried again every
+//! [`PROGRAM_RESTART_INTERVAL`]. A stalled stream (no states) therefore never uploads, and a
 //! program ended by an operator (seen ending on a live connection, not by its run watchdog) stays
-//! ended across reconnects until it plays again.
+//! ended across reconnects until it plays again (a paused one resumed by `play`) or an operator
+//! re-arms the link ([`LinkFlags::rearm`], set by `skinctl recover`).
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
 //! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
@@ -27,7 +31,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::config::RtdeSection;
-use crate::rtde::state::program_status;
+use crate::rtde::state::{program_status, robot_mode};
 use crate::rtde::{
     Backoff, CommandMode, CommandWriter, ProgramParams, RobotState, RtdeError, SessionConfig, VelocityCommand,
     connect_with_backoff, render_program, upload_program,
@@ -76,8 +80,14 @@ pub struct LinkFlags {
     /// stopped publishing: the robot decelerates at speedj's acceleration).
     pub stale_commands: AtomicU64,
     /// Robot programs uploaded again on a live connection because their run watchdog had ended
-    /// them (program status 4: skind's commands stalled).
+    /// them (program status 4: skind's commands stalled); every try counts, retries included.
     pub program_restarts: AtomicU64,
+    /// Program uploads that failed (the secondary interface refused, timed out or broke off);
+    /// each is tried again [`PROGRAM_RESTART_INTERVAL`] later.
+    pub upload_failures: AtomicU64,
+    /// An operator's re-arm (`skinctl recover`): the link takes it (and clears it) at the next
+    /// robot state, forgets that the program was ended by an operator and makes an upload due.
+    pub rearm: AtomicBool,
     /// Robot-state reads of the control loop that overlapped this link's write on every attempt
     /// (the wait-free read gave up); the loop kept the state it read before.
     pub contended_reads: AtomicU64,
@@ -99,7 +109,14 @@ impl LinkFlags {
 
 /// At most one program upload per this long (across sessions too): the ended program's status
 /// stays in its register, and the runtime state says "not playing", until the new one runs.
-const PROGRAM_RESTART_INTERVAL: Duration = Duration::from_secs(2);
+pub const PROGRAM_RESTART_INTERVAL: Duration = Duration::from_secs(2);
+
+/// Whether the controller would run an uploaded script now: the arm powered on with its brakes
+/// released (robot mode RUNNING) and the safety mode normal or reduced. Otherwise it rejects the
+/// script (an upload then only waits for the next try).
+fn arm_can_run(state: &RobotState) -> bool {
+    state.robot_mode == robot_mode::RUNNING && state.safety_ok()
+}
 
 /// The command a new session writes before anything else: the input registers still hold the last
 /// session's (a velocity in mode Run, or Stop). Hold, not 0 ("no command"): a program still
@@ -218,10 +235,11 @@ impl RobotLink {
         };
         let mut backoff = Backoff::default();
         let mut counter: i32 = 0;
-        // Across sessions: the last upload (rate limit), whether the program was uploaded yet
-        // (the first session replaces whatever runs), and whether it was seen ending on a live
-        // connection in a way skind leaves alone (an operator's stop, the hold watchdog, a
-        // protective or emergency stop): it stays ended until it plays again.
+        // Across sessions: the last upload try (rate limit), whether an upload went through yet
+        // (the first session replaces whatever runs), and whether the program was seen ending on
+        // a live connection in a way skind leaves alone (an operator's stop, the hold watchdog, a
+        // protective or emergency stop): it stays ended until it plays again or an operator
+        // re-arms the link.
         let mut last_upload: Option<tokio::time::Instant> = None;
         let mut uploaded = false;
         let mut left_ended = false;
@@ -259,7 +277,8 @@ impl RobotLink {
             self.flags.connected.store(true, Ordering::Relaxed);
             self.flags.playing.store(false, Ordering::Relaxed);
             // Whether this session still has to decide on an upload (at its first states), and
-            // whether the program's run watchdog ended it on this connection.
+            // whether the program's run watchdog ended it on this connection. Both stay set until
+            // the program is seen PLAYING after an upload went through.
             let mut upload_due = true;
             let mut restart_due = false;
             let mut upload: Option<tokio::task::JoinHandle<Result<(), RtdeError>>> = None;
@@ -369,9 +388,22 @@ impl RobotLink {
                 last_state_at = tokio::time::Instant::now();
                 if let Some(u) = upload.as_mut().filter(|u| u.is_finished()) {
                     match u.await {
-                        Ok(Ok(())) => tracing::info!("robot program uploaded"),
-                        Ok(Err(e)) => tracing::error!("robot program upload failed: {e}"),
-                        Err(e) => tracing::error!("robot program upload task: {e}"),
+                        Ok(Ok(())) => {
+                            tracing::info!("robot program uploaded");
+                            uploaded = true;
+                        }
+                        Ok(Err(e)) => {
+                            self.flags.upload_failures.fetch_add(1, Ordering::Relaxed);
+                            self.flags.note_error(&e);
+                            tracing::error!(
+                                "robot program upload failed: {e}; trying again in {} s",
+                                PROGRAM_RESTART_INTERVAL.as_secs()
+                            );
+                        }
+                        Err(e) => {
+                            self.flags.upload_failures.fetch_add(1, Ordering::Relaxed);
+                            tracing::error!("robot program upload task: {e}");
+                        }
                     }
                     upload = None;
                 }
@@ -383,6 +415,15 @@ impl RobotLink {
                 std::sync::atomic::fence(Ordering::SeqCst);
                 self.flags.states.fetch_add(1, Ordering::Relaxed);
                 self.flags.safety_mode.store(state.safety_mode as u64, Ordering::Relaxed);
+                // An operator's re-arm (`skinctl recover`): the operator has decided that skind's
+                // program may run again; the upload below follows the usual rules.
+                if self.flags.rearm.swap(false, Ordering::Relaxed) {
+                    if left_ended {
+                        tracing::info!("robot program re-armed by an operator: uploading it when the arm can run it");
+                    }
+                    left_ended = false;
+                    upload_due = true;
+                }
                 if state.is_playing() {
                     left_ended = false;
                     if !self.flags.playing.swap(true, Ordering::Relaxed) {
@@ -415,9 +456,12 @@ impl RobotLink {
                 // The upload: the first session's replaces whatever runs; a later session's only
                 // if no program plays (one that still runs from before the loss goes on with this
                 // session's commands), and a restart after the run watchdog. Never while an
-                // operator's stop holds, and only once the command is zero (the fault ramp has
-                // ended), so that the new program does not start the arm moving: it waits for a
-                // fresh command, and the supervisor decides when motion resumes.
+                // operator's stop holds, only while the arm can run it (powered on, brakes
+                // released, no safety stop: the controller rejects it otherwise), and only once
+                // the command is zero (the fault ramp has ended), so that the new program does not
+                // start the arm moving: it waits for a fresh command, and the supervisor decides
+                // when motion resumes. It stays due until the program plays after an upload went
+                // through: a refused or rejected upload is tried again at the rate limit.
                 if (upload_due || restart_due)
                     && upload.is_none()
                     && !left_ended
@@ -426,19 +470,20 @@ impl RobotLink {
                     if uploaded && state.is_playing() {
                         upload_due = false;
                         restart_due = false;
-                    } else if last_upload.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
+                    } else if arm_can_run(&state)
+                        && last_upload.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
                         && self.commands_still(session_cfg.stale_after)
                     {
                         if restart_due {
                             self.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
-                        } else {
+                        }
+                        if last_upload.is_some() && !restart_due {
+                            tracing::warn!("the robot program is not playing: uploading it again");
+                        } else if !restart_due {
                             tracing::info!("uploading the robot program");
                         }
                         upload = Some(self.spawn_upload(&program));
                         last_upload = Some(tokio::time::Instant::now());
-                        uploaded = true;
-                        upload_due = false;
-                        restart_due = false;
                     }
                 }
                 if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
