@@ -3,53 +3,15 @@
 //! seeing the touch (a phantom push that keeps the arm moving). The ingress sees the sequence gap
 //! and asks the box for a KEYFRAME; the snapshot ends the touch.
 
-use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use skin_protocol::{
-    CellSample, Command, Event, EventMask, FrameHeader, FrameWriter, KeyframeEntry, MAX_FRAME, Modality, Record, Status,
-};
+use skin_protocol::{CellSample, Event, EventMask, KeyframeEntry, Modality, Record};
 use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 
 mod daemon_common;
-use daemon_common::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
-
-/// A hand-driven event-mode box: frames to the daemon from `socket`, whose address is also the
-/// box's command address (the daemon's SET_MODE and REQUEST_KEYFRAME arrive there).
-struct EventBox {
-    socket: UdpSocket,
-    to: SocketAddr,
-    sequence: u32,
-    keyframe_requests: usize,
-}
-
-impl EventBox {
-    fn send(&mut self, records: &[Record]) {
-        let mut buf = [0u8; MAX_FRAME];
-        let header = FrameHeader { box_id: 1, sequence: self.sequence, ..Default::default() };
-        let mut w = FrameWriter::new(&mut buf, header).unwrap();
-        w.push(&Record::Status(Status::default())).unwrap();
-        for r in records {
-            w.push(r).unwrap();
-        }
-        self.socket.send_to(w.finish(), self.to).unwrap();
-        self.sequence += 1;
-    }
-
-    /// Answers the daemon's commands: ACKs them, and counts keyframe requests.
-    fn serve_commands(&mut self) {
-        let mut buf = [0u8; MAX_FRAME];
-        while let Ok(n) = self.socket.recv(&mut buf) {
-            let mut requests = 0;
-            let acks =
-                ack_commands(&buf[..n], |c| requests += usize::from(matches!(c, Command::RequestKeyframe { .. })));
-            self.keyframe_requests += requests;
-            self.send(&acks);
-        }
-    }
-}
+use daemon_common::{HandBox, arm_with_hand_driven_box, poll_until, start_daemon};
 
 fn force(cell: u16, value: u16) -> Vec<Record> {
     (0..3)
@@ -60,13 +22,12 @@ fn force(cell: u16, value: u16) -> Vec<Record> {
 /// Heartbeats every 20 ms (and the commands served) until `done` holds; returns the status.
 async fn until(
     daemon: &Daemon,
-    b: &mut EventBox,
+    b: &mut HandBox,
     what: &str,
-    done: impl Fn(&StatusReport, &EventBox) -> bool,
+    done: impl Fn(&StatusReport, &HandBox) -> bool,
 ) -> StatusReport {
     poll_until(what, Duration::from_millis(20), || {
-        b.serve_commands();
-        b.send(&[]);
+        b.beat();
         let s = daemon.handler.status();
         if done(&s, b) { Ok(s) } else { Err(format!("{s:?}")) }
     })
@@ -79,7 +40,7 @@ fn a_lost_release_is_recovered_by_a_keyframe() {
     rt.block_on(async {
         let (socket, ur, config) = arm_with_hand_driven_box().await;
         let daemon = start_daemon(&config, SkinMode::Event).await;
-        let mut b = EventBox { socket, to: daemon.listen[0].expect("UDP box"), sequence: 0, keyframe_requests: 0 };
+        let mut b = HandBox::new(socket, &daemon);
         until(&daemon, &mut b, "active", |s, _| s.state == "active").await;
 
         let cell = &config.skin.cells[0];

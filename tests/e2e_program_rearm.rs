@@ -3,51 +3,18 @@
 //! operator decides otherwise: `recover` on the control socket re-arms the RTDE link, the program
 //! is uploaded again and plays, and the supervisor recovers (`recovery = "auto"`).
 
-use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use skin_protocol::{FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
 use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 use skind::sim::ursim::{SimEvent, UrSim};
 
 mod daemon_common;
-use daemon_common::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
-
-/// A hand-driven event-mode box that only sends heartbeats (a STATUS record) and ACKs commands.
-struct QuietBox {
-    socket: UdpSocket,
-    to: SocketAddr,
-    sequence: u32,
-}
-
-impl QuietBox {
-    fn send(&mut self, records: &[Record]) {
-        let mut buf = [0u8; MAX_FRAME];
-        let header = FrameHeader { box_id: 1, sequence: self.sequence, ..Default::default() };
-        let mut w = FrameWriter::new(&mut buf, header).unwrap();
-        w.push(&Record::Status(Status::default())).unwrap();
-        for r in records {
-            w.push(r).unwrap();
-        }
-        self.socket.send_to(w.finish(), self.to).unwrap();
-        self.sequence += 1;
-    }
-
-    /// ACKs the daemon's commands, then sends a heartbeat.
-    fn beat(&mut self) {
-        let mut buf = [0u8; MAX_FRAME];
-        while let Ok(n) = self.socket.recv(&mut buf) {
-            let acks = ack_commands(&buf[..n], |_| {});
-            self.send(&acks);
-        }
-        self.send(&[]);
-    }
-}
+use daemon_common::{HandBox, arm_with_hand_driven_box, poll_until, start_daemon};
 
 /// Heartbeats every 20 ms until `done` holds; returns the status.
-async fn until(daemon: &Daemon, b: &mut QuietBox, what: &str, done: impl Fn(&StatusReport) -> bool) -> StatusReport {
+async fn until(daemon: &Daemon, b: &mut HandBox, what: &str, done: impl Fn(&StatusReport) -> bool) -> StatusReport {
     poll_until(what, Duration::from_millis(20), || {
         b.beat();
         let s = daemon.handler.status();
@@ -66,7 +33,7 @@ fn recover_re_arms_a_program_an_operator_stopped() {
     rt.block_on(async {
         let (socket, ur, config) = arm_with_hand_driven_box().await;
         let daemon = start_daemon(&config, SkinMode::Event).await;
-        let mut b = QuietBox { socket, to: daemon.listen[0].expect("UDP box"), sequence: 0 };
+        let mut b = HandBox::new(socket, &daemon);
         until(&daemon, &mut b, "active", |s| s.state == "active").await;
         assert_eq!(skind_starts(&ur), 1);
 

@@ -2,10 +2,10 @@
 //! pointed at it, a daemon on that config, and waiting for its status to reach a state.
 #![allow(dead_code)]
 
-use std::net::UdpSocket;
+use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use skin_protocol::{Ack, AckStatus, Command, Record};
+use skin_protocol::{Ack, AckStatus, Command, FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
 
 use skind::config::{Config, SkinMode, load};
 use skind::runtime::daemon::{Daemon, Options};
@@ -70,4 +70,51 @@ pub fn ack_commands(frame: &[u8], mut seen: impl FnMut(&Command)) -> Vec<Record>
             _ => None,
         })
         .collect()
+}
+
+/// A hand-driven event-mode box 1: frames (a heartbeat STATUS record first) to the daemon from
+/// `socket`, whose address is also the box's command address ([`arm_with_hand_driven_box`]).
+pub struct HandBox {
+    pub socket: UdpSocket,
+    pub to: SocketAddr,
+    pub sequence: u32,
+    /// REQUEST_KEYFRAME commands seen so far.
+    pub keyframe_requests: usize,
+}
+
+impl HandBox {
+    pub fn new(socket: UdpSocket, daemon: &Daemon) -> Self {
+        Self { socket, to: daemon.listen[0].expect("UDP box"), sequence: 0, keyframe_requests: 0 }
+    }
+
+    /// One frame: a heartbeat, then `records`.
+    pub fn send(&mut self, records: &[Record]) {
+        let mut buf = [0u8; MAX_FRAME];
+        let header = FrameHeader { box_id: 1, sequence: self.sequence, ..Default::default() };
+        let mut w = FrameWriter::new(&mut buf, header).unwrap();
+        w.push(&Record::Status(Status::default())).unwrap();
+        for r in records {
+            w.push(r).unwrap();
+        }
+        self.socket.send_to(w.finish(), self.to).unwrap();
+        self.sequence += 1;
+    }
+
+    /// Answers the daemon's commands: ACKs them, and counts keyframe requests.
+    pub fn serve_commands(&mut self) {
+        let mut buf = [0u8; MAX_FRAME];
+        while let Ok(n) = self.socket.recv(&mut buf) {
+            let mut requests = 0;
+            let acks =
+                ack_commands(&buf[..n], |c| requests += usize::from(matches!(c, Command::RequestKeyframe { .. })));
+            self.keyframe_requests += requests;
+            self.send(&acks);
+        }
+    }
+
+    /// The commands answered, then a heartbeat.
+    pub fn beat(&mut self) {
+        self.serve_commands();
+        self.send(&[]);
+    }
 }
