@@ -150,9 +150,8 @@ impl Pipeline {
             skin: SkinState::new(config, mode),
             behaviour: Behaviour::new(config),
             supervisor: Supervisor::new(SupervisorConfig::from_sections(&config.runtime, &config.rtde)),
-            // Validation keeps it in (0, 40]; a config built in code is held to speedj's limit too.
-            ramp: Ramp::new(config.runtime.fault_deceleration.min(MAX_STOP_DECELERATION)),
-            fault_deceleration: config.runtime.fault_deceleration.min(MAX_STOP_DECELERATION),
+            ramp: Ramp::from_runtime(&config.runtime),
+            fault_deceleration: Ramp::from_runtime(&config.runtime).deceleration(),
             period_s: config.runtime.period_us as f64 * 1e-6,
             dry_run,
             start_ns: None,

@@ -445,9 +445,10 @@ impl Ramp {
         Self { decel: deceleration, v0: [0.0; DOF], t_stop_s: 0.0, t_s: 0.0 }
     }
 
-    /// From `[runtime] fault_deceleration`.
+    /// From `[runtime] fault_deceleration`, held to speedj's limit (validation keeps it in
+    /// (0, 40]; a config built in code is held to it too).
     pub fn from_runtime(rt: &RuntimeSection) -> Self {
-        Self::new(rt.fault_deceleration)
+        Self::new(rt.fault_deceleration.min(crate::config::schema::SPEEDJ_MAX_ACCELERATION))
     }
 
     /// Starts ramping from `from` [rad/s].
