@@ -41,6 +41,8 @@ struct Run {
     /// ur-sim: input packages in mode hold, and watchdog stops of the robot program.
     hold_packages: u64,
     watchdog_stops: Vec<SimEvent>,
+    /// RTDE streams the daemon lost (each new session begins with one neutral Hold command).
+    stream_losses: u64,
 }
 
 fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
@@ -105,6 +107,7 @@ fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
         // Everything sent is on the loopback socket by now; let the ingress drain it.
         tokio::time::sleep(Duration::from_millis(200)).await;
         daemon.drain_trace(&mut trace);
+        let stream_losses = daemon.shared.link.stream_losses.load(Ordering::Relaxed);
         let mut summary = daemon.stop(Duration::from_secs(3)).await;
         trace.append(&mut summary.trace);
         summary.trace = trace;
@@ -115,7 +118,7 @@ fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
             .filter(|e| matches!(e, SimEvent::WatchdogStop { .. } | SimEvent::RunWatchdogStop { .. }))
             .collect();
         drop(ur);
-        Run { summary, report, sim, active_seen_before_push: active_seen, hold_packages, watchdog_stops }
+        Run { summary, report, sim, active_seen_before_push: active_seen, hold_packages, watchdog_stops, stream_losses }
     });
     (config, out)
 }
@@ -227,7 +230,14 @@ fn paper_push_in_data_and_event_mode_over_loopback() {
         // Resting, the robot program was told to hold; and neither of its watchdogs fired.
         match mode {
             SkinMode::Event => assert!(r.hold_packages > 0, "{name}: the program never held"),
-            SkinMode::Data => assert_eq!(r.hold_packages, 0, "{name}"),
+            // Data mode never rests; a new RTDE session's first package is a neutral Hold (the
+            // controller keeps the last session's registers), counted when the program still ran.
+            SkinMode::Data => assert!(
+                r.hold_packages <= r.stream_losses,
+                "{name}: {} hold packages, {} RTDE sessions after the first",
+                r.hold_packages,
+                r.stream_losses
+            ),
         }
         assert!(
             r.watchdog_stops.is_empty(),
