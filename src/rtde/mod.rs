@@ -10,12 +10,15 @@
 //! - [`secondary`]: what the controller's primary / secondary interfaces say about an uploaded
 //!   script.
 //! - [`ownership`]: whose program plays, told by the echo of skind's command counter.
+//! - [`link_policy`]: the robot link's policy (handshake, upload, ownership, restarts, rest,
+//!   reconnect waits), a sans-IO state machine fed observations and their time.
 //!
 //! Everything that parses bytes returns typed errors ([`CodecError`], [`RtdeError`]); nothing
 //! panics on untrusted input.
 
 pub mod client;
 pub mod error;
+pub mod link_policy;
 pub mod ownership;
 pub mod program;
 pub mod recipe;
@@ -28,6 +31,7 @@ pub use client::{
     Backoff, CommandWriter, RtdeSession, SessionConfig, SessionInfo, StateBuffer, StateReader, connect_with_backoff,
 };
 pub use error::{CodecError, RtdeError};
+pub use link_policy::{Action, LinkEvent, LinkPolicy, LinkPolicyConfig, LinkState, Newest, OutputCommand, UploadEnd};
 pub use ownership::{ProgramOwner, ProgramOwnership};
 pub use program::{ProgramParams, render_program, upload_program};
 pub use state::{CommandMode, RegisterLayout, RobotState, VelocityCommand};

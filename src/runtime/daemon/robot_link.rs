@@ -1,29 +1,18 @@
-//! The RTDE task: connects (the whole handshake, with backoff), writes one neutral command (mode
-//! Hold, zero velocity), and then, for every robot state package, publishes the state to the
-//! control thread and sends the newest command back; it uploads the robot program when the states
-//! say it is due (below). Loss of the stream (closed socket, or no package for `stale_after_ms`)
+//! The RTDE task's IO: connects (the whole handshake, with backoff), writes one neutral command
+//! (mode Hold, zero velocity), and then, for every robot state package, publishes the state to
+//! the control thread and sends the newest command back; it uploads the robot program when the
+//! policy says it is due. Loss of the stream (closed socket, or no package for `stale_after_ms`)
 //! is reported and the whole handshake is redone; lines that repeat across sessions (a peer that
 //! stalls each one) are folded with a count ([`LinkLog`]).
 //!
-//! The controller's input registers keep their last values across RTDE sessions, so a new session
-//! first overwrites the last session's command (a velocity, mode Run or Stop) with the neutral
-//! one: a program still running from before the loss holds the arm still, and the program
-//! uploaded next finds nothing to replay (it also waits for a counter written after its start:
-//! docs/robot-program.md). The upload waits for the session's first states: the first session
-//! replaces whatever runs; a later one uploads only if no program plays, none was ended by an
-//! operator, and the command is zero; and only while the arm can run a program (robot mode
-//! RUNNING, brakes released; safety mode normal or reduced). An upload stays due until the
-//! program is seen PLAYING: a failed or rejected one is tried again every
-//! [`PROGRAM_RESTART_INTERVAL`]. A stalled stream (no states) therefore never uploads, and a
-//! program ended by an operator (seen ending on a live connection, not by its run watchdog) stays
-//! ended across reconnects until it plays again (a paused one resumed by `play`) or an operator
-//! re-arms the link ([`LinkFlags::rearm`], set by `skinctl recover`).
-//!
-//! A playing program counts as skind's only once it echoes a counter of this session
-//! ([`ProgramOwnership`]): [`LinkFlags::playing`] says so, and the control loop takes the program
-//! for playing only then. A program that plays without echoing for two hold watchdog periods is
-//! another one (a pendant `.urp`): [`LinkFlags::foreign_program`] is set, skind leaves it alone
-//! like an operator's stop, and `skinctl recover` replaces it.
+//! What to do when is the sans-IO [`LinkPolicy`] (src/rtde/link_policy.rs: the neutral command,
+//! the upload and its retries, whose program plays, restarts, rest, the reconnect waits, stale
+//! commands): this task reads the sockets, the timers, the control loop's command slot and the
+//! operator's re-arm ([`LinkFlags::rearm`]), feeds them to the policy with their time, and
+//! performs the [`Action`]s it returns. [`LinkFlags::playing`] mirrors the policy's "skind's
+//! program plays" (it echoed a counter of this session), set before each state is published: the
+//! control loop takes the program for playing only then; [`LinkFlags::foreign_program`] says
+//! another program plays.
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
 //! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
@@ -40,25 +29,18 @@ use std::time::{Duration, Instant};
 use super::link_log::LinkLog;
 use crate::config::RtdeSection;
 use crate::rtde::program::{SCRIPT_FEEDBACK_WINDOW, listen_after_upload, send_script};
-use crate::rtde::state::{program_status, robot_mode, runtime_state};
 use crate::rtde::{
-    Backoff, CommandMode, CommandWriter, ProgramOwner, ProgramOwnership, ProgramParams, RobotState, RtdeError,
-    SessionConfig, VelocityCommand, connect_with_backoff, render_program,
+    Action, Backoff, CommandWriter, LinkEvent, LinkPolicy, LinkPolicyConfig, Newest, ProgramParams, RobotState,
+    RtdeError, SessionConfig, StateReader, UploadEnd, connect_with_backoff, render_program,
 };
-use crate::runtime::doorbell::TaskBell;
+use crate::runtime::doorbell::{TaskBell, TaskBellWaiter};
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::slot::{ReadError, SlotReader, SlotWriter, Stamped};
 
+pub use crate::rtde::link_policy::{OutputCommand, PROGRAM_RESTART_INTERVAL};
+
 /// A program upload in flight (it ends once the script is written).
 type UploadTask = tokio::task::JoinHandle<Result<(), RtdeError>>;
-
-/// What the control thread publishes for the robot each tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct OutputCommand {
-    pub qd: [f64; 6],
-    /// End the robot program with stopj (controlled stop finished).
-    pub stop: bool,
-}
 
 /// Flags the RTDE task shares (read by the control thread and the status report).
 #[derive(Debug, Default)]
@@ -127,36 +109,6 @@ impl LinkFlags {
     }
 }
 
-/// At most one program upload per this long (across sessions too): the ended program's status
-/// stays in its register, and the runtime state says "not playing", until the new one runs.
-pub const PROGRAM_RESTART_INTERVAL: Duration = Duration::from_secs(2);
-
-/// Whether the controller would run an uploaded script now: the arm powered on with its brakes
-/// released (robot mode RUNNING) and the safety mode normal or reduced. Otherwise it rejects the
-/// script (an upload then only waits for the next try).
-fn arm_can_run(state: &RobotState) -> bool {
-    state.robot_mode == robot_mode::RUNNING && state.safety_ok()
-}
-
-/// The command a new session writes before anything else: the input registers still hold the last
-/// session's (a velocity in mode Run, or Stop). Hold, not 0 ("no command"): a program still
-/// running from before the loss reads anything but Run or Hold as stop and would end; in Hold it
-/// ignores qd and decelerates the arm to rest at `acceleration`.
-fn neutral_command(acceleration: f64, counter: i32) -> VelocityCommand {
-    VelocityCommand { qd: [0.0; 6], acceleration, counter, mode: CommandMode::Hold }
-}
-
-/// The RTDE command for the control loop's newest output: Stop ends the program; while the loop
-/// rests the program holds (its command is zero then anyway); otherwise Run.
-fn command_of(out: &OutputCommand, resting: bool, acceleration: f64, counter: i32) -> VelocityCommand {
-    let mode = match (out.stop, resting) {
-        (true, _) => CommandMode::Stop,
-        (false, true) => CommandMode::Hold,
-        (false, false) => CommandMode::Run,
-    };
-    VelocityCommand { qd: if mode == CommandMode::Run { out.qd } else { [0.0; 6] }, acceleration, counter, mode }
-}
-
 pub struct RobotLink {
     pub rtde: RtdeSection,
     pub state: SlotWriter<RobotState>,
@@ -169,53 +121,6 @@ pub struct RobotLink {
 }
 
 impl RobotLink {
-    /// Sends the control loop's newest command with the next watchdog counter (every send of
-    /// the task goes through here).
-    async fn send_newest(
-        &mut self,
-        writer: &mut CommandWriter,
-        counter: &mut i32,
-        stale_after: Duration,
-    ) -> Result<(), RtdeError> {
-        let out = self.newest_command(stale_after);
-        *counter = counter.wrapping_add(1);
-        if out.stop {
-            self.flags.program_stopped.store(true, Ordering::Relaxed);
-        }
-        let resting = self.flags.resting.load(Ordering::Relaxed);
-        writer.send(&command_of(&out, resting, self.rtde.acceleration, *counter)).await?;
-        self.flags.commands.fetch_add(1, Ordering::Relaxed);
-        Ok(())
-    }
-
-    /// Counts and reports an upload that did not go through (it is tried again at the rate limit).
-    fn upload_failed(&self, e: &RtdeError, log: &mut LinkLog) {
-        self.flags.upload_failures.fetch_add(1, Ordering::Relaxed);
-        self.flags.note_error(e);
-        log.upload_failed(e, PROGRAM_RESTART_INTERVAL, monotonic_ns());
-    }
-
-    /// Uploads the robot program to `script_port` (the primary interface by default), in a task
-    /// of its own. The task ends once the script is written; what the controller answers (a
-    /// runtime exception: the script does not compile) is listened for apart, for
-    /// [`SCRIPT_FEEDBACK_WINDOW`], and comes back on the receiver: the link then takes the upload
-    /// for not gone through.
-    fn spawn_upload(&self, program: &str) -> (UploadTask, tokio::sync::oneshot::Receiver<RtdeError>) {
-        let (host, port, program) = (self.rtde.host.clone(), self.rtde.script_port, program.to_string());
-        let timeout = Duration::from_millis(self.rtde.connect_timeout_ms);
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        let task = tokio::spawn(async move {
-            let s = send_script(&host, port, &program, timeout).await?;
-            tokio::spawn(async move {
-                if let Err(e) = listen_after_upload(s, SCRIPT_FEEDBACK_WINDOW).await {
-                    let _ = tx.send(e);
-                }
-            });
-            Ok(())
-        });
-        (task, rx)
-    }
-
     /// The control loop's newest command, with its stamp. A read that overlapped the control
     /// loop's write on every attempt ([`ReadError::Contended`]) gives the command this link read
     /// before (counted), as the control loop does with the robot state; `Contended` only when
@@ -230,47 +135,21 @@ impl RobotLink {
         }
     }
 
-    /// Whether the next send carries a zero-velocity Run or Hold command (nothing published yet,
-    /// zero, or stale: [`Self::newest_command`]); not a stop. A program is only uploaded then.
-    /// Not when the command cannot be read (contended before any read): the upload waits.
-    fn commands_still(&mut self, stale_after: Duration) -> bool {
-        let s = match self.read_command() {
-            Ok(s) => s,
-            Err(ReadError::Empty) => return true,
-            Err(ReadError::Contended) => return false,
-        };
-        let stale = s.age_ns(monotonic_ns()) > stale_after.as_nanos() as u64;
-        !s.value.stop && (stale || s.value.qd.iter().all(|v| *v == 0.0))
-    }
-
-    /// The control loop's newest command ([`Self::read_command`]); zero velocity if it is older
-    /// than `stale_after` (the control thread stalled or ended: the robot must not go on at the
-    /// last velocity), or if none was ever read.
-    fn newest_command(&mut self, stale_after: Duration) -> OutputCommand {
-        let Ok(s) = self.read_command() else { return OutputCommand::default() };
-        if s.age_ns(monotonic_ns()) > stale_after.as_nanos() as u64 && !s.value.stop {
-            if s.value.qd.iter().any(|v| *v != 0.0) {
-                self.flags.stale_commands.fetch_add(1, Ordering::Relaxed);
-            }
-            return OutputCommand { qd: [0.0; 6], stop: false };
+    /// The control loop's newest command as the policy takes it ([`Newest`]), aged now.
+    fn newest(&mut self) -> Newest {
+        match self.read_command() {
+            Ok(s) => Newest::Command { value: s.value, age_ns: s.age_ns(monotonic_ns()) },
+            Err(ReadError::Empty) => Newest::Nothing,
+            Err(ReadError::Contended) => Newest::Unreadable,
         }
-        s.value
     }
 
-    /// Counts and reports the loss of a session's stream; true when the link is done (the program
-    /// was told to stop), false when it reconnects.
-    fn stream_lost(&self, err: RtdeError, log: &mut LinkLog) -> bool {
-        self.flags.connected.store(false, Ordering::Relaxed);
-        self.flags.playing.store(false, Ordering::Relaxed);
-        self.flags.foreign_program.store(false, Ordering::Relaxed);
-        self.flags.stream_losses.fetch_add(1, Ordering::Relaxed);
-        self.flags.note_error(&err);
-        log.stream_lost(&err, monotonic_ns());
-        self.flags.program_stopped.load(Ordering::Relaxed)
+    fn resting(&self) -> bool {
+        self.flags.resting.load(Ordering::Relaxed)
     }
 
     /// Runs until `stop` resolves to true and the program has been told to stop.
-    pub async fn run(mut self, mut shutdown: tokio::sync::watch::Receiver<bool>) {
+    pub async fn run(self, shutdown: tokio::sync::watch::Receiver<bool>) {
         let session_cfg = match SessionConfig::from_section(&self.rtde) {
             Ok(c) => c,
             Err(e) => {
@@ -292,359 +171,431 @@ impl RobotLink {
                 return;
             }
         };
-        let mut backoff = Backoff::default();
-        // A peer that takes the handshake but sends no robot state (a stalled controller) ends
-        // each session after stale_after_ms; the next connect waits this backoff, which only a
-        // robot state resets (a handshake alone resets `backoff`): 50 ms doubling up to 200 ms,
-        // four connections a second instead of twenty, and a stream that comes back is followed
-        // within 0.25 s. Never so long that the sessions' neutral commands stop feeding the hold
-        // watchdog of a program that holds the arm (a write every hold_watchdog_ms): at most
-        // half of it less one session's stale_after_ms.
-        let stateless_max =
-            Duration::from_millis((self.rtde.hold_watchdog_ms / 2).saturating_sub(self.rtde.stale_after_ms).min(200));
-        let mut stateless = Backoff::new(stateless_max.min(Duration::from_millis(50)), stateless_max);
-        let mut counter: i32 = 0;
-        // Across sessions: the last upload try (rate limit), whether the next upload replaces
-        // whatever plays (until the first upload goes through, and again after an operator's
-        // re-arm; otherwise a playing program is left alone), and whether skind's program was
-        // seen ending on a live connection in a way skind leaves alone (an operator's stop, the
-        // hold watchdog, a protective or emergency stop) or another program plays: it stays so
-        // until skind's program plays again or an operator re-arms the link.
-        let mut last_upload: Option<tokio::time::Instant> = None;
-        // The last upload went to a controller whose program was paused, and it went through:
-        // one more upload may follow at once (see where the upload's result is taken).
-        let (mut pausing_upload, mut stopped_a_paused_one) = (false, false);
-        // The controller's answer to the newest upload (a rejection comes on it), and whether
-        // whatever played was to be replaced before that upload.
-        let mut rejection: Option<tokio::sync::oneshot::Receiver<RtdeError>> = None;
-        let mut replace_any_before_upload = true;
-        let mut replace_any = true;
-        let mut left_ended = false;
-        // A foreign program counts after two hold watchdog periods without an echo; skind's own,
-        // in its final stopj, after the longest stopj as well: full speed, pi rad/s, at the stop
-        // deceleration (`acceleration`), ten times over for a speed slider down to 10 %.
-        let ownership_window_ns = 2 * self.rtde.hold_watchdog_ms.max(1) * 1_000_000;
-        let stop_grace_ns = (10.0 * std::f64::consts::PI / self.rtde.acceleration.max(0.01) * 1e9) as u64;
-        // Repeated lines folded, across sessions (a stalled peer ends one every 52 ms).
-        let mut log = LinkLog::default();
+        let policy = LinkPolicy::new(LinkPolicyConfig::new(&self.rtde, self.rest_period));
+        let mut running = Running {
+            link: self,
+            policy,
+            // Repeated lines folded, across sessions (a stalled peer ends one every 52 ms).
+            log: LinkLog::default(),
+            program,
+            session_cfg,
+            backoff: Backoff::default(),
+            bell,
+            shutdown,
+            actions: Vec::with_capacity(8),
+            rejection: None,
+        };
+        running.run().await;
+    }
+}
+
+/// What the link does after a batch of actions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Next {
+    Go,
+    Reconnect(Duration),
+    /// The link ends (done, or the daemon is gone).
+    Finish,
+}
+
+/// What woke a session's loop.
+enum Wake {
+    State(RobotState),
+    /// Handled (a prompt send, a shutdown request): look again.
+    Again,
+    /// The daemon is gone: the link ends.
+    Gone,
+}
+
+/// One RTDE session's IO.
+struct SessionIo {
+    reader: StateReader,
+    writer: CommandWriter,
+    /// This session's upload in flight.
+    upload: Option<UploadTask>,
+    /// The socket's low-water mark [bytes].
+    low_water: usize,
+    /// Packages per rest period at this session's frequency (at least one).
+    per_rest: usize,
+}
+
+/// The link running: its IO, its policy, its log.
+struct Running {
+    link: RobotLink,
+    policy: LinkPolicy,
+    log: LinkLog,
+    program: String,
+    session_cfg: SessionConfig,
+    /// The connect backoff (reset by a handshake that goes through).
+    backoff: Backoff,
+    bell: TaskBellWaiter,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+    /// The policy's actions, performed in order (reused).
+    actions: Vec<Action>,
+    /// The controller's answer to the newest upload (a rejection comes on it), across sessions.
+    rejection: Option<tokio::sync::oneshot::Receiver<RtdeError>>,
+}
+
+impl Running {
+    /// Connects, streams, and connects again, until the link is done or the daemon is gone.
+    async fn run(&mut self) {
         loop {
-            if *shutdown.borrow() {
+            if *self.shutdown.borrow() {
                 return;
             }
-            let (flags, retries) = (self.flags.clone(), &mut log);
-            let connect = connect_with_backoff(&session_cfg, &mut backoff, None, move |e, d| {
-                flags.connect_failures.fetch_add(1, Ordering::Relaxed);
-                flags.note_error(e);
-                retries.connect_failed(e, Some(d), monotonic_ns());
-            });
-            let session = tokio::select! {
-                s = connect => s,
-                _ = shutdown.changed() => return,
+            let next = match self.connect().await {
+                Ok(Some(mut s)) => match self.session(&mut s).await {
+                    Ok(next) => next,
+                    Err(e) => self.stream_lost(&e),
+                },
+                Ok(None) => return,
+                Err(next) => next,
             };
-            let session = match session {
-                Ok(s) => s,
+            match next {
+                Next::Go | Next::Reconnect(Duration::ZERO) => {}
+                Next::Reconnect(after) => {
+                    tokio::select! {
+                        _ = tokio::time::sleep(after) => {}
+                        _ = self.shutdown.changed() => return,
+                    }
+                }
+                Next::Finish => return,
+            }
+        }
+    }
+
+    /// The whole handshake with backoff, then the neutral command: the session (`None`: shut
+    /// down while connecting), or what to do instead.
+    async fn connect(&mut self) -> Result<Option<SessionIo>, Next> {
+        let (flags, log, policy, actions) = (self.link.flags.clone(), &mut self.log, &mut self.policy, &mut self.actions);
+        let connect = connect_with_backoff(&self.session_cfg, &mut self.backoff, None, move |e, d| {
+            flags.connect_failures.fetch_add(1, Ordering::Relaxed);
+            flags.note_error(e);
+            policy.connect_failed(Some(d), actions);
+            for a in actions.drain(..) {
+                if let Action::Log(event) = a {
+                    note(log, event, Some(e), monotonic_ns());
+                }
+            }
+        });
+        let session = tokio::select! {
+            s = connect => s,
+            _ = self.shutdown.changed() => return Ok(None),
+        };
+        let session = match session {
+            Ok(s) => s,
+            Err(e) => {
+                self.link.flags.connect_failures.fetch_add(1, Ordering::Relaxed);
+                self.link.flags.note_error(&e);
+                self.policy.connect_failed(None, &mut self.actions);
+                return Err(self.perform_offline(Some(&e)));
+            }
+        };
+        let (reader, writer, info) = session.into_split();
+        self.link.flags.frequency_mhz.store((info.frequency * 1000.0) as u64, Ordering::Relaxed);
+        let per_rest = ((self.link.rest_period.as_secs_f64() * info.frequency).floor() as usize).max(1);
+        let mut s = SessionIo { reader, writer, upload: None, low_water: 1, per_rest };
+        self.policy.session_started(&info, monotonic_ns(), &mut self.actions);
+        // The neutral command overwrites the last session's in the input registers.
+        if let Err(e) = self.perform(&mut s).await {
+            return Err(self.stream_lost(&e));
+        }
+        self.policy.neutral_sent();
+        Ok(Some(s))
+    }
+
+    /// Counts and reports the loss of a session's stream: what the link does next.
+    fn stream_lost(&mut self, e: &RtdeError) -> Next {
+        self.link.flags.stream_losses.fetch_add(1, Ordering::Relaxed);
+        self.link.flags.note_error(e);
+        self.policy.stream_lost(&mut self.actions);
+        self.perform_offline(Some(e))
+    }
+
+    /// One session's exchange, until its stream is lost (the error) or the link ends.
+    async fn session(&mut self, s: &mut SessionIo) -> Result<Next, RtdeError> {
+        loop {
+            let resting = self.rest(s).await?;
+            let wake = if resting { self.rest_exchange(s).await? } else { self.package(s).await? };
+            let state = match wake {
+                Wake::State(state) => state,
+                Wake::Again => continue,
+                Wake::Gone => return Ok(Next::Finish),
+            };
+            if self.exchange(s, state).await? == Next::Finish {
+                return Ok(Next::Finish);
+            }
+        }
+    }
+
+    /// Whether the control loop rests; at the start of a rest, holds the program at once.
+    async fn rest(&mut self, s: &mut SessionIo) -> Result<bool, RtdeError> {
+        let mut resting = self.link.resting();
+        if self.policy.rest_observed(resting) {
+            // A ring left over from an earlier rest's end must not cut this one short.
+            self.bell.take();
+            // The rest may have begun after the last per-package send, which then went out in
+            // mode Run: hold the program now, or its run watchdog ends it before the first batch
+            // (the exchange period is longer than stale_after_ms).
+            let newest = self.link.newest();
+            self.policy.send(newest, self.link.resting(), &mut self.actions);
+            self.perform(s).await?;
+            // The ring just taken may have been this very rest's end (the control loop can
+            // preempt this thread between its first look at the flag and the take): look again,
+            // or the link would wait a whole exchange period with the program in mode Run.
+            resting = self.link.resting();
+            self.policy.rest_observed(resting);
+        }
+        // Resting: the kernel wakes this task once a rest period's worth of packages has queued
+        // (SO_RCVLOWAT), not 500 times a second. (Recomputed until the first package tells the
+        // package size.)
+        let wanted = if resting { (s.reader.package_len() * s.per_rest).max(1) } else { 1 };
+        if wanted != s.low_water {
+            s.low_water = wanted;
+            if let Err(e) = s.reader.set_low_water(s.low_water) {
+                tracing::warn!("RTDE: cannot set the socket's low-water mark: {e}");
+            }
+        }
+        Ok(resting)
+    }
+
+    /// Resting: whichever comes first, the batch or the end of the rest. No timer: if the
+    /// packages stop, the control loop's stale-state check ends the rest and the per-package read
+    /// reports the stall.
+    async fn rest_exchange(&mut self, s: &mut SessionIo) -> Result<Wake, RtdeError> {
+        let rung = tokio::select! {
+            r = s.reader.readable() => { r?; false }
+            _ = self.bell.wait() => true,
+            changed = self.shutdown.changed(), if !*self.shutdown.borrow() => {
+                return Ok(if changed.is_ok() { Wake::Again } else { Wake::Gone });
+            }
+        };
+        if rung {
+            self.link.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
+        }
+        match s.reader.newest_available()? {
+            Some(state) => {
+                self.link.flags.rest_exchanges.fetch_add(1, Ordering::Relaxed);
+                Ok(Wake::State(state))
+            }
+            // Woken by the rest's end before a new package: send the reaction now (batches come
+            // a rest period apart: only a package missing for longer than that on top of
+            // stale_after is a stall).
+            None => {
+                let newest = self.link.newest();
+                self.policy.rung(monotonic_ns(), newest, true, self.link.resting(), &mut self.actions)?;
+                self.perform(s).await?;
+                Ok(Wake::Again)
+            }
+        }
+    }
+
+    /// Not resting: the next package, or the control loop's ring.
+    async fn package(&mut self, s: &mut SessionIo) -> Result<Wake, RtdeError> {
+        tokio::select! {
+            state = s.reader.next_state() => Ok(Wake::State(state?)),
+            // The tick ran after this cycle's state (or ended a rest): send its command now
+            // rather than at the next state.
+            _ = self.bell.wait() => {
+                let newest = self.link.newest();
+                self.policy.rung(monotonic_ns(), newest, false, self.link.resting(), &mut self.actions)?;
+                self.perform(s).await?;
+                self.link.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
+                Ok(Wake::Again)
+            }
+            // Shutdown keeps the stream running until the program has been stopped; a dropped
+            // sender (the daemon is gone) ends the task.
+            changed = self.shutdown.changed(), if !*self.shutdown.borrow() => {
+                Ok(if changed.is_ok() { Wake::Again } else { Wake::Gone })
+            }
+        }
+    }
+
+    /// One robot state: the upload's outcome, ownership, publishing the state, the upload if it
+    /// is due, and the newest command back.
+    async fn exchange(&mut self, s: &mut SessionIo, state: RobotState) -> Result<Next, RtdeError> {
+        self.upload_outcomes(s).await;
+        let now = monotonic_ns();
+        self.log.state(now);
+        let rearm = self.link.flags.rearm.swap(false, Ordering::Relaxed);
+        self.policy.robot_state(&state, now, rearm, &mut self.actions);
+        // Before the state is published: the control loop takes the program for playing only
+        // with this flag set.
+        self.sync_flags();
+        self.link.state.write(state, now);
+        // Pairs with the control tick's fence between publishing its command and checking for a
+        // state that arrived meanwhile: either this send carries the new command or the tick sees
+        // this state and rings for a prompt send.
+        std::sync::atomic::fence(Ordering::SeqCst);
+        self.link.flags.states.fetch_add(1, Ordering::Relaxed);
+        self.link.flags.safety_mode.store(state.safety_mode as u64, Ordering::Relaxed);
+        if self.perform(s).await? == Next::Finish {
+            return Ok(Next::Finish);
+        }
+        let newest = self.link.newest();
+        self.policy.state_published(now, newest, self.link.resting(), &mut self.actions);
+        self.perform(s).await
+    }
+
+    /// Feeds the policy what became of the uploads: the task's end, and the controller's
+    /// answer (a rejection).
+    async fn upload_outcomes(&mut self, s: &mut SessionIo) {
+        if let Some(u) = s.upload.as_mut().filter(|u| u.is_finished()) {
+            let result = u.await;
+            s.upload = None;
+            match result {
+                Ok(Ok(())) => self.policy.upload_ended(UploadEnd::Written, &mut self.actions),
+                Ok(Err(e)) => {
+                    self.upload_failed(&e);
+                    self.policy.upload_ended(UploadEnd::Failed, &mut self.actions);
+                    self.perform_offline(Some(&e));
+                }
                 Err(e) => {
-                    self.flags.connect_failures.fetch_add(1, Ordering::Relaxed);
-                    self.flags.note_error(&e);
-                    log.connect_failed(&e, None, monotonic_ns());
-                    tokio::time::sleep(Duration::from_secs(1)).await;
-                    continue;
+                    self.link.flags.upload_failures.fetch_add(1, Ordering::Relaxed);
+                    tracing::error!("robot program upload task: {e}");
+                    self.policy.upload_ended(UploadEnd::Lost, &mut self.actions);
                 }
-            };
-            let (mut reader, mut writer, info) = session.into_split();
-            log.session_started(&info, monotonic_ns());
-            self.flags.frequency_mhz.store((info.frequency * 1000.0) as u64, Ordering::Relaxed);
-            self.flags.connected.store(true, Ordering::Relaxed);
-            self.flags.playing.store(false, Ordering::Relaxed);
-            self.flags.foreign_program.store(false, Ordering::Relaxed);
-            // Whether this session still has to decide on an upload (at its first states), and
-            // whether the program's run watchdog ended it on this connection. Both stay set until
-            // the program is seen PLAYING after an upload went through.
-            let mut upload_due = true;
-            let mut restart_due = false;
-            let mut upload: Option<UploadTask> = None;
-            let mut last_state_at = tokio::time::Instant::now();
-            let mut got_state = false;
-            let mut was_resting = false;
-            let mut low_water = 1usize;
-            // Packages per rest period at this session's frequency (at least one).
-            let per_rest = ((self.rest_period.as_secs_f64() * info.frequency).floor() as usize).max(1);
-            // Before anything else: overwrite the last session's command in the input registers.
-            counter = counter.wrapping_add(1);
-            let mut ownership = ProgramOwnership::new(ownership_window_ns, stop_grace_ns, counter);
-            if let Err(e) = writer.send(&neutral_command(self.rtde.acceleration, counter)).await {
-                if self.stream_lost(e, &mut log) {
-                    return;
-                }
-                continue;
             }
-            self.flags.commands.fetch_add(1, Ordering::Relaxed);
-            let err = loop {
-                let mut resting = self.flags.resting.load(Ordering::Relaxed);
-                if resting && !was_resting {
-                    // A ring left over from an earlier rest's end must not cut this one short.
-                    bell.take();
-                    // The rest may have begun after the last per-package send, which then went
-                    // out in mode Run: hold the program now, or its run watchdog ends it before
-                    // the first batch (the exchange period is longer than stale_after_ms).
-                    if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
-                        break e;
-                    }
-                    // The ring just taken may have been this very rest's end (the control loop
-                    // can preempt this thread between its first look at the flag and the take):
-                    // look again, or the link would wait a whole exchange period with the
-                    // program in mode Run.
-                    resting = self.flags.resting.load(Ordering::Relaxed);
+            self.perform_offline(None);
+        }
+        if let Some(answer) = self.rejection.as_mut() {
+            match answer.try_recv() {
+                Ok(e) => {
+                    self.rejection = None;
+                    self.upload_failed(&e);
+                    self.policy.upload_rejected(&mut self.actions);
+                    self.perform_offline(Some(&e));
                 }
-                was_resting = resting;
-                // Resting: the kernel wakes this task once a rest period's worth of packages has
-                // queued (SO_RCVLOWAT), not 500 times a second. (Recomputed until the first
-                // package tells the package size.)
-                let wanted = if resting { (reader.package_len() * per_rest).max(1) } else { 1 };
-                if wanted != low_water {
-                    low_water = wanted;
-                    if let Err(e) = reader.set_low_water(low_water) {
-                        tracing::warn!("RTDE: cannot set the socket's low-water mark: {e}");
-                    }
-                }
-                let state = if resting {
-                    // Whichever comes first: the batch or the end of the rest. No timer: if the
-                    // packages stop, the control loop's stale-state check ends the rest and the
-                    // per-package read below reports the stall.
-                    let rung = tokio::select! {
-                        r = reader.readable() => if let Err(e) = r { break e } else { false },
-                        _ = bell.wait() => true,
-                        changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
-                            Ok(()) => continue,
-                            Err(_) => return,
-                        },
-                    };
-                    if rung {
-                        self.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
-                    }
-                    match reader.newest_available() {
-                        Ok(Some(s)) => {
-                            self.flags.rest_exchanges.fetch_add(1, Ordering::Relaxed);
-                            s
-                        }
-                        // Batches come a rest period apart: only a package missing for longer
-                        // than that on top of stale_after is a stall.
-                        Ok(None) if last_state_at.elapsed() >= session_cfg.stale_after + self.rest_period => {
-                            break RtdeError::Stalled { after: session_cfg.stale_after + self.rest_period };
-                        }
-                        Ok(None) => {
-                            // Woken by the rest's end before a new package: send the reaction now.
-                            if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
-                                break e;
-                            }
-                            continue;
-                        }
-                        Err(e) => break e,
-                    }
-                } else {
-                    let state = tokio::select! {
-                        s = reader.next_state() => s,
-                        // The tick ran after this cycle's state (or ended a rest): send its
-                        // command now rather than at the next state.
-                        _ = bell.wait() => {
-                            if last_state_at.elapsed() >= session_cfg.stale_after {
-                                break RtdeError::Stalled { after: session_cfg.stale_after };
-                            }
-                            if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
-                                break e;
-                            }
-                            self.flags.prompt_sends.fetch_add(1, Ordering::Relaxed);
-                            continue;
-                        }
-                        // Shutdown keeps the stream running until the program has been stopped; a
-                        // dropped sender (the daemon is gone) ends the task.
-                        changed = shutdown.changed(), if !*shutdown.borrow() => match changed {
-                            Ok(()) => continue,
-                            Err(_) => return,
-                        },
-                    };
-                    match state {
-                        Ok(s) => s,
-                        Err(e) => break e,
-                    }
-                };
-                last_state_at = tokio::time::Instant::now();
-                if !got_state {
-                    got_state = true;
-                    stateless.reset();
-                }
-                if let Some(u) = upload.as_mut().filter(|u| u.is_finished()) {
-                    match u.await {
-                        // The controller took the script: that was the one replacement of whatever
-                        // played. If another program still plays (the controller ignored the
-                        // script, or an operator started theirs again), it is left alone.
-                        Ok(Ok(())) => {
-                            tracing::info!("robot program uploaded");
-                            replace_any = false;
-                            // A controller with a paused program (a protective stop, or booted
-                            // and not yet started) only stops it on a script and does not start
-                            // the script (UR Client Library issue #123): the next upload goes at
-                            // once once the states show it stopped, not at the rate limit.
-                            stopped_a_paused_one = std::mem::take(&mut pausing_upload);
-                        }
-                        Ok(Err(e)) => {
-                            self.upload_failed(&e, &mut log);
-                        }
-                        Err(e) => {
-                            self.flags.upload_failures.fetch_add(1, Ordering::Relaxed);
-                            tracing::error!("robot program upload task: {e}");
-                        }
-                    }
-                    upload = None;
-                }
-                // The controller rejected the script it took (a runtime exception): the upload did
-                // not go through after all. Whatever played is still to be replaced (if it was),
-                // and no fast retry; the program not playing keeps the upload due.
-                if let Some(answer) = rejection.as_mut() {
-                    match answer.try_recv() {
-                        Ok(e) => {
-                            self.upload_failed(&e, &mut log);
-                            replace_any = replace_any_before_upload;
-                            stopped_a_paused_one = false;
-                            rejection = None;
-                        }
-                        Err(tokio::sync::oneshot::error::TryRecvError::Empty) => {}
-                        Err(tokio::sync::oneshot::error::TryRecvError::Closed) => rejection = None,
-                    }
-                }
-                let now = monotonic_ns();
-                log.state(now);
-                // On the controller's clock: states a stalled link reads late are judged at the
-                // time they were made.
-                let made_ns = if state.timestamp.is_finite() && state.timestamp >= 0.0 {
-                    (state.timestamp * 1e9) as u64
-                } else {
-                    now
-                };
-                let owner = ownership.observe(&state, made_ns, counter);
-                let ours = owner == ProgramOwner::Skind;
-                let foreign = owner == ProgramOwner::Foreign;
-                // Before the state is published: the control loop takes the program for playing
-                // only with this flag set.
-                let was_ours = self.flags.playing.swap(ours, Ordering::Relaxed);
-                self.state.write(state, now);
-                // Pairs with the control tick's fence between publishing its command and checking
-                // for a state that arrived meanwhile: either this send carries the new command or
-                // the tick sees this state and rings for a prompt send.
-                std::sync::atomic::fence(Ordering::SeqCst);
-                self.flags.states.fetch_add(1, Ordering::Relaxed);
-                self.flags.safety_mode.store(state.safety_mode as u64, Ordering::Relaxed);
-                // An operator's re-arm (`skinctl recover`): the operator has decided that skind's
-                // program may run again; the upload below follows the usual rules.
-                if self.flags.rearm.swap(false, Ordering::Relaxed) {
-                    if left_ended {
-                        tracing::info!("robot program re-armed by an operator: uploading it when the arm can run it");
-                    }
-                    left_ended = false;
-                    upload_due = true;
-                    replace_any = true;
-                }
-                if foreign != self.flags.foreign_program.swap(foreign, Ordering::Relaxed) && foreign {
-                    let window_ms = ownership.window_ns() / 1_000_000;
-                    if replace_any {
-                        tracing::warn!(
-                            program_counter = state.program_counter,
-                            "a program that is not skind's plays (no command echoed for {window_ms} ms): replacing it"
-                        );
-                    } else {
-                        tracing::warn!(
-                            program_counter = state.program_counter,
-                            "a program that is not skind's plays (no command echoed for {window_ms} ms): left as it is, `skinctl recover` replaces it"
-                        );
-                        left_ended = true;
-                    }
-                }
-                if ours {
-                    left_ended = false;
-                    replace_any = false;
-                    if !was_ours {
-                        tracing::info!("robot program PLAYING");
-                    }
-                }
-                if was_ours && !ours {
-                    if self.flags.program_stopped.load(Ordering::Relaxed) {
-                        return;
-                    }
-                    // The program's run watchdog ended it (skind's commands stalled for
-                    // stale_after_ms): the cause was skind's, so it is uploaded again below. A
-                    // program ended any other way stays ended: skind does not override an
-                    // operator, on this connection or after a reconnect.
-                    if foreign {
-                        // Replaced without a state that showed it ending: handled above.
-                    } else if state.program_status == program_status::STOPPED_BY_WATCHDOG {
-                        tracing::warn!(
-                            "robot program ended by its run watchdog (no new command in time): uploading it again"
-                        );
-                        restart_due = true;
-                    } else {
-                        tracing::warn!(
-                            runtime_state = state.runtime_state,
-                            program_status = state.program_status,
-                            "robot program no longer playing: left as it is"
-                        );
-                        left_ended = true;
-                    }
-                }
-                // The upload: the first session's replaces whatever runs; a later session's only
-                // if no program plays (one that still runs from before the loss goes on with this
-                // session's commands), and a restart after the run watchdog. Never while an
-                // operator's stop holds, only while the arm can run it (powered on, brakes
-                // released, no safety stop: the controller rejects it otherwise), and only once
-                // the command is zero (the fault ramp has ended), so that the new program does not
-                // start the arm moving: it waits for a fresh command, and the supervisor decides
-                // when motion resumes. It stays due until the program plays after an upload went
-                // through: a refused or rejected upload is tried again at the rate limit.
-                if (upload_due || restart_due)
-                    && upload.is_none()
-                    && !left_ended
-                    && !self.flags.program_stopped.load(Ordering::Relaxed)
-                {
-                    if ours {
-                        upload_due = false;
-                        restart_due = false;
-                    } else if state.is_playing() && !replace_any {
-                        // Wait for the echo to tell whose program plays (foreign: left alone).
-                    } else if arm_can_run(&state)
-                        && (last_upload.is_none_or(|t| t.elapsed() >= PROGRAM_RESTART_INTERVAL)
-                            || stopped_a_paused_one && state.runtime_state == runtime_state::STOPPED)
-                        && self.commands_still(session_cfg.stale_after)
-                    {
-                        if restart_due {
-                            self.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
-                        }
-                        if last_upload.is_some() && !restart_due {
-                            log.uploading_again(now);
-                        } else if !restart_due {
-                            tracing::info!("uploading the robot program");
-                        }
-                        let (task, answer) = self.spawn_upload(&program);
-                        upload = Some(task);
-                        rejection = Some(answer);
-                        replace_any_before_upload = replace_any;
-                        last_upload = Some(tokio::time::Instant::now());
-                        pausing_upload = state.runtime_state == runtime_state::PAUSED;
-                        stopped_a_paused_one = false;
-                    }
-                }
-                if let Err(e) = self.send_newest(&mut writer, &mut counter, session_cfg.stale_after).await {
-                    break e;
-                }
-            };
-            if self.stream_lost(err, &mut log) {
-                return;
+                Err(tokio::sync::oneshot::error::TryRecvError::Empty) => {}
+                Err(tokio::sync::oneshot::error::TryRecvError::Closed) => self.rejection = None,
             }
-            if !got_state && !stateless_max.is_zero() {
-                tokio::select! {
-                    _ = tokio::time::sleep(stateless.next_delay()) => {}
-                    _ = shutdown.changed() => return,
+        }
+    }
+
+    /// Counts an upload that did not go through and keeps its error (its line is the policy's).
+    fn upload_failed(&self, e: &RtdeError) {
+        self.link.flags.upload_failures.fetch_add(1, Ordering::Relaxed);
+        self.link.flags.note_error(e);
+    }
+
+    /// Mirrors the policy's view into the shared flags.
+    fn sync_flags(&self) {
+        let f = &self.link.flags;
+        f.connected.store(self.policy.connected(), Ordering::Relaxed);
+        f.playing.store(self.policy.playing(), Ordering::Relaxed);
+        f.foreign_program.store(self.policy.foreign_program(), Ordering::Relaxed);
+        if self.policy.program_stopped() {
+            f.program_stopped.store(true, Ordering::Relaxed);
+        }
+    }
+
+    /// Performs the policy's actions on a session, in order.
+    async fn perform(&mut self, s: &mut SessionIo) -> Result<Next, RtdeError> {
+        self.sync_flags();
+        let mut next = Next::Go;
+        let mut actions = std::mem::take(&mut self.actions);
+        let mut result = Ok(());
+        for a in actions.drain(..) {
+            match a {
+                Action::Send { command, stale } => {
+                    if stale {
+                        self.link.flags.stale_commands.fetch_add(1, Ordering::Relaxed);
+                    }
+                    result = s.writer.send(&command).await;
+                    if result.is_err() {
+                        break;
+                    }
+                    self.link.flags.commands.fetch_add(1, Ordering::Relaxed);
+                }
+                Action::Upload { restart } => {
+                    if restart {
+                        self.link.flags.program_restarts.fetch_add(1, Ordering::Relaxed);
+                    }
+                    let (task, answer) = self.spawn_upload();
+                    s.upload = Some(task);
+                    self.rejection = Some(answer);
+                }
+                Action::Log(event) => note(&mut self.log, event, None, monotonic_ns()),
+                Action::Reconnect { after } => next = Next::Reconnect(after),
+                Action::Finish => next = Next::Finish,
+            }
+        }
+        self.actions = actions;
+        result.map(|()| next)
+    }
+
+    /// Performs actions that need no session (logs, the reconnect wait, the end); `error`: the
+    /// error the logged lines report.
+    fn perform_offline(&mut self, error: Option<&RtdeError>) -> Next {
+        self.sync_flags();
+        let mut next = Next::Go;
+        for a in self.actions.drain(..) {
+            match a {
+                Action::Log(event) => note(&mut self.log, event, error, monotonic_ns()),
+                Action::Reconnect { after } => next = Next::Reconnect(after),
+                Action::Finish => next = Next::Finish,
+                Action::Send { .. } | Action::Upload { .. } => {
+                    unreachable!("the policy sends and uploads only on a session")
                 }
             }
         }
+        next
+    }
+
+    /// Uploads the robot program to `script_port` (the primary interface by default), in a task
+    /// of its own. The task ends once the script is written; what the controller answers (a
+    /// runtime exception: the script does not compile) is listened for apart, for
+    /// [`SCRIPT_FEEDBACK_WINDOW`], and comes back on the receiver: the link then takes the upload
+    /// for not gone through.
+    fn spawn_upload(&self) -> (UploadTask, tokio::sync::oneshot::Receiver<RtdeError>) {
+        let rtde = &self.link.rtde;
+        let (host, port, program) = (rtde.host.clone(), rtde.script_port, self.program.clone());
+        let timeout = Duration::from_millis(rtde.connect_timeout_ms);
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let task = tokio::spawn(async move {
+            let s = send_script(&host, port, &program, timeout).await?;
+            tokio::spawn(async move {
+                if let Err(e) = listen_after_upload(s, SCRIPT_FEEDBACK_WINDOW).await {
+                    let _ = tx.send(e);
+                }
+            });
+            Ok(())
+        });
+        (task, rx)
+    }
+}
+
+/// Logs one of the policy's lines; `error`: what the connect, loss and upload lines report.
+fn note(log: &mut LinkLog, event: LinkEvent, error: Option<&RtdeError>, now_ns: u64) {
+    match (event, error) {
+        (LinkEvent::ConnectFailed { retry_in }, Some(e)) => log.connect_failed(e, retry_in, now_ns),
+        (LinkEvent::StreamLost, Some(e)) => log.stream_lost(e, now_ns),
+        (LinkEvent::UploadFailed, Some(e)) => log.upload_failed(e, PROGRAM_RESTART_INTERVAL, now_ns),
+        (LinkEvent::ConnectFailed { .. } | LinkEvent::StreamLost | LinkEvent::UploadFailed, None) => {}
+        (LinkEvent::SessionStarted(info), _) => log.session_started(&info, now_ns),
+        (LinkEvent::UploadingAgain, _) => log.uploading_again(now_ns),
+        (LinkEvent::Uploading, _) => tracing::info!("uploading the robot program"),
+        (LinkEvent::Uploaded, _) => tracing::info!("robot program uploaded"),
+        (LinkEvent::Rearmed, _) => {
+            tracing::info!("robot program re-armed by an operator: uploading it when the arm can run it")
+        }
+        (LinkEvent::ForeignProgram { program_counter, window_ms, replacing: true }, _) => tracing::warn!(
+            program_counter,
+            "a program that is not skind's plays (no command echoed for {window_ms} ms): replacing it"
+        ),
+        (LinkEvent::ForeignProgram { program_counter, window_ms, replacing: false }, _) => tracing::warn!(
+            program_counter,
+            "a program that is not skind's plays (no command echoed for {window_ms} ms): left as it is, `skinctl recover` replaces it"
+        ),
+        (LinkEvent::Playing, _) => tracing::info!("robot program PLAYING"),
+        (LinkEvent::EndedByRunWatchdog, _) => {
+            tracing::warn!("robot program ended by its run watchdog (no new command in time): uploading it again")
+        }
+        (LinkEvent::LeftAsItIs { runtime_state, program_status }, _) => tracing::warn!(
+            runtime_state,
+            program_status,
+            "robot program no longer playing: left as it is"
+        ),
     }
 }
 
