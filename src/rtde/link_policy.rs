@@ -598,3 +598,451 @@ impl Session {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The policy on a virtual clock: each test drives it with observations at chosen times and
+    //! asserts the actions and when they came.
+
+    use super::*;
+    use crate::rtde::state::safety_mode;
+
+    const MS: u64 = 1_000_000;
+    const S: u64 = 1_000 * MS;
+
+    fn cfg() -> LinkPolicyConfig {
+        LinkPolicyConfig {
+            stale_after: Duration::from_millis(50),
+            rest_period: Duration::from_millis(100),
+            acceleration: 1.0,
+            ownership_window_ns: 1000 * MS,
+            stop_grace_ns: 0,
+            stateless_max: Duration::from_millis(200),
+        }
+    }
+
+    fn info() -> SessionInfo {
+        SessionInfo {
+            protocol: crate::rtde::ProtocolVersion::V2,
+            controller: crate::rtde::ControllerVersion { major: 5, minor: 11, bugfix: 0, build: 0 },
+            frequency: 500.0,
+            output_recipe_id: Some(1),
+            input_recipe_id: 2,
+        }
+    }
+
+    const STILL: Newest = Newest::Nothing;
+
+    /// The link driven by a test: the policy, the virtual clock, and every action with its time.
+    struct Link {
+        p: LinkPolicy,
+        t: u64,
+        actions: Vec<(u64, Action)>,
+        /// The program's echo: what the controller's program register says.
+        echo: i32,
+    }
+
+    impl Link {
+        fn new() -> Self {
+            Self { p: LinkPolicy::new(cfg()), t: 10 * S, actions: Vec::new(), echo: 0 }
+        }
+
+        fn take(&mut self, f: impl FnOnce(&mut LinkPolicy, u64, &mut Vec<Action>)) -> Vec<Action> {
+            let mut out = Vec::new();
+            f(&mut self.p, self.t, &mut out);
+            self.actions.extend(out.iter().map(|a| (self.t, *a)));
+            out
+        }
+
+        fn connect(&mut self) -> Vec<Action> {
+            let out = self.take(|p, t, out| p.session_started(&info(), t, out));
+            self.p.neutral_sent();
+            out
+        }
+
+        /// One robot state at the clock's time and the exchange that follows (no re-arm).
+        fn state(&mut self, s: RobotState) -> Vec<Action> {
+            self.state_with(s, false, STILL)
+        }
+
+        fn state_with(&mut self, mut s: RobotState, rearm: bool, newest: Newest) -> Vec<Action> {
+            s.timestamp = self.t as f64 / 1e9;
+            let mut out = self.take(|p, t, out| p.robot_state(&s, t, rearm, out));
+            if !out.contains(&Action::Finish) {
+                out.extend(self.take(|p, t, out| p.state_published(t, newest, false, out)));
+            }
+            out
+        }
+
+        /// skind's program plays and echoes the newest counter.
+        fn ours(&mut self) -> RobotState {
+            self.echo = self.p.counter;
+            playing(self.echo)
+        }
+
+        /// States every 2 ms for `ms`, made by `make`; the actions other than sends.
+        fn run_for(&mut self, ms: u64, mut make: impl FnMut(&mut Self) -> RobotState) -> Vec<(u64, Action)> {
+            let mut seen = Vec::new();
+            for _ in 0..ms / 2 {
+                self.t += 2 * MS;
+                let s = make(self);
+                let t = self.t;
+                seen.extend(self.state(s).into_iter().filter(|a| !is_send(a)).map(|a| (t, a)));
+            }
+            seen
+        }
+
+        fn uploads(&self) -> Vec<(u64, bool)> {
+            self.actions
+                .iter()
+                .filter_map(|(t, a)| if let Action::Upload { restart } = a { Some((*t, *restart)) } else { None })
+                .collect()
+        }
+    }
+
+    fn is_send(a: &Action) -> bool {
+        matches!(a, Action::Send { .. })
+    }
+
+    fn logs(actions: &[Action]) -> Vec<LinkEvent> {
+        actions.iter().filter_map(|a| if let Action::Log(e) = a { Some(*e) } else { None }).collect()
+    }
+
+    /// The arm can run a program; none plays.
+    fn idle() -> RobotState {
+        RobotState {
+            robot_mode: robot_mode::RUNNING,
+            safety_mode: safety_mode::NORMAL,
+            runtime_state: runtime_state::STOPPED,
+            ..RobotState::default()
+        }
+    }
+
+    fn playing(echo: i32) -> RobotState {
+        RobotState {
+            runtime_state: runtime_state::PLAYING,
+            program_counter: echo,
+            program_status: program_status::RUNNING,
+            ..idle()
+        }
+    }
+
+    /// No program plays; the registers hold the last program's status and echo.
+    fn ended(status: i32, echo: i32) -> RobotState {
+        RobotState { program_status: status, program_counter: echo, ..idle() }
+    }
+
+    /// A link whose first upload went through and whose program plays.
+    fn playing_link() -> Link {
+        let mut l = Link::new();
+        l.connect();
+        assert_eq!(l.state(idle()).iter().filter(|a| !is_send(a)).count(), 2);
+        l.take(|p, _, out| p.upload_ended(UploadEnd::Written, out));
+        l.t += 20 * MS;
+        let ours = l.ours();
+        assert_eq!(logs(&l.state(ours)), [LinkEvent::Playing]);
+        assert!(l.p.playing());
+        l
+    }
+
+    #[test]
+    fn a_session_writes_the_neutral_command_first_and_then_one_command_per_state() {
+        let mut l = Link::new();
+        let out = l.connect();
+        assert_eq!(
+            out,
+            [
+                Action::Log(LinkEvent::SessionStarted(info())),
+                Action::Send { command: neutral_command(1.0, 1), stale: false },
+            ]
+        );
+        assert_eq!(l.p.state(), LinkState::Streaming);
+        assert!(l.p.connected() && !l.p.playing());
+        let moving = OutputCommand { qd: [0.1; 6], stop: false };
+        l.t += 2 * MS;
+        let out = l.state_with(playing(0), false, Newest::Command { value: moving, age_ns: MS });
+        let Some(Action::Send { command, stale: false }) = out.last() else { panic!("{out:?}") };
+        assert_eq!((command.counter, command.mode, command.qd), (2, CommandMode::Run, [0.1; 6]));
+    }
+
+    /// The first session uploads at its first state; the program ended by its run watchdog is
+    /// uploaded again on the same connection, as a restart, at most once per 2 s (counting the
+    /// first upload), and only once the command is zero.
+    #[test]
+    fn a_run_watchdog_stop_is_restarted_at_the_rate_limit_once_the_command_is_zero() {
+        let mut l = playing_link();
+        let echo = l.echo;
+        let first_upload = l.uploads()[0].0;
+        assert_eq!(first_upload, 10 * S);
+        l.t = first_upload + 500 * MS;
+        assert_eq!(logs(&l.state(ended(program_status::STOPPED_BY_WATCHDOG, echo))), [LinkEvent::EndedByRunWatchdog]);
+        assert!(!l.p.playing());
+        // Not before 2 s after the last upload; then not while the command moves.
+        assert_eq!(l.run_for(1498, |_| ended(program_status::STOPPED_BY_WATCHDOG, echo)), []);
+        l.t = first_upload + 2 * S;
+        let moving = Newest::Command { value: OutputCommand { qd: [0.3; 6], stop: false }, age_ns: MS };
+        let out = l.state_with(ended(program_status::STOPPED_BY_WATCHDOG, echo), false, moving);
+        assert!(out.iter().all(is_send), "{out:?}");
+        l.t += 2 * MS;
+        // A stale command counts as zero.
+        let stale = Newest::Command { value: OutputCommand { qd: [0.3; 6], stop: false }, age_ns: 60 * MS };
+        let out = l.state_with(ended(program_status::STOPPED_BY_WATCHDOG, echo), false, stale);
+        assert_eq!(out[0], Action::Upload { restart: true }, "a restart logs its own line only: {out:?}");
+        let Action::Send { command, stale: true } = out[1] else { panic!("{out:?}") };
+        assert_eq!((command.qd, command.mode), ([0.0; 6], CommandMode::Run));
+        assert_eq!(l.uploads(), [(first_upload, false), (first_upload + 2 * S + 2 * MS, true)]);
+    }
+
+    /// An upload that failed or that the controller rejected stays due and is tried again 2 s
+    /// after the last try ("uploading it again").
+    #[test]
+    fn a_failed_or_rejected_upload_is_tried_again_every_two_seconds() {
+        let mut l = Link::new();
+        l.connect();
+        l.state(idle());
+        l.take(|p, _, out| p.upload_ended(UploadEnd::Failed, out));
+        assert_eq!(l.run_for(1998, |_| idle()), []);
+        l.t += 2 * MS;
+        assert_eq!(logs(&l.state(idle())), [LinkEvent::UploadingAgain]);
+        // Written, then rejected by the controller: whatever played is still to be replaced.
+        l.take(|p, _, out| p.upload_ended(UploadEnd::Written, out));
+        assert_eq!(logs(&l.take(|p, _, out| p.upload_rejected(out))), [LinkEvent::UploadFailed]);
+        l.run_for(1998, |_| playing(0));
+        l.t += 2 * MS;
+        assert_eq!(logs(&l.state(playing(0))), [LinkEvent::UploadingAgain], "it replaces the program that plays");
+        let t0 = 10 * S;
+        assert_eq!(l.uploads(), [(t0, false), (t0 + 2 * S, false), (t0 + 4 * S, false)]);
+    }
+
+    /// No upload while the arm cannot run a program (powered off, a protective stop): it goes
+    /// once the arm can.
+    #[test]
+    fn the_upload_waits_until_the_arm_can_run_it() {
+        let mut l = Link::new();
+        l.connect();
+        let off = RobotState { robot_mode: robot_mode::POWER_OFF, ..idle() };
+        assert_eq!(l.run_for(5000, |_| off), []);
+        let stop = RobotState { safety_mode: safety_mode::PROTECTIVE_STOP, ..idle() };
+        assert_eq!(l.run_for(100, |_| stop), []);
+        l.t += 2 * MS;
+        assert_eq!(logs(&l.state(idle())), [LinkEvent::Uploading]);
+        assert_eq!(l.uploads(), [(10 * S + 5102 * MS, false)]);
+    }
+
+    /// A program that plays without echoing this session's counter for the window (a pendant
+    /// `.urp`) is foreign: after skind's first upload went through it is left alone, with or
+    /// without a reconnect, until an operator's re-arm; the upload then replaces it.
+    #[test]
+    fn a_foreign_program_is_left_alone_until_a_rearm_replaces_it() {
+        let mut l = playing_link();
+        // An operator stops skind's program and plays a .urp: the echo stays put.
+        let echo = l.echo;
+        l.t += 2 * MS;
+        assert_eq!(
+            logs(&l.state(ended(program_status::STOPPED, echo))),
+            [LinkEvent::LeftAsItIs { runtime_state: runtime_state::STOPPED, program_status: program_status::STOPPED }]
+        );
+        let start = l.t;
+        let seen = l.run_for(1100, |_| playing(echo));
+        assert_eq!(
+            seen,
+            [(
+                start + 1004 * MS,
+                Action::Log(LinkEvent::ForeignProgram { program_counter: echo, window_ms: 1000, replacing: false })
+            )]
+        );
+        assert!(l.p.foreign_program() && !l.p.playing());
+        // A reconnect changes nothing.
+        l.take(|p, _, out| p.stream_lost(out));
+        assert!(!l.p.foreign_program());
+        l.connect();
+        assert_eq!(l.run_for(3000, |_| playing(echo)).len(), 1, "the foreign line again, nothing more");
+        assert_eq!(l.uploads().len(), 1);
+        // The operator's re-arm: the next upload replaces whatever plays.
+        l.t += 2 * MS;
+        let out = l.state_with(playing(echo), true, STILL);
+        assert_eq!(logs(&out), [LinkEvent::Rearmed, LinkEvent::UploadingAgain]);
+        assert_eq!(out[2], Action::Upload { restart: false });
+    }
+
+    /// The first upload after skind starts replaces whatever plays: a foreign program found then
+    /// is logged as replaced, and the upload stays due (here it failed) until skind's plays.
+    #[test]
+    fn the_first_upload_replaces_a_foreign_program() {
+        let mut l = Link::new();
+        l.connect();
+        assert_eq!(logs(&l.state(playing(57))), [LinkEvent::Uploading]);
+        l.take(|p, _, out| p.upload_ended(UploadEnd::Failed, out));
+        let seen = l.run_for(2000, |_| playing(57));
+        let foreign = LinkEvent::ForeignProgram { program_counter: 57, window_ms: 1000, replacing: true };
+        assert_eq!(
+            seen,
+            [
+                (10 * S + 1002 * MS, Action::Log(foreign)),
+                (10 * S + 2 * S, Action::Log(LinkEvent::UploadingAgain)),
+                (10 * S + 2 * S, Action::Upload { restart: false })
+            ]
+        );
+        assert!(l.p.foreign_program());
+    }
+
+    /// A controller whose program was paused only stops it on a script (UR Client Library issue
+    /// #123): the upload that went to it is followed by the next as soon as the states show the
+    /// program stopped, not at the rate limit.
+    #[test]
+    fn an_upload_to_a_paused_program_is_followed_at_once_when_it_has_stopped() {
+        let mut l = Link::new();
+        l.connect();
+        let paused = RobotState { runtime_state: runtime_state::PAUSED, ..playing(0) };
+        l.state(paused);
+        l.take(|p, _, out| p.upload_ended(UploadEnd::Written, out));
+        assert_eq!(l.run_for(300, |_| paused), []);
+        l.t += 2 * MS;
+        assert_eq!(logs(&l.state(idle())), [LinkEvent::UploadingAgain]);
+        assert_eq!(l.uploads(), [(10 * S, false), (10 * S + 302 * MS, false)]);
+        // That one went to a stopped program: the next waits for the rate limit again.
+        l.take(|p, _, out| p.upload_ended(UploadEnd::Written, out));
+        assert_eq!(l.run_for(1000, |_| idle()), []);
+    }
+
+    /// A program ended by an operator stays ended across a reconnect; a paused program resumed
+    /// (`play`) counts as skind's again once it echoes.
+    #[test]
+    fn an_operators_stop_survives_a_reconnect_and_a_resumed_program_is_skinds() {
+        let mut l = playing_link();
+        let echo = l.echo;
+        l.t += 2 * MS;
+        l.state(ended(program_status::STOPPED, echo));
+        l.take(|p, _, out| p.stream_lost(out));
+        l.connect();
+        assert_eq!(l.run_for(5000, |_| ended(program_status::STOPPED, echo)), []);
+        assert_eq!(l.uploads().len(), 1);
+        l.run_for(2, |_| playing(0));
+        let seen = l.run_for(4, |l| l.ours());
+        assert_eq!(seen, [(l.t - 2 * MS, Action::Log(LinkEvent::Playing))]);
+    }
+
+    /// Stateless sessions (a peer that takes the handshake and sends no robot state): the
+    /// reconnect waits 50 ms doubling up to 200 ms; a robot state resets the wait; a session
+    /// whose neutral command did not go out reconnects at once.
+    #[test]
+    fn stateless_sessions_back_off_from_50_to_200_ms_and_a_state_resets_it() {
+        let mut l = Link::new();
+        let mut waits = Vec::new();
+        for _ in 0..5 {
+            l.connect();
+            l.t += 50 * MS;
+            let out = l.take(|p, _, out| p.stream_lost(out));
+            assert_eq!(out[0], Action::Log(LinkEvent::StreamLost));
+            let Action::Reconnect { after } = out[1] else { panic!("{out:?}") };
+            waits.push(after.as_millis());
+            l.t += after.as_nanos() as u64;
+        }
+        assert_eq!(waits, [50, 100, 200, 200, 200]);
+        l.connect();
+        l.state(idle());
+        let out = l.take(|p, _, out| p.stream_lost(out));
+        assert_eq!(out[1], Action::Reconnect { after: Duration::ZERO }, "a session with states reconnects at once");
+        l.connect();
+        assert_eq!(l.take(|p, _, out| p.stream_lost(out))[1], Action::Reconnect { after: Duration::from_millis(50) });
+        // The neutral command did not go out: at once.
+        l.take(|p, t, out| p.session_started(&info(), t, out));
+        assert_eq!(l.take(|p, _, out| p.stream_lost(out))[1], Action::Reconnect { after: Duration::ZERO });
+        assert_eq!(l.p.state(), LinkState::Connecting);
+    }
+
+    /// The stateless wait never keeps the sessions' neutral commands from feeding the hold
+    /// watchdog: at most half of it less `stale_after_ms`, 200 ms at most.
+    #[test]
+    fn the_stateless_wait_is_bounded_by_the_hold_watchdog() {
+        let section = |hold, stale| RtdeSection { hold_watchdog_ms: hold, stale_after_ms: stale, ..Default::default() };
+        let max = |hold, stale| LinkPolicyConfig::new(&section(hold, stale), Duration::from_millis(100)).stateless_max;
+        assert_eq!(max(500, 50), Duration::from_millis(200));
+        assert_eq!(max(300, 50), Duration::from_millis(100));
+        assert_eq!(max(120, 60), Duration::ZERO);
+        let mut l = Link {
+            p: LinkPolicy::new(LinkPolicyConfig { stateless_max: Duration::from_millis(30), ..cfg() }),
+            ..Link::new()
+        };
+        let waits: Vec<_> = (0..3)
+            .map(|_| {
+                l.connect();
+                match l.take(|p, _, out| p.stream_lost(out))[1] {
+                    Action::Reconnect { after } => after.as_millis(),
+                    a => panic!("{a:?}"),
+                }
+            })
+            .collect();
+        assert_eq!(waits, [30, 30, 30]);
+        // None at all: at once.
+        let mut l =
+            Link { p: LinkPolicy::new(LinkPolicyConfig { stateless_max: Duration::ZERO, ..cfg() }), ..Link::new() };
+        l.connect();
+        assert_eq!(l.take(|p, _, out| p.stream_lost(out))[1], Action::Reconnect { after: Duration::ZERO });
+    }
+
+    /// A failed connection attempt is logged; one a retry does not fix waits 1 s.
+    #[test]
+    fn a_refused_connection_is_tried_again_after_a_second() {
+        let mut l = Link::new();
+        let retried = Some(Duration::from_millis(100));
+        assert_eq!(
+            l.take(|p, _, out| p.connect_failed(retried, out)),
+            [Action::Log(LinkEvent::ConnectFailed { retry_in: retried })]
+        );
+        let out = l.take(|p, _, out| p.connect_failed(None, out));
+        assert_eq!(out[1], Action::Reconnect { after: REFUSED_RETRY });
+    }
+
+    /// Resting: the command goes out in mode Hold; a ring without a new state sends at once, and
+    /// the stream counts as stalled only a rest period after `stale_after` (batched), or after
+    /// `stale_after` otherwise.
+    #[test]
+    fn a_rest_holds_the_program_and_a_ring_sends_unless_the_stream_stalled() {
+        let mut l = playing_link();
+        assert!(l.p.rest_observed(true), "a rest begins");
+        assert!(!l.p.rest_observed(true));
+        let out = l.take(|p, _, out| p.send(STILL, true, out));
+        let Action::Send { command, .. } = out[0] else { panic!("{out:?}") };
+        assert_eq!(command.mode, CommandMode::Hold);
+        let last_state = l.t;
+        l.t = last_state + 149 * MS;
+        assert!(l.take(|p, t, out| p.rung(t, STILL, true, false, out).unwrap()).len() == 1);
+        l.t = last_state + 150 * MS;
+        let mut out = Vec::new();
+        let e = l.p.rung(l.t, STILL, true, false, &mut out).unwrap_err();
+        assert!(matches!(e, RtdeError::Stalled { after } if after == Duration::from_millis(150)), "{e}");
+        assert!(!l.p.rest_observed(false), "the rest ends");
+        let e = l.p.rung(last_state + 50 * MS, STILL, false, false, &mut out).unwrap_err();
+        assert!(matches!(e, RtdeError::Stalled { after } if after == Duration::from_millis(50)), "{e}");
+        assert!(out.is_empty());
+        let ok = l.p.rung(last_state + 49 * MS, STILL, false, false, &mut out);
+        assert!(
+            ok.is_ok()
+                && matches!(out[0], Action::Send { command: VelocityCommand { mode: CommandMode::Run, .. }, .. })
+        );
+    }
+
+    /// A Stop command marks the program told to stop: its end (or a loss) finishes the link, and
+    /// no upload follows.
+    #[test]
+    fn the_program_told_to_stop_ends_the_link() {
+        let mut l = playing_link();
+        let echo = l.echo;
+        let stop = Newest::Command { value: OutputCommand { qd: [0.0; 6], stop: true }, age_ns: 80 * MS };
+        l.t += 2 * MS;
+        let ours = l.ours();
+        let out = l.state_with(ours, false, stop);
+        assert!(matches!(
+            out[..],
+            [Action::Send { command: VelocityCommand { mode: CommandMode::Stop, .. }, stale: false }]
+        ));
+        assert!(l.p.program_stopped());
+        l.t += 2 * MS;
+        assert_eq!(l.state(ended(program_status::STOPPED, echo)), [Action::Finish]);
+        assert_eq!(l.p.state(), LinkState::Done);
+        let mut l = playing_link();
+        l.take(|p, _, out| p.send(stop, false, out));
+        assert_eq!(l.take(|p, _, out| p.stream_lost(out)), [Action::Log(LinkEvent::StreamLost), Action::Finish]);
+    }
+}

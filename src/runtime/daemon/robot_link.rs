@@ -267,7 +267,8 @@ impl Running {
     /// The whole handshake with backoff, then the neutral command: the session (`None`: shut
     /// down while connecting), or what to do instead.
     async fn connect(&mut self) -> Result<Option<SessionIo>, Next> {
-        let (flags, log, policy, actions) = (self.link.flags.clone(), &mut self.log, &mut self.policy, &mut self.actions);
+        let (flags, log, policy, actions) =
+            (self.link.flags.clone(), &mut self.log, &mut self.policy, &mut self.actions);
         let connect = connect_with_backoff(&self.session_cfg, &mut self.backoff, None, move |e, d| {
             flags.connect_failures.fetch_add(1, Ordering::Relaxed);
             flags.note_error(e);
@@ -591,11 +592,9 @@ fn note(log: &mut LinkLog, event: LinkEvent, error: Option<&RtdeError>, now_ns: 
         (LinkEvent::EndedByRunWatchdog, _) => {
             tracing::warn!("robot program ended by its run watchdog (no new command in time): uploading it again")
         }
-        (LinkEvent::LeftAsItIs { runtime_state, program_status }, _) => tracing::warn!(
-            runtime_state,
-            program_status,
-            "robot program no longer playing: left as it is"
-        ),
+        (LinkEvent::LeftAsItIs { runtime_state, program_status }, _) => {
+            tracing::warn!(runtime_state, program_status, "robot program no longer playing: left as it is")
+        }
     }
 }
 
@@ -619,6 +618,15 @@ mod tests {
         (link, command_w)
     }
 
+    /// What goes out for the link's newest command, counted as the link counts it.
+    fn outgoing(link: &mut RobotLink, stale_after: Duration) -> OutputCommand {
+        let (command, stale) = link.newest().outgoing(stale_after);
+        if stale {
+            link.flags.stale_commands.fetch_add(1, Ordering::Relaxed);
+        }
+        command
+    }
+
     /// The control loop is preempted in the middle of its command write (every read attempt of
     /// the link overlaps it): the link goes on with the command it read before, as the control
     /// loop does with the robot state: no one-cycle dip to zero velocity in mode Run, and no
@@ -629,24 +637,24 @@ mod tests {
         let (mut link, mut command) = link();
         let moving = OutputCommand { qd: [0.2, -0.1, 0.0, 0.0, 0.0, 0.3], stop: false };
         command.write(moving, monotonic_ns());
-        assert_eq!(link.newest_command(stale_after), moving);
-        assert!(!link.commands_still(stale_after));
+        assert_eq!(outgoing(&mut link, stale_after), moving);
+        assert!(!link.newest().is_still(stale_after));
         command.freeze_mid_write(true);
-        assert_eq!(link.newest_command(stale_after), moving, "the last command, not zero");
-        assert!(!link.commands_still(stale_after), "a moving command is not still");
+        assert_eq!(outgoing(&mut link, stale_after), moving, "the last command, not zero");
+        assert!(!link.newest().is_still(stale_after), "a moving command is not still");
         assert_eq!(link.flags.contended_command_reads.load(Ordering::Relaxed), 2);
         assert_eq!(link.flags.stale_commands.load(Ordering::Relaxed), 0);
         // The stale rule still holds for the kept command: once older than stale_after it goes
         // out as zero (counted as stale), and counts as still.
         std::thread::sleep(stale_after + Duration::from_millis(10));
-        assert_eq!(link.newest_command(stale_after), OutputCommand::default());
+        assert_eq!(outgoing(&mut link, stale_after), OutputCommand::default());
         assert_eq!(link.flags.stale_commands.load(Ordering::Relaxed), 1);
-        assert!(link.commands_still(stale_after));
+        assert!(link.newest().is_still(stale_after));
         // The write completes: the newest command again.
         command.freeze_mid_write(false);
         let slower = OutputCommand { qd: [0.1; 6], stop: false };
         command.write(slower, monotonic_ns());
-        assert_eq!(link.newest_command(stale_after), slower);
+        assert_eq!(outgoing(&mut link, stale_after), slower);
         assert_eq!(link.flags.contended_command_reads.load(Ordering::Relaxed), 4);
     }
 
@@ -656,12 +664,12 @@ mod tests {
     fn a_contended_first_command_read_sends_zero_and_holds_the_upload() {
         let stale_after = Duration::from_millis(50);
         let (mut link, mut command) = link();
-        assert_eq!(link.newest_command(stale_after), OutputCommand::default());
-        assert!(link.commands_still(stale_after), "nothing published yet");
+        assert_eq!(outgoing(&mut link, stale_after), OutputCommand::default());
+        assert!(link.newest().is_still(stale_after), "nothing published yet");
         command.write(OutputCommand { qd: [0.2; 6], stop: false }, monotonic_ns());
         command.freeze_mid_write(true);
-        assert_eq!(link.newest_command(stale_after), OutputCommand::default());
-        assert!(!link.commands_still(stale_after));
+        assert_eq!(outgoing(&mut link, stale_after), OutputCommand::default());
+        assert!(!link.newest().is_still(stale_after));
         assert_eq!(link.flags.contended_command_reads.load(Ordering::Relaxed), 2);
     }
 }
