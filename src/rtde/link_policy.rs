@@ -375,7 +375,7 @@ impl LinkPolicy {
     }
 
     /// The session's stream was lost (closed, stalled, bytes that do not decode, or a write that
-    /// failed) at `now_ns`: Done if the program was told to stop, otherwise Connecting again,
+    /// failed): Done if the program was told to stop, otherwise Connecting again,
     /// after the stateless wait if the session got no robot state.
     pub fn stream_lost(&mut self, out: &mut Vec<Action>) {
         let streamed = self.state == LinkState::Streaming;

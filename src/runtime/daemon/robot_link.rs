@@ -47,7 +47,7 @@ type UploadTask = tokio::task::JoinHandle<Result<(), RtdeError>>;
 pub struct LinkFlags {
     pub connected: AtomicBool,
     /// skind's robot program is PLAYING: the runtime state says a program plays and it echoed a
-    /// counter of this connection ([`ProgramOwnership`]).
+    /// counter of this connection ([`crate::rtde::ProgramOwnership`]).
     pub playing: AtomicBool,
     /// A program that is not skind's plays (it has not echoed skind's counter for two hold
     /// watchdog periods): skind leaves it alone until an operator's `skinctl recover`.
