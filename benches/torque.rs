@@ -6,7 +6,7 @@
 //! machine is a shared 2-core VM where other jobs deschedule this thread for long stretches, and
 //! the figures are meant as the CPU cost of one call. `SKIND_BENCH_CLOCK=wall` measures wall time.
 
-#[path = "../tests/torque_common/mod.rs"]
+#[path = "../tests/support/torque.rs"]
 mod torque_common;
 
 use std::hint::black_box;

@@ -8,7 +8,6 @@
 //! - [`doorbell`]: lock-free wake-ups: a futex for the resting control thread, an eventfd for a
 //!   tokio task.
 //! - [`rt`]: the control thread: pinning, SCHED_FIFO, mlockall, stack pre-fault, absolute deadlines.
-//! - [`alloc_guard`]: counting allocator for tests that prove a tick allocates nothing.
 //! - [`stats`]: per-box ingress counters.
 //! - [`sequence`]: sequence tracking of a box's frames (SPEC.md 3.3): gaps, duplicates, late frames.
 //! - [`frame_accept`]: which frames of a box are applied and their records (ingress and replay).
@@ -18,7 +17,6 @@
 //! - [`log_limit`]: repeated log lines folded into one with a count (fed the time).
 //! - [`control_socket`]: the operator's Unix socket (line-delimited JSON) and its parameter slots.
 
-pub mod alloc_guard;
 pub mod control_socket;
 pub mod daemon;
 pub mod doorbell;

@@ -441,8 +441,8 @@ impl ControlThread {
 
 /// Starts the control thread; returns once its real-time setup is done (or refused).
 ///
-/// `step` runs once per period on the new thread. It must not allocate, lock or block (see
-/// [`super::alloc_guard`] to prove it in a test). A panic in `step` ends the thread; [`ControlThread::join`]
+/// `step` runs once per period on the new thread. It must not allocate, lock or block (the tests
+/// prove it with a counting allocator: tests/support/alloc_guard.rs). A panic in `step` ends the thread; [`ControlThread::join`]
 /// returns it.
 pub fn spawn<F>(cfg: RtConfig, stats: Arc<LoopStats>, step: F) -> Result<ControlThread, RtError>
 where

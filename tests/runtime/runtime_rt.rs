@@ -125,6 +125,11 @@ fn pinned_fifo_locked_thread() {
     .unwrap();
     let applied = t.applied().clone();
     t.join().unwrap();
+    if applied.memory_locked {
+        // mlockall is process-wide: undo it, so that the binary's other tests run unlocked.
+        // SAFETY: plain syscall.
+        unsafe { libc::munlockall() };
+    }
     // Root on Linux may do all of it; elsewhere the fall-back must be reported as warnings.
     let (cpu, (policy, prio)) = seen.lock().unwrap().unwrap();
     if applied.core == Some(0) {

@@ -9,15 +9,13 @@ use skind::config::{self, Config, SkinMode};
 use skind::pipeline::supervisor::{FaultReason, SupervisorState};
 use skind::pipeline::{Pipeline, PipelineStatus, SkinInput};
 use skind::rtde::RobotState;
-use skind::runtime::alloc_guard::{self, CountingAlloc};
 use skind::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot};
 use skind::runtime::daemon::{ControlLoop, ControlRequest, LinkFlags, OutputCommand, TraceSample};
 use skind::runtime::queue::{RecordConsumer, RecordProducer, record_queue};
 use skind::runtime::rt::{LoopStats, TickContext};
 use skind::runtime::slot::{SlotReader, SlotWriter, slot};
 
-#[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc::new();
+use crate::support::alloc_guard;
 
 /// A control loop on `cfg` in data mode with the daemon's hand-overs, and their other ends.
 struct Rig {

@@ -6,14 +6,13 @@
 //! `cargo test --release -p skind --test torque_drift -- --nocapture`. An unoptimised debug
 //! build runs 5 x 10^5 (same code path, one twentieth of the events, to keep `cargo test` quick).
 
-mod torque_common;
-
 use skind::config::Thresholds;
 use skind::control::torque::{
     Algorithm, CellEvent, CellTerms, DataController, EventController, JointTerms, cell_torque_componentwise,
 };
 use skind::model::{DOF, RobotModel};
-use torque_common::*;
+
+use crate::support::torque::*;
 
 #[cfg(not(debug_assertions))]
 const EVENTS: usize = 10_000_000;

@@ -1,6 +1,6 @@
 //! Our client against a hand-written controller that speaks raw bytes from UR's guide.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

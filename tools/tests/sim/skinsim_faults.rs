@@ -1,6 +1,6 @@
 //! Link faults: loss, duplication, reordering and corruption at the configured rates, seeded.
 
-mod skinsim_common;
+use crate::skinsim_common;
 
 use skin_protocol::{SeqStep, sequence_step};
 use skind::config::SkinMode;

@@ -1,35 +1,16 @@
 //! A behaviour tick allocates nothing (counting global allocator), for every preset, including
 //! the fault paths (non-finite input, preset switch, reset).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use skind::config::ControlSection;
 use skind::control::behaviour::{Behaviour, BehaviourParams, Preset};
 use skind::model::RobotModel;
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+use crate::support::alloc_guard;
 
-thread_local! {
-    /// Only this test thread's allocations count (the harness's own threads allocate too).
-    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+/// Allocations and reallocations on this thread so far: the harness's own threads allocate too.
+fn allocations() -> u64 {
+    alloc_guard::thread_counts().acquisitions()
 }
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn ticks_do_not_allocate() {
@@ -38,8 +19,7 @@ fn ticks_do_not_allocate() {
     section.q_g = Some([0.5, -1.0, 1.2, -0.3, 0.6, 0.3]);
     let mut b = Behaviour::from_params(&robot, BehaviourParams::from_section(&section, &robot, 0.002));
     let q = [0.3, -1.2, 1.0, -0.5, 0.4, 0.1];
-    COUNTING.with(|c| c.set(true));
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     b.reset(&q, &[0.0; 6]);
     let mut t = 0.0;
     for preset in Preset::ALL {
@@ -53,11 +33,10 @@ fn ticks_do_not_allocate() {
         std::hint::black_box(b.tick(t, f64::NAN, &[f64::NAN; 6], &[0.0; 6], &[f64::INFINITY; 6]));
         b.reset(&q, &[0.0; 6]);
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     // The counter does see this thread's allocations.
     std::hint::black_box(Box::new([0u8; 64]));
-    let probe = ALLOCATIONS.load(Ordering::SeqCst);
-    COUNTING.with(|c| c.set(false));
+    let probe = allocations();
     assert_eq!(after - before, 0, "allocations during ticks");
     assert_eq!(probe - after, 1, "the counting allocator works");
 }

@@ -1,6 +1,6 @@
 //! ur-sim against hand-built bytes from UR's guide (the examples in rtde.md), not our client.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

@@ -1,6 +1,6 @@
 //! COMMAND frames change mode, thresholds, rate and LED of the addressed cells and are acknowledged.
 
-mod skinsim_common;
+use crate::skinsim_common;
 
 use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, AckStatus, Command, EventMask, Flags, FrameHeader, Modality, Mode, Record, encode_frame,

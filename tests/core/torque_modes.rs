@@ -1,13 +1,12 @@
 //! Event mode (Alg. 5-6) against data mode (Alg. 3-4) for the same stimulus sequence, and the
 //! edge cases of Alg. 1.
 
-mod torque_common;
-
 use skind::config::{Cell, Gains, Thresholds};
 use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
 use skind::model::{DOF, RobotModel};
 use skind::skin::Fusion;
-use torque_common::*;
+
+use crate::support::torque::*;
 
 /// One step of a stimulus: new (F_c, F_p) of some cells, and the joint position.
 struct Step {

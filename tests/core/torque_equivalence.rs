@@ -1,8 +1,6 @@
 //! Component-wise torque (eq. 11-20) equals the cell-wise reference (Alg. 2, eq. 2-5); the
 //! per-point Jacobian's linear part equals finite differences of forward kinematics.
 
-mod torque_common;
-
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use skind::control::torque::{
@@ -10,7 +8,8 @@ use skind::control::torque::{
 };
 use skind::model::jacobian::{point_jacobian, point_pose};
 use skind::model::{DOF, RobotModel, forward_kinematics};
-use torque_common::*;
+
+use crate::support::torque::*;
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]

@@ -1,50 +1,16 @@
-//! A tick of either controller allocates nothing: a counting global allocator around the
+//! A tick of either controller allocates nothing: the counting global allocator around the
 //! per-tick calls (Alg. 3 + 4, Alg. 5 + 6, both algorithms, moving and still robot).
-
-mod torque_common;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 
 use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
 use skind::model::RobotModel;
 use skind::skin::{Calibration, CellIndex, RawSample};
-use torque_common::*;
 
-struct Counting;
+use crate::support::alloc_guard;
+use crate::support::torque::*;
 
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    // try_with: the counter may be gone while the thread shuts down.
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
+/// Allocations and reallocations on this thread so far (the binary's counting allocator).
 fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
+    alloc_guard::thread_counts().acquisitions()
 }
 
 #[test]

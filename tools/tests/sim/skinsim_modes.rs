@@ -1,7 +1,7 @@
 //! Data and event mode: determinism, idle silence, events only where touched, and zero-order-hold
 //! reconstruction of data-mode values within the thresholds.
 
-mod skinsim_common;
+use crate::skinsim_common;
 
 use std::collections::BTreeSet;
 

@@ -1,16 +1,23 @@
-//! Test support: a counting global allocator and "this closure allocated nothing" assertions.
+//! A counting global allocator and "this closure allocated nothing" assertions.
 //!
 //! Counting is per thread (a `const`-initialised thread-local without destructor, which is safe
 //! to touch from inside an allocator), so a test can run many threads and still ask what one
-//! closure on one thread did.
+//! closure on one thread did, and tests running in parallel in one binary do not disturb each
+//! other's counts.
 //!
-//! # Use in a test file
+//! # Use in a test
+//!
+//! The binary's `main.rs` installs the allocator once (tests/core/main.rs, tests/runtime/main.rs):
 //!
 //! ```ignore
-//! use skind::runtime::alloc_guard::{self, CountingAlloc};
-//!
 //! #[global_allocator]
-//! static ALLOC: CountingAlloc = CountingAlloc::new();
+//! static ALLOC: support::alloc_guard::CountingAlloc = support::alloc_guard::CountingAlloc::new();
+//! ```
+//!
+//! and a test asks:
+//!
+//! ```ignore
+//! use crate::support::alloc_guard;
 //!
 //! #[test]
 //! fn tick_allocates_nothing() {
@@ -19,10 +26,9 @@
 //! }
 //! ```
 //!
-//! The allocator must be installed with `#[global_allocator]` in the test binary (one per binary;
-//! a library cannot install it for you). [`assert_no_alloc`] checks that it is installed and
-//! panics otherwise, so a test that forgot it fails instead of passing vacuously.
-//! Inside a long-running loop, compare two [`thread_counts`] readings instead.
+//! [`assert_no_alloc`] checks that the allocator is installed and panics otherwise, so a test in
+//! a binary that forgot it fails instead of passing vacuously. Inside a long-running loop,
+//! compare two [`thread_counts`] readings instead.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

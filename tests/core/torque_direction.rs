@@ -2,14 +2,13 @@
 //! touched cell the Cartesian effect of tau at the cell, J_i J_i^T f_i (f_i the contact force),
 //! points into the surface: negative along the outward normal ^iz_0.
 
-mod torque_common;
-
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
 use skind::model::jacobian::{point_jacobian, point_pose};
 use skind::model::{DOF, RobotModel, forward_kinematics};
-use torque_common::*;
+
+use crate::support::torque::*;
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]

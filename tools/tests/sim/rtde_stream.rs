@@ -1,6 +1,6 @@
 //! 10 s of streaming at 500 Hz with no lost package, and the dashboard over TCP.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

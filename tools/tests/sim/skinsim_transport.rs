@@ -1,7 +1,7 @@
 //! The real-time runner over UDP on 127.0.0.1 and over raw Ethernet (AF_PACKET) on `lo`: frames
 //! arrive, COMMAND frames sent to the box's command address are acknowledged.
 
-mod skinsim_common;
+use crate::skinsim_common;
 
 use std::net::UdpSocket;
 use std::sync::atomic::AtomicBool;

@@ -1,7 +1,7 @@
 //! Our client against ur-sim over loopback: handshakes, speedj motion, watchdog, stopj, faults,
 //! reconnect. Assertions use the controller timestamps and counts carried in the packets.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

@@ -1,6 +1,6 @@
 //! The shipped scenarios behave as documented: paper-push follows Table I of the first paper.
 
-mod skinsim_common;
+use crate::skinsim_common;
 
 use std::collections::BTreeSet;
 

@@ -1,7 +1,7 @@
 //! Physics of the sensor model: force under a pressing sphere, proximity as it approaches,
 //! gravity in the accelerometer.
 
-mod skinsim_common;
+use crate::skinsim_common;
 
 use core::f64::consts::FRAC_PI_2;
 

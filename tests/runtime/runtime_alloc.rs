@@ -7,7 +7,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use skind::config::{Recovery, SkinMode};
 use skind::pipeline::supervisor::{Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
-use skind::runtime::alloc_guard::{self, AllocCounts, CountingAlloc};
 use skind::runtime::histogram::Histogram;
 use skind::runtime::queue::record_queue;
 use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig};
@@ -15,8 +14,7 @@ use skind::runtime::sequence::SeqTracker;
 use skind::runtime::slot::slot;
 use skind::runtime::stats::BoxCounters;
 
-#[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc::new();
+use crate::support::alloc_guard::{self, AllocCounts};
 
 #[derive(Clone, Copy)]
 struct Record {

@@ -1,5 +1,5 @@
-//! Shared helpers of the tests/torque_*.rs files: a seeded generator, random cell tables and
-//! configurations.
+//! Shared helpers of the torque tests (tests/core/torque_*.rs): a seeded generator, random cell
+//! tables and configurations.
 #![allow(dead_code)]
 
 use nalgebra::{Matrix4, UnitQuaternion, Vector3};
