@@ -442,8 +442,8 @@ impl ControlThread {
 /// Starts the control thread; returns once its real-time setup is done (or refused).
 ///
 /// `step` runs once per period on the new thread. It must not allocate, lock or block (the tests
-/// prove it with a counting allocator: tests/support/alloc_guard.rs). A panic in `step` ends the thread; [`ControlThread::join`]
-/// returns it.
+/// prove it with a counting allocator, tests/support/alloc_guard.rs). A panic in `step` ends the
+/// thread; [`ControlThread::join`] returns it.
 pub fn spawn<F>(cfg: RtConfig, stats: Arc<LoopStats>, step: F) -> Result<ControlThread, RtError>
 where
     F: FnMut(TickContext) -> LoopControl + Send + 'static,

@@ -3,7 +3,7 @@
 //! the active cells within 1e-9 of the largest |tau| seen.
 //!
 //! The full 10^7 events run in an optimised build:
-//! `cargo test --release -p skind --test torque_drift -- --nocapture`. An unoptimised debug
+//! `cargo test --release -p skind --test core torque_drift -- --nocapture`. An unoptimised debug
 //! build runs 5 x 10^5 (same code path, one twentieth of the events, to keep `cargo test` quick).
 
 use skind::config::Thresholds;

@@ -4,7 +4,7 @@
 Builds each arm from the same standard-DH table and inertial data as skind's
 `RobotModel::ur5()` / `ur5e()` (src/model/robot.rs), independently of skind's code, and writes
 M(q), C(q, qd) qd, G(q) and inverse dynamics tau(q, qd, qdd) for fixed pseudo-random states to
-tests/data/dynamics_golden.json. The Rust test (tests/dynamics_golden.rs) also checks that the model
+tests/data/dynamics_golden.json. The Rust test (tests/core/dynamics_golden.rs) also checks that the model
 data stored in the file equals skind's built-in model, so the two cannot drift apart silently.
 
     python3 -m venv /tmp/pin && /tmp/pin/bin/pip install pin

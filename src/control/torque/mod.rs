@@ -8,7 +8,7 @@
 //! frame. The sign enters in exactly one place, [`contact_force`], used by both algorithms: Alg. 2
 //! l. 10 and eq. 20 multiply by `contact_force(F_z,i)` instead of `F_z,i`. The paper's
 //! J_{l,i}(q) of eq. 20 is kept as published. The resulting tau moves the touched point along
-//! -^iz_0, away from whatever touches it (tests/torque_direction.rs).
+//! -^iz_0, away from whatever touches it (tests/core/torque_direction.rs).
 //!
 //! Everything here is sans-IO: no clock, no IO, no allocation after construction.
 

@@ -5,7 +5,7 @@
 //! error of every addition is captured exactly in `c`, so the total error after n updates is
 //! bounded by about 2u|tau| + n u^2 sum|x| (u = 2^-53) instead of n u sum|x|. The event controller
 //! also re-sums from scratch from the per-cell torques at every joint event and resets to exact 0 when
-//! no cell is active, which clears any residue. tests/torque_drift.rs checks 10^7 events.
+//! no cell is active, which clears any residue. tests/core/torque_drift.rs checks 10^7 events.
 
 use super::Tau;
 use crate::model::DOF;

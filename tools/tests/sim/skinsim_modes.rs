@@ -85,7 +85,7 @@ fn event_mode_sends_only_heartbeats_when_idle() {
     assert_eq!(dec.data, 0);
     assert_eq!(dec.heartbeat_only_frames, dec.frames, "heartbeats only");
     // SPEC.md 3.2: one STATUS per HEARTBEAT_PERIOD_MS (100 ms), 50 in 5 s; the daemon's
-    // heartbeat timeout must cover two of them (tests/config.rs).
+    // heartbeat timeout must cover two of them (tests/core/config.rs).
     assert_eq!(skin_protocol::HEARTBEAT_PERIOD_MS, 100);
     assert_eq!(dec.statuses.len() as u64, 5000 / skin_protocol::HEARTBEAT_PERIOD_MS, "one STATUS per 100 ms");
 }
