@@ -3,17 +3,16 @@
 //! the active cells within 1e-9 of the largest |tau| seen.
 //!
 //! The full 10^7 events run in an optimised build:
-//! `cargo test --release -p skind --test torque_drift -- --nocapture`. An unoptimised debug
+//! `cargo test --release -p skind --test core torque_drift -- --nocapture`. An unoptimised debug
 //! build runs 5 x 10^5 (same code path, one twentieth of the events, to keep `cargo test` quick).
-
-mod torque_common;
 
 use skind::config::Thresholds;
 use skind::control::torque::{
     Algorithm, CellEvent, CellTerms, DataController, EventController, JointTerms, cell_torque_componentwise,
 };
 use skind::model::{DOF, RobotModel};
-use torque_common::*;
+
+use crate::support::torque::*;
 
 #[cfg(not(debug_assertions))]
 const EVENTS: usize = 10_000_000;
