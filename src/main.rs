@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skind::runtime::daemon::{self, Options};
 
 #[derive(Parser)]

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::collector::{CellNoise, FC_SUM, NoiseReport, PROXIMITY, TOUCHED_FRACTION};
 use super::{FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE};
-use crate::config::schema::MAX_EVENT_DELTA_FORCE;
+use crate::skin::MAX_EVENT_DELTA_FORCE;
 
 /// Parameters of the proposal rule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -3,8 +3,10 @@
 //! [`load`] reads the file (and the cells file it names) through one bounded reader
 //! ([`read_text`]: regular files only, at most [`MAX_CONFIG_BYTES`] / [`MAX_CELLS_BYTES`]),
 //! deserialises it into [`schema`] types, validates every value (plain ranges: [`ranges`]) and
-//! resolves it into a [`Config`]. Every problem found becomes a [`ConfigError`] naming the file,
-//! line, column, key and what is allowed; all of them are reported at once.
+//! resolves it into a [`Config`], which builds the core's parameter types (`skin::SkinParams`,
+//! `control::behaviour::BehaviourParams`, `pipeline::PipelineParams`, `rtde::RtdeParams`,
+//! `runtime::params::RuntimeParams`). Every problem found becomes a [`ConfigError`] naming the
+//! file, line, column, key and what is allowed; all of them are reported at once.
 
 mod error;
 mod host;
@@ -15,16 +17,17 @@ mod read;
 mod resolve;
 pub mod schema;
 mod validate;
+mod validated;
 
 pub use error::{ConfigError, ConfigErrors};
 pub use host::configured_cpus;
 pub use reach::FusionReach;
 pub use read::{FileKind, MAX_CELLS_BYTES, MAX_CONFIG_BYTES, read_text};
-pub use resolve::{Cell, Config, SkinConfig};
 pub use schema::{
-    BoxEntry, CellEntry, ControlSection, Gains, Recovery, RtdeSection, RuntimeSection, SkinMode, Thresholds, Transport,
+    BoxEntry, CellEntry, ConfigFile, ControlGains, ControlLimits, ControlSection, ControlWeights, ResolverEntry,
+    RtdeSection, RuntimeSection,
 };
-pub use schema::{ControlGains, ControlLimits, ControlWeights, ResolverEntry};
+pub use validated::{Config, behaviour_params, supervisor_config};
 pub use validate::{CELL_OFFSET_MARGIN, MAX_BOXES, check_event_delta_force, check_event_delta_proximity};
 
 use std::path::Path;

@@ -9,7 +9,7 @@
 
 use std::f64::consts::PI;
 
-use super::schema::SPEEDJ_MAX_ACCELERATION;
+use crate::model::SPEEDJ_MAX_ACCELERATION;
 
 /// The largest per-channel `scale` of a cell: a cell 10 times less sensitive than nominal is
 /// still corrected, a larger gain amplifies noise into contact. It bounds F_c (three channels) at

@@ -7,7 +7,8 @@
 //! bound takes the largest raw value with a zero baseline: F_c <= sum of the three force scales
 //! times 1023/1024, F_p <= the proximity scale times 65535/65536.
 
-use super::schema::{CellEntry, Thresholds};
+use super::schema::CellEntry;
+use crate::skin::Thresholds;
 
 /// Largest raw force count (10 bits) and its full scale.
 const FORCE_MAX: f64 = 1023.0;

@@ -1,81 +1,17 @@
-//! From checked TOML to the [`Config`] the rest of skind uses.
+//! From TOML text to a checked [`Config`]: every problem of the file and its cells file is
+//! found and located; an edited schema ([`Config::with_edits`]) is checked the same way.
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3};
 use toml_edit::Document;
 
 use super::error::{ConfigError, ConfigErrors};
 use super::locate::{self, LineIndex, Seg};
 use super::read::{self, FileKind};
-use super::schema::{
-    BoxEntry, CellEntry, CellsFile, ConfigFile, ControlSection, Gains, RtdeSection, RuntimeSection, SkinMode,
-    Thresholds,
-};
+use super::schema::{CellEntry, CellsFile, ConfigFile};
 use super::validate::{self, Problems};
+use super::validated::Config;
 use crate::model::{DhJoint, JointLimits, LinkInertial, RobotModel};
-
-/// A validated configuration.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Config {
-    /// The file it was read from.
-    pub path: PathBuf,
-    pub robot: RobotModel,
-    pub skin: SkinConfig,
-    pub thresholds: Thresholds,
-    pub gains: Gains,
-    pub rtde: RtdeSection,
-    pub runtime: RuntimeSection,
-    pub control: ControlSection,
-    /// The deserialised file, for tools that write values back.
-    pub file: ConfigFile,
-}
-
-/// Boxes and the resolved cell table.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SkinConfig {
-    pub mode: SkinMode,
-    pub sample_rate_hz: f64,
-    /// Send-on-delta thresholds commanded to every box [raw counts]: force, proximity.
-    pub event_delta_force: u16,
-    pub event_delta_proximity: u16,
-    pub boxes: Vec<BoxEntry>,
-    /// Cells in table order; index i is the controller's cell index.
-    pub cells: Vec<Cell>,
-}
-
-/// One calibrated skin cell.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Cell {
-    pub id: u16,
-    /// Link k (1..=6) the cell is mounted on.
-    pub link: usize,
-    pub box_id: u16,
-    /// ^iT_k: cell frame in the DH frame of link k (z = outward normal).
-    pub pose: Matrix4<f64>,
-    pub baseline: [f64; 4],
-    pub scale: [f64; 4],
-}
-
-impl Cell {
-    /// ^it_k.
-    pub fn translation(&self) -> Vector3<f64> {
-        self.pose.fixed_view::<3, 1>(0, 3).into_owned()
-    }
-    /// ^iz_k, the outward normal in the link frame.
-    pub fn normal(&self) -> Vector3<f64> {
-        self.pose.fixed_view::<3, 1>(0, 2).into_owned()
-    }
-}
-
-/// ^iT_k from a translation and a unit quaternion [w, x, y, z].
-pub fn pose_from(translation: [f64; 3], rotation: [f64; 4]) -> Matrix4<f64> {
-    let [w, x, y, z] = rotation;
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
-    let mut m = q.to_homogeneous();
-    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::from(translation));
-    m
-}
 
 struct Source {
     path: PathBuf,
@@ -330,18 +266,7 @@ fn resolve(
             file.skin.cells.clone()
         }
     };
-    // Alg. 1's thresholds against what the cells can report (`skinctl thresholds set` checks the
-    // same); a threshold outside its range is reported once, by the range.
-    if let Some(reach) = super::reach::FusionReach::of_cells(&rows) {
-        let t = &file.thresholds;
-        let in_range = |key: &str| match key {
-            "f_c_th" => super::ranges::F_C_TH.contains(t.f_c_th),
-            _ => super::ranges::F_P_TH.contains(t.f_p_th),
-        };
-        for (key, message) in reach.check(t).into_iter().filter(|(key, _)| in_range(key)) {
-            problems.push(vec![Seg::Key("thresholds"), Seg::Key(key)], message);
-        }
-    }
+    check_reach(&file, &rows, &mut problems);
     let mut errors = schema_errors;
     let under = |key: &str, k: &str| key == k || key.starts_with(&format!("{k}.")) || key.starts_with(&format!("{k}["));
     errors.extend(src.problems(problems).into_iter().filter(|e| !wrong_keys.iter().any(|k| under(&e.key, k))));
@@ -352,40 +277,45 @@ fn resolve(
         return Err(ConfigErrors(errors));
     }
 
-    let robot = robot_model(&file);
-    let first_box = box_ids.first().copied().unwrap_or(0);
-    let cells = rows
-        .iter()
-        .map(|c| Cell {
-            id: c.id,
-            link: c.link as usize,
-            box_id: c.box_id.unwrap_or(first_box),
-            pose: pose_from(c.translation, c.rotation),
-            baseline: c.baseline,
-            scale: c.scale,
-        })
-        .collect();
-    Ok(Config {
-        path: src.path,
-        robot,
-        skin: SkinConfig {
-            mode: file.skin.mode,
-            sample_rate_hz: file.skin.sample_rate_hz,
-            event_delta_force: file.skin.event_delta_force,
-            event_delta_proximity: file.skin.event_delta_proximity,
-            boxes: file.skin.boxes.clone(),
-            cells,
-        },
-        thresholds: file.thresholds,
-        gains: file.gains,
-        rtde: file.rtde.clone(),
-        runtime: file.runtime.clone(),
-        control: file.control.clone(),
-        file,
-    })
+    Ok(Config::build(src.path, file, rows))
 }
 
-fn robot_model(file: &ConfigFile) -> RobotModel {
+/// Alg. 1's thresholds against what the cells can report (`skinctl thresholds set` checks the
+/// same); a threshold outside its range is reported once, by the range.
+fn check_reach(file: &ConfigFile, rows: &[CellEntry], problems: &mut Problems) {
+    if let Some(reach) = super::reach::FusionReach::of_cells(rows) {
+        let t = &file.thresholds;
+        let in_range = |key: &str| match key {
+            "f_c_th" => super::ranges::F_C_TH.contains(t.f_c_th),
+            _ => super::ranges::F_P_TH.contains(t.f_p_th),
+        };
+        for (key, message) in reach.check(t).into_iter().filter(|(key, _)| in_range(key)) {
+            problems.push(vec![Seg::Key("thresholds"), Seg::Key(key)], message);
+        }
+    }
+}
+
+/// Checks an edited schema `file` with the cell rows `rows` (inline in the file, or those its
+/// cells file gave) as [`resolve`] checks a read one, and builds the [`Config`]. The errors name
+/// the file and the key; there is no text to place them in.
+pub(super) fn revalidate(path: &Path, file: ConfigFile, rows: Vec<CellEntry>) -> Result<Config, ConfigErrors> {
+    let mut problems = Problems::default();
+    validate::check(&file, &mut problems);
+    super::host::check(&file, super::host::configured_cpus(), &mut problems);
+    let box_ids: Vec<u16> = file.skin.boxes.iter().map(|b| b.id).collect();
+    let max_offset = validate::cell_offset_limit(&file);
+    let root: &[Seg] = if file.skin.cells_file.is_some() { &[Seg::Key("cell")] } else { &[Seg::Key("skin"), Seg::Key("cell")] };
+    validate::check_cells(&rows, &box_ids, max_offset, root, &mut problems);
+    check_reach(&file, &rows, &mut problems);
+    let errors = Source { path: path.to_path_buf(), text: String::new() }.problems(problems);
+    if !errors.is_empty() {
+        return Err(ConfigErrors(errors));
+    }
+    Ok(Config::build(path.to_path_buf(), file, rows))
+}
+
+/// The robot of `[robot]`: a built-in model or the custom DH table.
+pub(super) fn robot_model(file: &ConfigFile) -> RobotModel {
     match file.robot.model.as_str() {
         "ur5e" => RobotModel::ur5e(),
         "custom" => {

@@ -3,8 +3,22 @@
 //! Every table rejects unknown keys; value checks that serde cannot express (ranges, uniqueness,
 //! unit quaternions) live in [`super::validate`]. Field names follow the first paper where it
 //! names them (`f_c_th` is F_c,th of Alg. 1, `alpha_c` is alpha_c, ...).
+//!
+//! Where a table or a value is one of the core's parameter types as it stands (the skin mode,
+//! Alg. 1's thresholds and gains, the transport, the recovery), the schema holds that type and
+//! spells it for serde with a remote definition (`*Def`); the other tables are the schema's own
+//! and [`super::Config`] builds the core's types from them.
 
 use serde::{Deserialize, Serialize};
+
+use crate::pipeline::Recovery;
+#[cfg(doc)]
+use crate::rtde::{E_SERIES_CONTROLLER_HZ, SLOWEST_CONTROLLER_HZ};
+use crate::rtde::RtdeParams;
+use crate::runtime::params::RuntimeParams;
+#[cfg(doc)]
+use crate::skin::MAX_EVENT_DELTA_PROXIMITY;
+use crate::skin::{Gains, InterfaceBox, SkinMode, Thresholds, Transport};
 
 /// The whole file.
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
@@ -12,7 +26,9 @@ use serde::{Deserialize, Serialize};
 pub struct ConfigFile {
     pub robot: RobotSection,
     pub skin: SkinSection,
+    #[serde(with = "ThresholdsDef")]
     pub thresholds: Thresholds,
+    #[serde(with = "GainsDef")]
     pub gains: Gains,
     #[serde(default)]
     pub rtde: RtdeSection,
@@ -62,11 +78,10 @@ pub struct JointEntry {
     pub tau_max: f64,
 }
 
-/// Skin transport mode of a cell: fixed-rate samples or send-on-delta events.
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum SkinMode {
-    #[default]
+/// `[skin] mode`: [`SkinMode`] as the file spells it.
+#[derive(Deserialize, Serialize)]
+#[serde(remote = "SkinMode", rename_all = "lowercase")]
+pub enum SkinModeDef {
     Data,
     Event,
 }
@@ -76,7 +91,7 @@ pub enum SkinMode {
 #[serde(deny_unknown_fields)]
 pub struct SkinSection {
     /// Mode the daemon commands the boxes into at start (`--mode` overrides it).
-    #[serde(default)]
+    #[serde(default, with = "SkinModeDef")]
     pub mode: SkinMode,
     /// Cell sample rate [Hz]: data mode's rate, and the rate at which an event-mode cell
     /// evaluates its thresholds. Commanded to every box (SET_RATE), so a whole number.
@@ -103,24 +118,9 @@ fn default_sample_rate() -> f64 {
     250.0
 }
 
-/// The largest `event_delta_force` that a change can exceed: a force channel reads 0..=1023
-/// counts, and a box sends when a channel moved by more than the threshold.
-pub const MAX_EVENT_DELTA_FORCE: u16 = 1022;
-
-/// The largest `event_delta_proximity` that a change can exceed: a proximity channel reads
-/// 0..=65535 counts.
-pub const MAX_EVENT_DELTA_PROXIMITY: u16 = 65534;
-
 /// How often a box sends a heartbeat (a STATUS record) in every mode [ms] (protocol/SPEC.md 3.2).
 /// `[runtime] heartbeat_timeout_ms` must cover at least two of them.
 pub const BOX_HEARTBEAT_PERIOD_MS: u64 = skin_protocol::HEARTBEAT_PERIOD_MS;
-
-/// The slowest RTDE output rate a controller may cap `[rtde] frequency` to: 125 Hz on a CB3
-/// (`robot.model = "ur5"`), assumed too for `"custom"`. `stale_after_ms` must cover two periods of
-/// `min(frequency, the model's controller rate)`.
-pub const SLOWEST_CONTROLLER_HZ: f64 = 125.0;
-/// The RTDE output rate of an e-Series controller (`robot.model = "ur5e"`): up to 500 Hz.
-pub const E_SERIES_CONTROLLER_HZ: f64 = 500.0;
 
 fn default_event_delta_force() -> u16 {
     5
@@ -130,11 +130,10 @@ fn default_event_delta_proximity() -> u16 {
     96
 }
 
-/// How a box reaches the PC.
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Transport {
-    #[default]
+/// `transport` of a `[[skin.box]]`: [`Transport`] as the file spells it.
+#[derive(Deserialize, Serialize)]
+#[serde(remote = "Transport", rename_all = "lowercase")]
+pub enum TransportDef {
     Udp,
     Ethernet,
 }
@@ -145,7 +144,7 @@ pub enum Transport {
 pub struct BoxEntry {
     /// Interface-box id as carried in every frame header (SPEC.md).
     pub id: u16,
-    #[serde(default)]
+    #[serde(default, with = "TransportDef")]
     pub transport: Transport,
     /// UDP: local address the ingress binds, `IP:PORT`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -165,6 +164,20 @@ pub struct BoxEntry {
 
 fn default_recv_buffer() -> usize {
     4 << 20
+}
+
+impl From<&BoxEntry> for InterfaceBox {
+    fn from(b: &BoxEntry) -> Self {
+        Self {
+            id: b.id,
+            transport: b.transport,
+            listen: b.listen.clone(),
+            source: b.source.clone(),
+            command: b.command.clone(),
+            interface: b.interface.clone(),
+            recv_buffer: b.recv_buffer,
+        }
+    }
 }
 
 /// One row of the cell calibration table (`[[cell]]` in a cells file, `[[skin.cell]]` inline).
@@ -204,10 +217,10 @@ pub struct CellsFile {
     pub cells: Vec<CellEntry>,
 }
 
-/// `[thresholds]`: the noise-cancelling and event thresholds of the first paper.
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct Thresholds {
+/// `[thresholds]`: the noise-cancelling and event thresholds of the first paper ([`Thresholds`]).
+#[derive(Deserialize, Serialize)]
+#[serde(remote = "Thresholds", deny_unknown_fields)]
+pub struct ThresholdsDef {
     /// F_c,th of Alg. 1 (normalised force).
     pub f_c_th: f64,
     /// F_p,th of Alg. 1 (normalised proximity).
@@ -220,10 +233,10 @@ pub struct Thresholds {
     pub q_e_th: f64,
 }
 
-/// `[gains]`: alpha_c and alpha_p of Alg. 1 (normalised units -> N).
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct Gains {
+/// `[gains]`: alpha_c and alpha_p of Alg. 1 (normalised units -> N) ([`Gains`]).
+#[derive(Deserialize, Serialize)]
+#[serde(remote = "Gains", deny_unknown_fields)]
+pub struct GainsDef {
     pub alpha_c: f64,
     pub alpha_p: f64,
 }
@@ -261,71 +274,51 @@ pub struct RtdeSection {
     pub acceleration: f64,
 }
 
-impl RtdeSection {
-    /// How often skind writes to a holding program (its control loop rests): twice per rest
-    /// period, so that the resting loop, which wakes once per rest period, finds a robot state at
-    /// most half a period old; and at least three times per hold watchdog period, so that a stall
-    /// of the I/O thread must last two thirds of it to trip the watchdog. Never below 1 ms.
-    pub fn hold_exchange_period(&self, rest_period_ms: u64) -> std::time::Duration {
-        let us = (rest_period_ms.saturating_mul(1000) / 2).min(self.hold_watchdog_ms.saturating_mul(1000) / 3);
-        std::time::Duration::from_micros(us.max(1000))
-    }
-}
-
 impl Default for RtdeSection {
+    /// [`RtdeParams`]'s defaults.
     fn default() -> Self {
+        let p = RtdeParams::default();
         Self {
-            host: String::new(),
-            port: 30004,
-            script_port: 30001,
-            dashboard_port: 29999,
-            frequency: 500.0,
-            input_register_base: 24,
-            output_register_base: 24,
-            connect_timeout_ms: 2000,
-            stale_after_ms: 50,
-            hold_watchdog_ms: 500,
-            acceleration: 4.0,
+            host: p.host,
+            port: p.port,
+            script_port: p.script_port,
+            dashboard_port: p.dashboard_port,
+            frequency: p.frequency,
+            input_register_base: p.input_register_base,
+            output_register_base: p.output_register_base,
+            connect_timeout_ms: p.connect_timeout_ms,
+            stale_after_ms: p.stale_after_ms,
+            hold_watchdog_ms: p.hold_watchdog_ms,
+            acceleration: p.acceleration,
         }
     }
 }
 
-/// What happens after a fault once its cause has cleared.
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Recovery {
-    #[default]
+impl From<&RtdeSection> for RtdeParams {
+    fn from(s: &RtdeSection) -> Self {
+        Self {
+            host: s.host.clone(),
+            port: s.port,
+            script_port: s.script_port,
+            dashboard_port: s.dashboard_port,
+            frequency: s.frequency,
+            input_register_base: s.input_register_base,
+            output_register_base: s.output_register_base,
+            connect_timeout_ms: s.connect_timeout_ms,
+            stale_after_ms: s.stale_after_ms,
+            hold_watchdog_ms: s.hold_watchdog_ms,
+            acceleration: s.acceleration,
+        }
+    }
+}
+
+/// `recovery` of `[runtime]`: [`Recovery`] as the file spells it.
+#[derive(Deserialize, Serialize)]
+#[serde(remote = "Recovery", rename_all = "lowercase")]
+pub enum RecoveryDef {
     Auto,
     Manual,
 }
-
-impl Recovery {
-    /// As the config spells it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Recovery::Auto => "auto",
-            Recovery::Manual => "manual",
-        }
-    }
-}
-
-/// The longest `[control.limits] lag_periods` [control periods].
-pub const MAX_LAG_PERIODS: usize = 16;
-
-/// speedj's (and stopj's) acceleration limit on a UR controller [rad/s^2]: no acceleration or
-/// deceleration the daemon commands may exceed it.
-pub const SPEEDJ_MAX_ACCELERATION: f64 = 40.0;
-
-/// Smallest `runtime.queue_capacity` (items per box) the config accepts: four whole frames of
-/// the most records one can give, each with its `Frame` marker. A frame is queued whole or not at
-/// all (`runtime::queue`, `runtime::frame_accept`), so a queue smaller than one frame would drop
-/// every full frame even when empty; four leave room for a data-mode tick of a full box (253
-/// cells: 3 frames, SPEC.md 3.2) while the control thread has not drained the previous one.
-pub const MIN_QUEUE_CAPACITY: usize = 4 * (skin_protocol::EVENTS_PER_ETHERNET_FRAME + 1);
-
-/// Largest `runtime.queue_capacity`: 2^20 items (about 40 MiB per box, 16 s of a 253-cell box in
-/// data mode at 250 Hz). More is a typo, not a queue, and would be allocated at start.
-pub const MAX_QUEUE_CAPACITY: usize = 1 << 20;
 
 /// `[runtime]`: the control thread and supervision.
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
@@ -350,6 +343,7 @@ pub struct RuntimeSection {
     pub heartbeat_timeout_ms: u64,
     /// Deceleration of the ramp to zero on a fault [rad/s^2], in (0, 40] (speedj's limit).
     pub fault_deceleration: f64,
+    #[serde(with = "RecoveryDef")]
     pub recovery: Recovery,
     /// Event mode: while no cell is active and the arm is at rest, the control loop ticks only
     /// every this many ms (supervision), and skin events wake it at once; 0 never rests [ms].
@@ -367,21 +361,43 @@ pub struct RuntimeSection {
 }
 
 impl Default for RuntimeSection {
+    /// [`RuntimeParams`]'s defaults.
     fn default() -> Self {
+        let p = RuntimeParams::default();
         Self {
-            period_us: 2000,
-            core: None,
-            rt_priority: 80,
-            link_priority: 70,
-            queue_capacity: 65536,
-            skin_silence_ms: 100,
-            heartbeat_timeout_ms: 500,
-            fault_deceleration: 3.0,
-            recovery: Recovery::Auto,
-            rest_period_ms: 200,
-            rest_after_ms: 50,
-            rest_velocity: 5e-4,
-            control_socket: None,
+            period_us: p.period_us,
+            core: p.core,
+            rt_priority: p.rt_priority,
+            link_priority: p.link_priority,
+            queue_capacity: p.queue_capacity,
+            skin_silence_ms: p.skin_silence_ms,
+            heartbeat_timeout_ms: p.heartbeat_timeout_ms,
+            fault_deceleration: p.fault_deceleration,
+            recovery: p.recovery,
+            rest_period_ms: p.rest_period_ms,
+            rest_after_ms: p.rest_after_ms,
+            rest_velocity: p.rest_velocity,
+            control_socket: p.control_socket,
+        }
+    }
+}
+
+impl From<&RuntimeSection> for RuntimeParams {
+    fn from(s: &RuntimeSection) -> Self {
+        Self {
+            period_us: s.period_us,
+            core: s.core,
+            rt_priority: s.rt_priority,
+            link_priority: s.link_priority,
+            queue_capacity: s.queue_capacity,
+            skin_silence_ms: s.skin_silence_ms,
+            heartbeat_timeout_ms: s.heartbeat_timeout_ms,
+            fault_deceleration: s.fault_deceleration,
+            recovery: s.recovery,
+            rest_period_ms: s.rest_period_ms,
+            rest_after_ms: s.rest_after_ms,
+            rest_velocity: s.rest_velocity,
+            control_socket: s.control_socket.clone(),
         }
     }
 }

@@ -6,11 +6,12 @@ use std::net::{IpAddr, SocketAddr};
 
 use super::locate::Seg::{self, Index, Key};
 use super::ranges::{self, Range};
-use super::schema::{
-    BOX_HEARTBEAT_PERIOD_MS, CellEntry, ConfigFile, E_SERIES_CONTROLLER_HZ, JointEntry, MAX_EVENT_DELTA_FORCE,
-    MAX_EVENT_DELTA_PROXIMITY, MAX_LAG_PERIODS, MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY, SLOWEST_CONTROLLER_HZ,
-    SPEEDJ_MAX_ACCELERATION, Transport,
-};
+use super::schema::{BOX_HEARTBEAT_PERIOD_MS, CellEntry, ConfigFile, JointEntry};
+use crate::control::behaviour::MAX_LAG_PERIODS;
+use crate::model::SPEEDJ_MAX_ACCELERATION;
+use crate::rtde::{E_SERIES_CONTROLLER_HZ, SLOWEST_CONTROLLER_HZ};
+use crate::runtime::params::{MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY};
+use crate::skin::{MAX_EVENT_DELTA_FORCE, MAX_EVENT_DELTA_PROXIMITY, Transport};
 
 /// Behaviour presets known to the controller fusion.
 pub const BEHAVIOURS: &[&str] = &["reactive", "joint-compliant", "joint-spline", "kinesthetic"];

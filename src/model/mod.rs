@@ -6,4 +6,4 @@ pub mod kinematics;
 pub mod robot;
 
 pub use kinematics::{Frames, forward_kinematics};
-pub use robot::{DOF, DhJoint, JointLimits, LinkInertial, RobotModel};
+pub use robot::{DOF, DhJoint, JointLimits, LinkInertial, RobotModel, SPEEDJ_MAX_ACCELERATION};

@@ -7,6 +7,10 @@
 /// Joints of every robot skind drives.
 pub const DOF: usize = 6;
 
+/// speedj's (and stopj's) acceleration limit on a UR controller [rad/s^2]: no acceleration or
+/// deceleration the daemon commands may exceed it.
+pub const SPEEDJ_MAX_ACCELERATION: f64 = 40.0;
+
 /// One row of a standard DH table: ^{l-1}T_l = Rot_z(theta) Trans_z(d) Trans_x(a) Rot_x(alpha).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DhJoint {

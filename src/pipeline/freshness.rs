@@ -6,7 +6,7 @@
 //! went silent, and the skin it serves would be blind without a fault. A box not heard yet is
 //! reported as such, so the daemon does not become Ready before every box has spoken.
 
-use crate::config::SkinMode;
+use crate::skin::SkinMode;
 
 /// One box's newest signals [ns].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -33,13 +33,12 @@ pub use freshness::{SkinFreshness, Stalest};
 pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{EVENT_MODALITIES, FrameStamp, SkinCounters, SkinState};
 
-use self::supervisor::{
-    FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState,
-};
-use crate::config::{Config, Gains, Recovery, SkinMode, Thresholds};
-use crate::control::behaviour::{Behaviour, Flags, InFlight, Preset, limit_positions};
+pub use self::supervisor::Recovery;
+use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState};
+use crate::control::behaviour::{Behaviour, BehaviourParams, Flags, InFlight, Preset, limit_positions};
 use crate::control::torque::TorqueStats;
-use crate::model::DOF;
+use crate::model::{DOF, RobotModel};
+use crate::skin::{Gains, SkinMode, SkinParams, Thresholds};
 
 /// A controlled stop reaches zero within this time (ramp duration; the robot program's stopj
 /// follows at once) [s].
@@ -50,13 +49,39 @@ pub const STOP_TIME_S: f64 = 0.09;
 pub const REST_DRIFT: f64 = 1e-3;
 
 /// speedj's acceleration limit, the fastest a controlled stop may decelerate [rad/s^2].
-pub const MAX_STOP_DECELERATION: f64 = crate::config::schema::SPEEDJ_MAX_ACCELERATION;
+pub const MAX_STOP_DECELERATION: f64 = crate::model::SPEEDJ_MAX_ACCELERATION;
 
 /// Data mode looks for silent cells ([`SkinState::expire_silent_cells`]) every this many ticks.
 const SILENCE_SCAN_TICKS: u64 = 4;
 
 /// Behaviour flags that mean the command cannot be trusted: the supervisor faults on them.
 const UNTRUSTED: Flags = Flags(Flags::NON_FINITE.0 | Flags::BAD_STATE.0);
+
+/// Everything a [`Pipeline`] is built from (`config::Config::pipeline` builds it from a
+/// validated configuration).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineParams {
+    pub robot: RobotModel,
+    pub skin: SkinParams,
+    pub thresholds: Thresholds,
+    pub gains: Gains,
+    pub behaviour: BehaviourParams,
+    pub supervisor: SupervisorConfig,
+    /// Control period [us].
+    pub period_us: u64,
+    /// Deceleration of the ramp to zero on a fault [rad/s^2] (`[runtime] fault_deceleration`).
+    pub fault_deceleration: f64,
+    /// Data mode: no frame from a box for this long is a fault [ms] (`[runtime] skin_silence_ms`).
+    pub skin_silence_ms: u64,
+    /// A robot state older than this is stale [ms] (`[rtde] stale_after_ms`).
+    pub stale_after_ms: u64,
+    /// Event mode: the resting loop's period, 0 never rests [ms] (`[runtime] rest_period_ms`).
+    pub rest_period_ms: u64,
+    /// Quiet time before resting [ms] (`[runtime] rest_after_ms`).
+    pub rest_after_ms: u64,
+    /// Largest joint velocity counted as "at rest" [rad/s] (`[runtime] rest_velocity`).
+    pub rest_velocity: f64,
+}
 
 /// A snapshot of the pipeline for status reports (Copy, published by the control thread).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -197,32 +222,29 @@ pub struct Pipeline {
 impl Pipeline {
     /// Builds everything (the only allocation). `mode` is the skin mode to run in (the config's,
     /// or the command line's override); `dry_run` computes everything but commands zero.
-    pub fn new(config: &Config, mode: SkinMode, dry_run: bool) -> Self {
+    pub fn new(params: &PipelineParams, mode: SkinMode, dry_run: bool) -> Self {
+        let p = params;
         Self {
-            skin: SkinState::new(config, mode),
-            behaviour: Behaviour::new(config),
-            supervisor: Supervisor::new(SupervisorConfig::from_sections(&config.runtime, &config.rtde)),
-            ramp: Ramp::from_runtime(&config.runtime),
-            fault_deceleration: Ramp::from_runtime(&config.runtime).deceleration(),
-            stale_robot_ns: config.rtde.stale_after_ms.saturating_mul(1_000_000),
+            skin: SkinState::new(&p.robot, &p.skin, &p.thresholds, &p.gains, mode),
+            behaviour: Behaviour::new(&p.robot, p.behaviour),
+            supervisor: Supervisor::new(p.supervisor),
+            ramp: Ramp::fault(p.fault_deceleration),
+            fault_deceleration: Ramp::fault(p.fault_deceleration).deceleration(),
+            stale_robot_ns: p.stale_after_ms.saturating_mul(1_000_000),
             last_state_ns: None,
-            period_s: config.runtime.period_us as f64 * 1e-6,
+            period_s: p.period_us as f64 * 1e-6,
             dry_run,
             start_ns: None,
             last_tick_ns: 0,
-            freshness: SkinFreshness::new(config.skin.boxes.iter().map(|b| b.id)),
+            freshness: SkinFreshness::new(p.skin.boxes.iter().map(|b| b.id)),
             frames: 0,
-            frame_ctx: vec![FrameStamp::default(); config.skin.boxes.len().max(1)],
+            frame_ctx: vec![FrameStamp::default(); p.skin.boxes.len().max(1)],
             // A cell is in one frame per sample period: at least 4 of them (two lost frames in a
             // row are no silence at the shortest skin_silence_ms the config allows).
-            cell_silence_ns: config
-                .runtime
-                .skin_silence_ms
-                .saturating_mul(1_000_000)
-                .max((4e9 / config.skin.sample_rate_hz.max(1.0)) as u64),
+            cell_silence_ns: p.skin_silence_ms.saturating_mul(1_000_000).max((4e9 / p.skin.sample_rate_hz.max(1.0)) as u64),
             sequence_gaps: 0,
             ticks: 0,
-            sent: InFlight::new(config.control.limits.lag_periods),
+            sent: InFlight::new(p.behaviour.limits.lag_periods),
             pose: None,
             pose_stamp_ns: 0,
             last_tau_skin: [0.0; DOF],
@@ -230,10 +252,10 @@ impl Pipeline {
             stopping: false,
             stopped: false,
             rest: RestPolicy {
-                enabled: config.runtime.rest_period_ms > 0,
-                after_ticks: (config.runtime.rest_after_ms.saturating_mul(1000) / config.runtime.period_us.max(1))
+                enabled: p.rest_period_ms > 0,
+                after_ticks: (p.rest_after_ms.saturating_mul(1000) / p.period_us.max(1))
                     .min(u64::from(u32::MAX)) as u32,
-                velocity: config.runtime.rest_velocity,
+                velocity: p.rest_velocity,
             },
             quiet_ticks: 0,
             resting: false,

@@ -17,7 +17,8 @@
 
 use skin_protocol::{CellSample, Event, EventMask, KeyframeEntry, Modality, Record};
 
-use crate::config::{Config, Gains, SkinMode, Thresholds};
+use crate::model::RobotModel;
+use crate::skin::{Gains, SkinMode, SkinParams, Thresholds};
 use crate::control::torque::{Algorithm, CellEvent, DataController, EventController, Tau, TorqueStats};
 use crate::model::DOF;
 use crate::skin::{Calibration, CellIndex, Fusion};
@@ -127,8 +128,9 @@ pub struct SkinState {
 }
 
 impl SkinState {
-    pub fn new(config: &Config, mode: SkinMode) -> Self {
-        let cells = &config.skin.cells;
+    /// The skin state of `skin`'s cells on `robot`, with Alg. 1's thresholds and gains, in `mode`.
+    pub fn new(robot: &RobotModel, skin: &SkinParams, thresholds: &Thresholds, gains: &Gains, mode: SkinMode) -> Self {
+        let cells = &skin.cells;
         // Config validation guarantees unique ids in range, so the index cannot fail.
         let index = CellIndex::new(cells).unwrap_or_else(|_| CellIndex::from_ids([]).expect("empty index"));
         Self {
@@ -146,13 +148,13 @@ impl SkinState {
             pressed_silent_pending: false,
             cell_box: cells
                 .iter()
-                .map(|c| config.skin.boxes.iter().position(|b| b.id == c.box_id).unwrap_or(0))
+                .map(|c| skin.boxes.iter().position(|b| b.id == c.box_id).unwrap_or(0))
                 .collect(),
-            boxes: config.skin.boxes.iter().map(|b| BoxWatch { box_id: b.id, ..Default::default() }).collect(),
+            boxes: skin.boxes.iter().map(|b| BoxWatch { box_id: b.id, ..Default::default() }).collect(),
             snapshot_mark: vec![0; cells.len()],
-            data: DataController::new(config, Algorithm::ComponentWise),
-            event: EventController::new(config, Algorithm::ComponentWise),
-            fusion: Fusion::new(&config.thresholds, &config.gains),
+            data: DataController::new(robot, cells, thresholds, gains, Algorithm::ComponentWise),
+            event: EventController::new(robot, cells, thresholds, gains, Algorithm::ComponentWise),
+            fusion: Fusion::new(thresholds, gains),
             counters: SkinCounters::default(),
         }
     }

@@ -44,8 +44,27 @@
 use serde::{Deserialize, Serialize};
 
 pub use super::fault::{FaultLog, FaultReason};
-use crate::config::{Recovery, RtdeSection, RuntimeSection, SkinMode};
-use crate::model::DOF;
+use crate::model::{DOF, SPEEDJ_MAX_ACCELERATION};
+use crate::skin::SkinMode;
+
+/// What happens after a fault once its cause has cleared: the supervisor recovers by itself, or
+/// waits for an operator's `recover`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Recovery {
+    #[default]
+    Auto,
+    Manual,
+}
+
+impl Recovery {
+    /// As the config spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Recovery::Auto => "auto",
+            Recovery::Manual => "manual",
+        }
+    }
+}
 
 /// The supervisor's state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -98,7 +117,7 @@ pub struct SupervisorConfig {
     pub heartbeat_timeout_ns: u64,
     pub stale_robot_ns: u64,
     /// Added to `stale_robot_ns` while the pipeline rests: the resting RTDE link publishes a
-    /// state only every [`RtdeSection::hold_exchange_period`] (src/runtime/daemon/robot_link.rs).
+    /// state only every `RtdeParams::hold_exchange_period` (src/runtime/daemon/robot_link.rs).
     pub rest_stale_slack_ns: u64,
     /// Gaps within one window that make a storm.
     pub gap_storm_limit: u64,
@@ -112,20 +131,27 @@ pub struct SupervisorConfig {
 }
 
 impl SupervisorConfig {
-    /// From the `[runtime]` and `[rtde]` sections, with defaults for the storm/burst rules:
-    /// 50 gaps per second, 10 overruns per second, 500 ms settle time.
-    pub fn from_sections(rt: &RuntimeSection, rtde: &RtdeSection) -> Self {
+    /// From the silence, heartbeat and staleness times [ms] (`[runtime]`, `[rtde]
+    /// stale_after_ms`), the resting link's exchange period and the recovery, with defaults for
+    /// the storm/burst rules: 50 gaps per second, 10 overruns per second, 500 ms settle time.
+    pub fn new(
+        skin_silence_ms: u64,
+        heartbeat_timeout_ms: u64,
+        stale_after_ms: u64,
+        rest_exchange_period: std::time::Duration,
+        recovery: Recovery,
+    ) -> Self {
         const MS: u64 = 1_000_000;
         Self {
-            skin_silence_ns: rt.skin_silence_ms.saturating_mul(MS),
-            heartbeat_timeout_ns: rt.heartbeat_timeout_ms.saturating_mul(MS),
-            stale_robot_ns: rtde.stale_after_ms.saturating_mul(MS),
-            rest_stale_slack_ns: rtde.hold_exchange_period(rt.rest_period_ms).as_nanos() as u64,
+            skin_silence_ns: skin_silence_ms.saturating_mul(MS),
+            heartbeat_timeout_ns: heartbeat_timeout_ms.saturating_mul(MS),
+            stale_robot_ns: stale_after_ms.saturating_mul(MS),
+            rest_stale_slack_ns: rest_exchange_period.as_nanos() as u64,
             gap_storm_limit: 50,
             gap_storm_window_ns: 1_000 * MS,
             overrun_burst_limit: 10,
             overrun_burst_window_ns: 1_000 * MS,
-            recovery: rt.recovery,
+            recovery,
             recovery_settle_ns: 500 * MS,
         }
     }
@@ -457,10 +483,10 @@ impl Ramp {
         Self { decel: deceleration, v0: [0.0; DOF], t_stop_s: 0.0, t_s: 0.0 }
     }
 
-    /// From `[runtime] fault_deceleration`, held to speedj's limit (validation keeps it in
-    /// (0, 40]; a config built in code is held to it too).
-    pub fn from_runtime(rt: &RuntimeSection) -> Self {
-        Self::new(rt.fault_deceleration.min(crate::config::schema::SPEEDJ_MAX_ACCELERATION))
+    /// The fault ramp of `[runtime] fault_deceleration`, held to speedj's limit (validation keeps
+    /// it in (0, 40]; parameters built in code are held to it too).
+    pub fn fault(fault_deceleration: f64) -> Self {
+        Self::new(fault_deceleration.min(SPEEDJ_MAX_ACCELERATION))
     }
 
     /// Starts ramping from `from` [rad/s].
@@ -691,8 +717,6 @@ mod tests {
     /// on top (25 ms in this test's config).
     #[test]
     fn a_resting_pipeline_allows_the_rest_exchange_period_on_top_of_stale_after() {
-        let from_config = SupervisorConfig::from_sections(&RuntimeSection::default(), &RtdeSection::default());
-        assert_eq!(from_config.rest_stale_slack_ns, 100 * MS, "half of the default 200 ms rest period");
         let mut s = active(Recovery::Manual, SkinMode::Event);
         let mut i = Inputs::healthy(1000 * MS, SkinMode::Event);
         i.resting = true;
@@ -893,14 +917,6 @@ mod tests {
         z.start([1.0; DOF]);
         assert!(z.is_holding());
         assert_eq!(z.step(0.002), [0.0; DOF]);
-        let rt = RuntimeSection::default();
-        assert_eq!(Ramp::from_runtime(&rt).deceleration(), rt.fault_deceleration);
-    }
-
-    #[test]
-    fn config_from_sections() {
-        let c = SupervisorConfig::from_sections(&RuntimeSection::default(), &RtdeSection::default());
-        assert_eq!((c.skin_silence_ns, c.heartbeat_timeout_ns, c.stale_robot_ns), (100 * MS, 500 * MS, 50 * MS));
-        assert_eq!(c.recovery, Recovery::Auto);
+        assert_eq!(Ramp::fault(3.0).deceleration(), 3.0);
     }
 }

@@ -108,20 +108,20 @@ impl CommandStream {
     }
 }
 
-/// Replays `recording` through a fresh pipeline built from `config` in `mode`, ticking every
-/// `config.runtime.period_us` from `start_ns` for `ticks` ticks.
+/// Replays `recording` through a fresh pipeline built from `params` in `mode`, ticking every
+/// `params.period_us` from `start_ns` for `ticks` ticks.
 pub fn replay(
-    config: &crate::config::Config,
-    mode: crate::config::SkinMode,
+    params: &crate::pipeline::PipelineParams,
+    mode: crate::skin::SkinMode,
     recording: &Recording,
     start_ns: u64,
     ticks: u64,
 ) -> (CommandStream, ReplayCounters) {
-    let mut r = Replayer::new(config, mode);
+    let mut r = Replayer::new(params, mode);
     for item in &recording.items {
         r.push(item.clone());
     }
-    let period = config.runtime.period_us * 1000;
+    let period = params.period_us * 1000;
     let mut out = CommandStream { samples: Vec::with_capacity(ticks as usize) };
     for k in 0..ticks {
         out.samples.push(r.tick(start_ns + k * period));

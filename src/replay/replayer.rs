@@ -11,7 +11,8 @@ use std::collections::VecDeque;
 use skin_protocol::Record;
 
 use super::{CommandSample, Timed};
-use crate::config::{Config, SkinMode};
+use crate::pipeline::PipelineParams;
+use crate::skin::SkinMode;
 use crate::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
 use crate::runtime::frame_accept::FrameAcceptor;
 use crate::runtime::stats::BoxCounters;
@@ -61,11 +62,12 @@ pub struct Replayer {
 }
 
 impl Replayer {
-    pub fn new(config: &Config, mode: SkinMode) -> Self {
+    /// A pipeline of `params` in `mode`, and a frame acceptor per configured box.
+    pub fn new(params: &PipelineParams, mode: SkinMode) -> Self {
         Self {
-            pipeline: Pipeline::new(config, mode, false),
+            pipeline: Pipeline::new(params, mode, false),
             mode,
-            boxes: config
+            boxes: params
                 .skin
                 .boxes
                 .iter()
@@ -174,7 +176,7 @@ mod tests {
     #[test]
     fn replay_restarts_the_sequence_on_a_restart_frame_as_the_ingress_does() {
         let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        let mut r = Replayer::new(&config, SkinMode::Data);
+        let mut r = Replayer::new(&config.pipeline(), SkinMode::Data);
         let mut t = 1_000_000u64;
         for seq in 0..10 {
             r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
@@ -196,7 +198,7 @@ mod tests {
     #[test]
     fn a_pcs_command_frames_in_a_capture_count_as_foreign() {
         let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        let mut r = Replayer::new(&config, SkinMode::Data);
+        let mut r = Replayer::new(&config.pipeline(), SkinMode::Data);
         let mut t = 1_000_000u64;
         for seq in 5000..5010 {
             r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });

@@ -22,7 +22,7 @@ use super::types::VarType;
 use super::wire::{
     ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype,
 };
-use crate::config::RtdeSection;
+use super::params::RtdeParams;
 
 /// Everything the client needs; [`SessionConfig::from_section`] maps the daemon's `[rtde]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,7 +39,7 @@ pub struct SessionConfig {
 }
 
 impl SessionConfig {
-    pub fn from_section(s: &RtdeSection) -> Result<Self, String> {
+    pub fn from_section(s: &RtdeParams) -> Result<Self, String> {
         Ok(Self {
             host: s.host.clone(),
             port: s.port,

@@ -17,6 +17,7 @@
 pub mod client;
 pub mod error;
 pub mod ownership;
+pub mod params;
 pub mod program;
 pub mod recipe;
 pub mod secondary;
@@ -29,6 +30,7 @@ pub use client::{
 };
 pub use error::{CodecError, RtdeError};
 pub use ownership::{ProgramOwner, ProgramOwnership};
+pub use params::{E_SERIES_CONTROLLER_HZ, RtdeParams, SLOWEST_CONTROLLER_HZ};
 pub use program::{ProgramParams, render_program, upload_program};
 pub use state::{CommandMode, RegisterLayout, RobotState, VelocityCommand};
 pub use wire::{ClientMsg, ControllerVersion, FrameBuffer, ProtocolVersion, ServerMsg};

@@ -30,7 +30,7 @@ pub struct ProgramParams {
 impl ProgramParams {
     /// From `[rtde]`: run watchdog period = `stale_after_ms`, hold watchdog period =
     /// `hold_watchdog_ms`, stop deceleration = `acceleration`.
-    pub fn from_section(s: &crate::config::RtdeSection) -> Result<Self, String> {
+    pub fn from_section(s: &super::RtdeParams) -> Result<Self, String> {
         Ok(Self {
             layout: RegisterLayout::new(s.input_register_base, s.output_register_base)?,
             watchdog_hz: 1000.0 / s.stale_after_ms.max(1) as f64,
@@ -51,7 +51,7 @@ pub fn render_program(p: &ProgramParams) -> Result<String, String> {
             p.watchdog_hz, p.hold_watchdog_hz
         ));
     }
-    let max = crate::config::schema::SPEEDJ_MAX_ACCELERATION;
+    let max = crate::model::SPEEDJ_MAX_ACCELERATION;
     if !(p.stop_deceleration.is_finite() && p.stop_deceleration > 0.0 && p.stop_deceleration <= max) {
         return Err(format!("stop deceleration must be in (0, {max}] rad/s^2, got {}", p.stop_deceleration));
     }
@@ -166,7 +166,7 @@ mod tests {
 
     #[test]
     fn renders_from_the_default_config() {
-        let p = ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let p = ProgramParams::from_section(&crate::rtde::RtdeParams::default()).unwrap();
         let s = render_program(&p).unwrap();
         assert!(s.contains("rtde_set_watchdog(\"input_int_register_24\", hold_watchdog_hz, \"stop\")"), "{s}");
         assert!(s.contains("watchdog_hz = 20.000"));

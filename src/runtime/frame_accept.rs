@@ -24,14 +24,14 @@ use skin_protocol::{Flags, FrameHeader, Mode, Record, Records};
 
 use super::sequence::{SeqEvent, SeqTracker};
 use super::stats::{BoxCounters, RecordKind};
-use crate::config::SkinMode;
+use crate::skin::SkinMode;
 
 /// Box -> PC records kept from one frame at most: EVENT, 10 bytes, is the shortest of them, so a
 /// 1500-byte frame holds (1500 - 20) / 10 = 148.
 pub const MAX_RECORDS: usize = skin_protocol::EVENTS_PER_ETHERNET_FRAME;
 
-/// The bounds of `runtime.queue_capacity` (the config checks them; defined there).
-pub use crate::config::schema::{MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY};
+/// The bounds of `runtime.queue_capacity` (the config checks them).
+pub use super::params::{MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY};
 
 /// Why a frame is not applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -28,6 +28,7 @@ pub mod log_limit;
 pub mod logging;
 pub mod net;
 pub mod notify;
+pub mod params;
 pub mod queue;
 pub mod rt;
 pub mod sequence;

@@ -29,7 +29,7 @@ use std::os::fd::{AsRawFd, FromRawFd, RawFd};
 
 use socket2::{Domain, Protocol, Socket, Type};
 
-use crate::config::{BoxEntry, Transport};
+use crate::skin::{InterfaceBox, Transport};
 
 /// The skin boxes' EtherType (IEEE 802 local experimental 1), as the protocol defines it.
 pub const SKIN_ETHERTYPE: u16 = skin_protocol::ETHERTYPE;
@@ -136,7 +136,7 @@ pub enum SocketConfig {
 impl SocketConfig {
     /// From a `[[skin.box]]` entry: `listen` + `source` IP (+ `interface`) for UDP, `interface` +
     /// `source` MAC for Ethernet.
-    pub fn from_box(b: &BoxEntry) -> Result<Self, NetError> {
+    pub fn from_box(b: &InterfaceBox) -> Result<Self, NetError> {
         match b.transport {
             Transport::Udp => {
                 let listen = b.listen.as_deref().ok_or(NetError::Missing("skin.box.listen"))?;
@@ -784,7 +784,7 @@ mod tests {
 
     #[test]
     fn config_from_box() {
-        let mut b = BoxEntry {
+        let mut b = InterfaceBox {
             id: 1,
             transport: Transport::Udp,
             listen: Some("127.0.0.1:7000".into()),

@@ -44,7 +44,7 @@ use serde::{Deserialize, Serialize};
 
 use super::doorbell::{Doorbell, Wake};
 use super::histogram::{Histogram, LatencySummary};
-use crate::config::RuntimeSection;
+use crate::runtime::params::RuntimeParams;
 
 /// What the step function sees each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -123,7 +123,7 @@ impl Default for RtConfig {
 
 impl RtConfig {
     /// From the `[runtime]` section (`period_us`, `core`, `rt_priority`) and `--require-rt`.
-    pub fn from_runtime(rt: &RuntimeSection, require_rt: bool) -> Self {
+    pub fn from_runtime(rt: &RuntimeParams, require_rt: bool) -> Self {
         Self {
             period_ns: rt.period_us.saturating_mul(1000),
             core: rt.core,
@@ -891,7 +891,7 @@ mod tests {
 
     #[test]
     fn from_runtime_section() {
-        let rt = RuntimeSection { period_us: 1000, core: Some(1), rt_priority: 70, ..RuntimeSection::default() };
+        let rt = RuntimeParams { period_us: 1000, core: Some(1), rt_priority: 70, ..RuntimeParams::default() };
         let c = RtConfig::from_runtime(&rt, true);
         assert_eq!((c.period_ns, c.core, c.priority, c.require_rt), (1_000_000, Some(1), Some(70), true));
     }

@@ -1,7 +1,7 @@
 //! Algorithm 1 of the first paper: fuse normalised force F_c and proximity F_p into the external
 //! normal force F_z of a cell.
 
-use crate::config::{Gains, Thresholds};
+use super::{Gains, Thresholds};
 
 /// Thresholds F_c,th, F_p,th, F_z,th and gains alpha_c, alpha_p of Alg. 1.
 #[derive(Debug, Clone, Copy, PartialEq)]

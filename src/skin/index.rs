@@ -1,7 +1,7 @@
 //! Cell id -> controller index: a 16384-entry table (ids are 14 bits), O(1) and allocation-free
 //! per lookup ("map id to i" of Alg. 3 and Alg. 5).
 
-use crate::config::Cell;
+use super::Cell;
 
 /// Number of distinct 14-bit cell ids; also the most cells a table can hold.
 pub const MAX_CELLS: usize = 1 << 14;

@@ -7,7 +7,7 @@
 //! so a channel that reads below its baseline cannot cancel real pressure on another channel.
 //! F_c is the sum of the 3 clamped force channels; F_p is the clamped proximity channel.
 
-use crate::config::Cell;
+use super::Cell;
 
 /// Full scale of a force channel: 10-bit counts (steps of 1/1024, skin-hardware.md).
 pub const FORCE_FULL_SCALE: f64 = 1024.0;

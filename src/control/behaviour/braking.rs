@@ -24,7 +24,9 @@
 
 use crate::model::DOF;
 
-pub use crate::config::schema::MAX_LAG_PERIODS;
+/// The longest lag of the measured position behind the commanded motion the soft limits count
+/// (`[control.limits] lag_periods`) [control periods].
+pub const MAX_LAG_PERIODS: usize = 16;
 
 /// The largest speed v >= 0 with D(v) <= `d`: the joint may move at v for the coming period and
 /// still stop within `d` [rad] by slowing at most `a` [rad/s^2] per period of `dt` [s]. 0 for

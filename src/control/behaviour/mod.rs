@@ -40,7 +40,6 @@ pub use joint::{JointControl, JointReference, JointTerms};
 pub use params::{BehaviourParams, JointGains, Limits, Preset, ResolverParams, Weights};
 pub use resolver::Resolver;
 
-use crate::config::Config;
 use crate::model::dynamics::{Dynamics, mass_matrix_at, rnea_at};
 use crate::model::{DOF, RobotModel};
 
@@ -124,13 +123,9 @@ pub struct Behaviour {
 }
 
 impl Behaviour {
-    /// Builds the behaviour of a validated config. The virtual robot starts at q = 0; call
+    /// Builds the behaviour of `params` on `robot`. The virtual robot starts at q = 0; call
     /// [`Behaviour::reset`] with the real robot's state before the first tick.
-    pub fn new(config: &Config) -> Self {
-        Self::from_params(&config.robot, BehaviourParams::from_config(config))
-    }
-
-    pub fn from_params(robot: &RobotModel, params: BehaviourParams) -> Self {
+    pub fn new(robot: &RobotModel, params: BehaviourParams) -> Self {
         Self {
             dynamics: Dynamics::new(robot),
             params,

@@ -1,7 +1,7 @@
-//! Behaviour presets and the resolved parameters of every controller (from `[control]`).
+//! Behaviour presets and the resolved parameters of every controller (`config` builds them
+//! from `[control]`).
 
-use crate::config::{Config, ControlGains, ControlSection, ControlWeights};
-use crate::model::{DOF, RobotModel};
+use crate::model::DOF;
 
 /// A behaviour of the second paper (Sec. IV, Fig. 5), as a named preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,18 +76,6 @@ pub struct Weights {
     pub damping: f64,
 }
 
-impl Weights {
-    /// The preset's weights with the config's overrides.
-    pub fn merged(self, o: &ControlWeights) -> Self {
-        Self {
-            skin: o.skin.unwrap_or(self.skin),
-            joint: o.joint.unwrap_or(self.joint),
-            gravity: o.gravity.unwrap_or(self.gravity),
-            damping: o.damping.unwrap_or(self.damping),
-        }
-    }
-}
-
 /// Gains of the second-order sliding-mode joint controller (eq. 9-13), diagonal matrices as arrays.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointGains {
@@ -99,28 +87,11 @@ pub struct JointGains {
     pub delta: f64,
     pub kappa: f64,
     pub t_b: f64,
-    /// Floor on K_p(t) (see `ControlGains::kp_min`).
+    /// Floor on K_p(t) [1/s]. Eq. 12 gives K_p = 0 once xi-dot = 0 (t >= t_b), which leaves no
+    /// position feedback; the floor makes S_delta = 0 at rest imply q = q_d. 0 gives eq. 12 exactly.
     pub kp_min: f64,
     /// Integrals held while |w_s tau_skin| exceeds this [N m].
     pub touch_threshold: f64,
-}
-
-impl From<&ControlGains> for JointGains {
-    /// The joint controller's gains from the `[control.gains]` table.
-    fn from(g: &ControlGains) -> Self {
-        Self {
-            k_d: g.k_d,
-            k_i1: g.k_i1,
-            k_i2: g.k_i2,
-            mu: g.mu,
-            epsilon: g.epsilon,
-            delta: g.delta,
-            kappa: g.kappa,
-            t_b: g.t_b,
-            kp_min: g.kp_min,
-            touch_threshold: g.touch_threshold,
-        }
-    }
 }
 
 /// The virtual robot and inner velocity loop (Fig. 4).
@@ -150,7 +121,7 @@ pub struct Limits {
     pub lag_periods: usize,
 }
 
-/// Everything a [`super::Behaviour`] needs, resolved from a config.
+/// Everything a [`super::Behaviour`] needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BehaviourParams {
     pub preset: Preset,
@@ -166,48 +137,4 @@ pub struct BehaviourParams {
     pub limits: Limits,
     /// Nominal control period [s].
     pub period: f64,
-}
-
-impl BehaviourParams {
-    /// Resolves a validated config. An unknown behaviour name (impossible after validation) falls
-    /// back to `reactive`.
-    pub fn from_config(config: &Config) -> Self {
-        Self::from_section(&config.control, &config.robot, config.runtime.period_us as f64 * 1e-6)
-    }
-
-    pub fn from_section(c: &ControlSection, robot: &RobotModel, period: f64) -> Self {
-        let preset = Preset::from_name(&c.behaviour).unwrap_or(Preset::Reactive);
-        let g = &c.gains;
-        let r = &c.resolver;
-        let l = &c.limits;
-        let soft = l.soft_position_limits(core::array::from_fn(|j| (robot.limits[j].q_min, robot.limits[j].q_max)));
-        Self {
-            preset,
-            weights: preset.weights().merged(&c.weights),
-            damping: g.damping.unwrap_or(preset.damping()),
-            gains: JointGains::from(g),
-            q_d: c.q_d,
-            q_g: c.q_g,
-            t_f: c.t_f,
-            resolver: ResolverParams {
-                friction: r.friction.unwrap_or(preset.friction()),
-                armature: r.armature,
-                kp_v: r.kp_v,
-                ki_v: r.ki_v,
-                estimator_hz: r.estimator_hz,
-                i_limit: r.i_limit,
-                tracking_error_max: r.tracking_error_max,
-            },
-            limits: Limits {
-                filter_hz: l.filter_hz,
-                accel_max: l.accel_max,
-                qd_max: core::array::from_fn(|j| l.qd_max[j].min(robot.limits[j].qd_max)),
-                q_min: soft.0,
-                q_max: soft.1,
-                tau_max: core::array::from_fn(|j| robot.limits[j].tau_max),
-                lag_periods: l.lag_periods,
-            },
-            period,
-        }
-    }
 }

@@ -3,7 +3,7 @@
 use nalgebra::{Matrix4, Vector4, Vector6};
 
 use super::{Tau, contact_force};
-use crate::config::Cell;
+use crate::skin::Cell;
 use crate::model::jacobian::{point_jacobian, point_pose};
 use crate::model::{DOF, Frames};
 

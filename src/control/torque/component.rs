@@ -8,7 +8,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::{Tau, contact_force};
-use crate::config::Cell;
+use crate::skin::Cell;
 use crate::model::{DOF, Frames};
 
 /// Static per-cell parts, computed once from the calibration ^iT_k.

@@ -9,7 +9,7 @@ use super::component::JointTerms;
 use super::stats::TorqueStats;
 use super::table::CellTable;
 use super::{Algorithm, Tau};
-use crate::config::{Cell, Config, Gains, Thresholds};
+use crate::skin::{Cell, Gains, Thresholds};
 use crate::model::kinematics::forward_kinematics_into;
 use crate::model::{DOF, Frames, RobotModel};
 use crate::skin::Fusion;
@@ -30,12 +30,8 @@ pub struct DataController {
 }
 
 impl DataController {
-    /// From a loaded configuration: its robot, cell table (index i = row i), thresholds, gains.
-    pub fn new(config: &Config, algorithm: Algorithm) -> Self {
-        Self::from_parts(&config.robot, &config.skin.cells, &config.thresholds, &config.gains, algorithm)
-    }
-
-    pub fn from_parts(
+    /// From the robot, the cell table (index i = row i), Alg. 1's thresholds and gains.
+    pub fn new(
         robot: &RobotModel,
         cells: &[Cell],
         thresholds: &Thresholds,

@@ -22,7 +22,7 @@ use super::stats::TorqueStats;
 use super::sum::TorqueSum;
 use super::table::CellTable;
 use super::{Algorithm, Tau};
-use crate::config::{Cell, Config, Gains, Thresholds};
+use crate::skin::{Cell, Gains, Thresholds};
 use crate::model::kinematics::forward_kinematics_into;
 use crate::model::{DOF, Frames, RobotModel};
 use crate::skin::Fusion;
@@ -63,13 +63,9 @@ pub struct EventController {
 }
 
 impl EventController {
-    /// From a loaded configuration: robot, cells (index i = row i), thresholds (including
-    /// F_z,e,th and q_e,th) and gains.
-    pub fn new(config: &Config, algorithm: Algorithm) -> Self {
-        Self::from_parts(&config.robot, &config.skin.cells, &config.thresholds, &config.gains, algorithm)
-    }
-
-    pub fn from_parts(
+    /// From the robot, the cells (index i = row i), thresholds (including F_z,e,th and q_e,th)
+    /// and gains.
+    pub fn new(
         robot: &RobotModel,
         cells: &[Cell],
         thresholds: &Thresholds,

@@ -5,7 +5,7 @@ use nalgebra::Matrix4;
 use super::cellwise::cell_torque_cellwise;
 use super::component::{CellTerms, JointTerms, cell_torque_componentwise};
 use super::{Algorithm, Tau};
-use crate::config::Cell;
+use crate::skin::Cell;
 use crate::model::Frames;
 
 #[derive(Debug, Clone, PartialEq)]

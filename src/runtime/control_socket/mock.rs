@@ -13,7 +13,8 @@ use super::proto::{
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
-use crate::config::{FusionReach, SkinMode};
+use crate::config::FusionReach;
+use crate::skin::SkinMode;
 use crate::runtime::stats::RecordKinds;
 
 /// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.

@@ -14,7 +14,9 @@ use std::sync::atomic::{AtomicU64, Ordering, fence};
 use serde::{Deserialize, Serialize};
 
 use crate::config::ranges::{self, Range};
-use crate::config::{FusionReach, Gains, Thresholds};
+use crate::config::FusionReach;
+use crate::config::schema::{GainsDef, ThresholdsDef};
+use crate::skin::{Gains, Thresholds};
 
 /// Keys of the parameters as the config file and the control socket name them.
 pub const PARAM_KEYS: [&str; 7] = ["f_c_th", "f_p_th", "f_z_th", "f_z_e_th", "q_e_th", "alpha_c", "alpha_p"];
@@ -35,7 +37,9 @@ const PARAM_RANGES: [&Range; WORDS] = [
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
+    #[serde(with = "ThresholdsDef")]
     pub thresholds: Thresholds,
+    #[serde(with = "GainsDef")]
     pub gains: Gains,
 }
 

@@ -7,7 +7,27 @@ use serde::{Deserialize, Serialize};
 
 use super::params::Params;
 use crate::calibration::NoiseReport;
-use crate::config::SkinMode;
+use crate::config::schema::SkinModeDef;
+use crate::skin::SkinMode;
+
+/// An optional [`SkinMode`], spelt as the config spells a mode.
+mod optional_mode {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use crate::config::schema::SkinModeDef;
+    use crate::skin::SkinMode;
+
+    #[derive(Serialize, Deserialize)]
+    struct Mode(#[serde(with = "SkinModeDef")] SkinMode);
+
+    pub fn serialize<S: Serializer>(mode: &Option<SkinMode>, s: S) -> Result<S::Ok, S::Error> {
+        mode.map(Mode).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<SkinMode>, D::Error> {
+        Ok(Option::<Mode>::deserialize(d)?.map(|Mode(m)| m))
+    }
+}
 use crate::runtime::stats::RecordKinds;
 
 /// Longest request line accepted [bytes, without the newline].
@@ -74,6 +94,7 @@ pub enum Request {
     },
     /// Switches the transport mode of all boxes (COMMAND frames) and of the controller.
     SetMode {
+        #[serde(with = "SkinModeDef")]
         mode: SkinMode,
     },
     SetBehaviour {
@@ -153,7 +174,7 @@ pub struct Reply {
     /// Version of the published parameter set (`get_params`, `set_params`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub version: Option<u64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "optional_mode")]
     pub mode: Option<SkinMode>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub behaviour: Option<Behaviour>,
@@ -347,6 +368,7 @@ pub struct StatusReport {
     /// Why it is in that state (the fault reason when faulted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    #[serde(with = "SkinModeDef")]
     pub mode: SkinMode,
     pub behaviour: Behaviour,
     pub uptime_s: f64,
@@ -464,14 +486,14 @@ mod tests {
         use crate::runtime::control_socket::ControlHandler;
         use crate::runtime::control_socket::mock::MockHandler;
         let params = super::super::Params {
-            thresholds: crate::config::Thresholds {
+            thresholds: crate::skin::Thresholds {
                 f_c_th: 0.015,
                 f_p_th: 0.05,
                 f_z_th: 0.2,
                 f_z_e_th: 0.05,
                 q_e_th: 0.0005,
             },
-            gains: crate::config::Gains { alpha_c: 40.0, alpha_p: 5.0 },
+            gains: crate::skin::Gains { alpha_c: 40.0, alpha_p: 5.0 },
         };
         let mut status = MockHandler::new(params, &[1, 2], None).status();
         status.rtde.state_age_ms = None;

@@ -26,7 +26,8 @@ use super::proto::{
     StatusReport,
 };
 use crate::calibration::NoiseReport;
-use crate::config::{RuntimeSection, SkinMode};
+use crate::runtime::params::RuntimeParams;
+use crate::skin::SkinMode;
 use crate::runtime::log_limit::{LOG_WINDOW_NS, LogLimiter};
 use crate::runtime::rt::monotonic_ns;
 
@@ -62,7 +63,7 @@ pub trait ControlHandler: Send + Sync + 'static {
 
 /// The socket path: `runtime.control_socket` if set, else `$RUNTIME_DIRECTORY/skind.sock`
 /// (systemd's `RuntimeDirectory=`; the first entry if it lists several).
-pub fn socket_path(runtime: &RuntimeSection, runtime_directory: Option<&str>) -> Result<PathBuf, String> {
+pub fn socket_path(runtime: &RuntimeParams, runtime_directory: Option<&str>) -> Result<PathBuf, String> {
     if let Some(p) = &runtime.control_socket {
         return Ok(PathBuf::from(p));
     }
@@ -554,7 +555,7 @@ mod tests {
 
     #[test]
     fn socket_path_from_config_or_runtime_directory() {
-        let mut rt = RuntimeSection::default();
+        let mut rt = RuntimeParams::default();
         assert_eq!(socket_path(&rt, Some("/run/skind-right")).unwrap(), PathBuf::from("/run/skind-right/skind.sock"));
         assert_eq!(socket_path(&rt, Some("/run/a:/run/b")).unwrap(), PathBuf::from("/run/a/skind.sock"));
         assert!(socket_path(&rt, None).unwrap_err().contains("runtime.control_socket"));

@@ -6,7 +6,7 @@
 //! logged at once. [`CommandLog::flush`] reports what was folded once the window has passed,
 //! with the newest request of the kind, so the log ends with the mode the box last took.
 
-use crate::config::SkinMode;
+use crate::skin::SkinMode;
 use crate::runtime::log_limit::{LOG_WINDOW_NS, LogLimiter};
 
 /// An acknowledged request to a box.

@@ -18,7 +18,7 @@ use skin_protocol::{ALL_CELLS, ALL_CHANNELS, Command, Flags, FrameHeader, MAX_FR
 use socket2::Socket;
 
 use super::command_log::{CommandLog, FireAndForget, Outcome, Request};
-use crate::config::{BoxEntry, SkinConfig, SkinMode, Transport};
+use crate::skin::{InterfaceBox, SkinMode, SkinParams, Transport};
 use crate::pipeline::EVENT_MODALITIES;
 
 use crate::runtime::net::{MacAddr, SKIN_ETHERTYPE, interface_index, parse_mac, send_ethernet};
@@ -54,7 +54,7 @@ pub struct BoxSetup {
 
 impl BoxSetup {
     /// The config's rate and thresholds (validated: a whole rate in 1..=1000 Hz).
-    pub fn from_config(skin: &SkinConfig) -> Self {
+    pub fn from_config(skin: &SkinParams) -> Self {
         Self {
             rate_hz: skin.sample_rate_hz as u16,
             delta_force: skin.event_delta_force,
@@ -143,7 +143,7 @@ pub struct BoxCommander {
 impl BoxCommander {
     /// `socket` is a handle on the box's ingress socket (UDP or AF_PACKET), so that ACKs come
     /// back to the ingress.
-    pub fn new(b: &BoxEntry, setup: BoxSetup, socket: Socket) -> std::io::Result<Self> {
+    pub fn new(b: &InterfaceBox, setup: BoxSetup, socket: Socket) -> std::io::Result<Self> {
         let link = match b.transport {
             Transport::Udp => match b.command.as_deref().map(str::parse::<SocketAddr>) {
                 Some(Ok(to)) => Link::Udp { socket, to },
@@ -330,11 +330,10 @@ pub(crate) mod tests {
     use std::net::UdpSocket;
 
     use super::*;
-    use crate::config::BoxEntry;
 
     /// A commander whose box is `box_rx` (UDP on loopback; the ingress's tests use it too).
     pub(crate) fn commander(box_rx: &UdpSocket) -> BoxCommander {
-        let b = BoxEntry {
+        let b = InterfaceBox {
             id: 1,
             transport: Transport::Udp,
             listen: Some("127.0.0.1:0".into()),

@@ -16,7 +16,7 @@ use crossbeam_channel::Receiver;
 
 use super::phase::PhaseLock;
 use super::robot_link::{LinkFlags, OutputCommand};
-use crate::config::SkinMode;
+use crate::skin::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::supervisor::SupervisorState;
 use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput};
@@ -263,7 +263,7 @@ impl ControlLoop {
         // Event mode with no active cell: the next touch starts a tick at once (through the
         // doorbell the ingress rings) instead of waiting up to a period for the grid; resting,
         // the wait is rest_period_ms long.
-        let watch = status.mode == crate::config::SkinMode::Event
+        let watch = status.mode == crate::skin::SkinMode::Event
             && status.torque.active_cells == 0
             && !out.stop_program
             && self.rest_periods > 1;
@@ -325,8 +325,8 @@ mod tests {
     /// A data-mode loop on the example config, with its robot-state writer and status reader.
     fn data_loop() -> (ControlLoop, SlotWriter<RobotState>, SlotReader<PipelineStatus>, Arc<LinkFlags>) {
         let cfg = config::load("config/tomm-right-arm.toml").unwrap();
-        let ids: Vec<u16> = cfg.skin.cells.iter().map(|c| c.id).collect();
-        let rows: Vec<[f64; 4]> = cfg.skin.cells.iter().map(|c| c.baseline).collect();
+        let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
+        let rows: Vec<[f64; 4]> = cfg.skin().cells.iter().map(|c| c.baseline).collect();
         let (_producer, consumer) = record_queue::<SkinInput>(16);
         let (robot_w, robot_r) = slot::<RobotState>();
         let (command_w, _command_r) = slot::<OutputCommand>();
@@ -340,7 +340,7 @@ mod tests {
             robot_r,
             command_w,
             status_w,
-            ParamsReader::new(Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds, gains: cfg.gains }))),
+            ParamsReader::new(Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds(), gains: cfg.gains() }))),
             BaselineReader::new(Arc::new(BaselineSlot::new(&ids, &rows))),
             req_rx,
             link.clone(),

@@ -11,7 +11,8 @@ use super::command_log::Request;
 use super::control::ControlRequest;
 use super::{Shared, cpu};
 use crate::calibration::NoiseReport;
-use crate::config::{FusionReach, SkinMode};
+use crate::config::FusionReach;
+use crate::skin::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
@@ -269,7 +270,7 @@ impl ControlHandler for DaemonHandler {
         let SupervisorState::Faulted(r) = p.state else {
             return Err(format!("nothing to recover from: the supervisor is {}", p.state.name()));
         };
-        let manual = p.recovery == crate::config::Recovery::Manual;
+        let manual = p.recovery == crate::pipeline::Recovery::Manual;
         match p.problem {
             // The operator's decision re-arms the robot link: a program an operator, an e-stop or
             // a protective stop ended (or another program that plays) is replaced by skind's once

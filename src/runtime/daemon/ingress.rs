@@ -23,7 +23,7 @@ use std::sync::atomic::Ordering;
 use skin_protocol::{AckStatus, Health, Record, RecordType};
 
 use super::commands::{AckLog, BoxCommander};
-use crate::config::SkinMode;
+use crate::skin::SkinMode;
 use crate::pipeline::{SkinInput, SkinState};
 use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
@@ -678,7 +678,7 @@ mod tests {
         ];
         h.on_frame(&frame(0, Flags::NONE, &records), 1_000 * MS);
         let mut cfg = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
-        cfg.skin.cells.retain(|c| c.id == 1 || c.id == 2);
+        cfg.skin().cells.retain(|c| c.id == 1 || c.id == 2);
         let mut skin = SkinState::new(&cfg, SkinMode::Data);
         queue.drain(usize::MAX, |i| {
             if let SkinInput::Record(r) = i {

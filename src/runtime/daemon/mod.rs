@@ -30,7 +30,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use crate::config::{Config, SkinMode};
+use crate::config::Config;
+use crate::skin::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::supervisor::SupervisorState;
 use crate::pipeline::{Pipeline, PipelineStatus, SkinInput};
@@ -243,10 +244,10 @@ fn control_socket_place(
     config: &Config,
     runtime_dir: Option<&str>,
 ) -> (std::path::PathBuf, Option<std::path::PathBuf>) {
-    match crate::runtime::control_socket::socket_path(&config.runtime, runtime_dir) {
+    match crate::runtime::control_socket::socket_path(&config.runtime(), runtime_dir) {
         Ok(path) => (path, None),
         Err(_) => {
-            let stem = config.path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let stem = config.path().file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
             let dir = std::path::PathBuf::from(format!("/run/skind-{stem}"));
             (dir.join("skind.sock"), Some(dir))
         }
@@ -294,13 +295,13 @@ impl Daemon {
     /// Binds the sockets, starts every task and the control thread. Must be called inside a
     /// tokio runtime.
     pub async fn start(config: &Config, opts: &Options) -> Result<Daemon, DaemonError> {
-        let mode = opts.mode.unwrap_or(config.skin.mode);
+        let mode = opts.mode.unwrap_or(config.skin().mode);
         let started_ns = monotonic_ns();
-        let cells = &config.skin.cells;
+        let cells = &config.skin().cells;
         let ids: Vec<u16> = cells.iter().map(|c| c.id).collect();
         let index = Arc::new(CellIndex::new(cells).map_err(|e| DaemonError::CellTable(format!("{e:?}")))?);
         let noise = Arc::new(SharedNoise::new(&ids));
-        let params = Arc::new(ParamsSlot::new(Params { thresholds: config.thresholds, gains: config.gains }));
+        let params = Arc::new(ParamsSlot::new(Params { thresholds: config.thresholds(), gains: config.gains() }));
         let baseline_rows: Vec<[f64; 4]> = cells.iter().map(|c| c.baseline).collect();
         let baselines = Arc::new(BaselineSlot::new(&ids, &baseline_rows));
         // The recording's file first: a path that cannot be written stops the start here.
@@ -324,8 +325,8 @@ impl Daemon {
         let mut consumers = Vec::new();
         let mut ingresses = Vec::new();
         let mut listen = Vec::new();
-        let setup = BoxSetup::from_config(&config.skin);
-        for b in &config.skin.boxes {
+        let setup = BoxSetup::from_config(&config.skin());
+        for b in &config.skin().boxes {
             let err = |what: String| DaemonError::Socket { box_id: b.id, what };
             let sc = SocketConfig::from_box(b).map_err(|e| err(e.to_string()))?;
             let socket = IngressSocket::open(&sc, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM)
@@ -341,7 +342,7 @@ impl Daemon {
             commander.mark_mode(mode);
             let socket = AsyncIngress::new(socket).map_err(|e| err(e.to_string()))?;
             let counters = Arc::new(BoxCounters::new());
-            let (producer, consumer) = record_queue::<SkinInput>(config.runtime.queue_capacity);
+            let (producer, consumer) = record_queue::<SkinInput>(config.runtime().queue_capacity);
             let frames = FrameHandler::new(
                 b.id,
                 producer,
@@ -372,7 +373,7 @@ impl Daemon {
                     Some(p),
                     None,
                     Some(
-                        file.start(c, format, Duration::from_micros(config.runtime.period_us))
+                        file.start(c, format, Duration::from_micros(config.runtime().period_us))
                             .map_err(DaemonError::Record)?,
                     ),
                 )
@@ -394,8 +395,8 @@ impl Daemon {
             started_ns,
             cells: cells.len(),
             initial_mode: mode,
-            initial_preset: Preset::from_name(&config.control.behaviour).unwrap_or(Preset::Reactive),
-            rest_period_ms: config.runtime.rest_period_ms,
+            initial_preset: config.behaviour().preset,
+            rest_period_ms: config.runtime().rest_period_ms,
             recorder: recorder.as_ref().map(|r| r.stats.clone()),
         });
 
@@ -438,7 +439,7 @@ impl Daemon {
             }));
         }
 
-        let pipeline = Pipeline::new(config, mode, opts.dry_run);
+        let pipeline = Pipeline::new(&config.pipeline(), mode, opts.dry_run);
         let mut control = ControlLoop::new(
             pipeline,
             consumers,
@@ -458,8 +459,8 @@ impl Daemon {
         control.link_bell = Some(link_bell.clone());
         let status_bell = Arc::new(TaskBell::new().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?);
         control.status_bell = Some(status_bell.clone());
-        control.rest_periods = rest_periods(&config.runtime);
-        let rt_cfg = RtConfig::from_runtime(&config.runtime, opts.require_rt);
+        control.rest_periods = rest_periods(&config.runtime());
+        let rt_cfg = RtConfig::from_runtime(&config.runtime(), opts.require_rt);
         let control_thread =
             rt::spawn_with_doorbell(rt_cfg, loop_stats.clone(), Some(doorbell.clone()), move |ctx| control.step(ctx))
                 .map_err(DaemonError::Control)?;
@@ -467,20 +468,20 @@ impl Daemon {
         for w in &rt_applied.warnings {
             tracing::warn!("control thread: {w}");
         }
-        tracing::info!("control thread: {rt_applied}, period {} us", config.runtime.period_us);
+        tracing::info!("control thread: {rt_applied}, period {} us", config.runtime().period_us);
 
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
         let robot = RobotLink {
-            rtde: config.rtde.clone(),
+            rtde: config.rtde().clone(),
             state: state_writer,
             command: command_reader,
             flags: link,
             bell: link_bell,
-            rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+            rest_period: config.rtde().hold_exchange_period(config.runtime().rest_period_ms),
         };
         let link_setup = link_thread::LinkSetup {
-            priority: (config.runtime.link_priority > 0).then_some(config.runtime.link_priority),
-            core: config.runtime.core,
+            priority: (config.runtime().link_priority > 0).then_some(config.runtime().link_priority),
+            core: config.runtime().core,
             require_rt: opts.require_rt,
         };
         let link_thread = link_thread::spawn(robot, shutdown_rx, link_setup).map_err(DaemonError::Link)?;
@@ -492,7 +493,7 @@ impl Daemon {
             requests: req_tx.clone(),
             doorbell: doorbell.clone(),
             cpu: std::sync::Mutex::new(cpu::CpuSampler::new(started_ns)),
-            reach: crate::config::FusionReach::of_scales(config.skin.cells.iter().map(|c| c.scale)),
+            reach: crate::config::FusionReach::of_scales(config.skin().cells.iter().map(|c| c.scale)),
         });
         if let Some(listener) = control_listener {
             let h = handler.clone();
@@ -624,7 +625,7 @@ impl Daemon {
 }
 
 /// Control periods per resting tick: `rest_period_ms` in periods (1: never rests).
-fn rest_periods(rt: &crate::config::RuntimeSection) -> u32 {
+fn rest_periods(rt: &crate::runtime::params::RuntimeParams) -> u32 {
     if rt.rest_period_ms == 0 {
         return 1;
     }
@@ -738,12 +739,12 @@ mod tests {
         let mut config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
         let top = std::env::temp_dir().join(format!("skind-no-such-dir-{}", std::process::id()));
         let path = top.join("a/skind.sock");
-        config.runtime.control_socket = Some(path.to_string_lossy().into_owned());
+        config.runtime().control_socket = Some(path.to_string_lossy().into_owned());
         let e = bind_control_socket(&config).unwrap_err().to_string();
         assert!(e.contains(&format!("the directory {} does not exist", top.join("a").display())), "{e}");
         assert!(!top.exists(), "no directory was created");
         assert_eq!(control_socket_place(&config, Some("/run/skind-x")), (path, None));
-        config.runtime.control_socket = None;
+        config.runtime().control_socket = None;
         assert_eq!(
             control_socket_place(&config, Some("/run/skind-x")),
             ("/run/skind-x/skind.sock".into(), None),

@@ -17,7 +17,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use super::control::TraceSample;
-use crate::config::SkinMode;
+use crate::skin::SkinMode;
 use crate::pipeline::supervisor::SupervisorState;
 use crate::runtime::queue::{QueueCounters, RecordConsumer};
 

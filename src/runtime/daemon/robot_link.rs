@@ -27,7 +27,7 @@
 //!
 //! While the control loop rests ([`LinkFlags::resting`]), the task sends mode Hold (the robot
 //! program holds the arm still, and only its slow hold watchdog, `hold_watchdog_ms`, applies)
-//! and wakes only every [`RtdeSection::hold_exchange_period`] (half the rest period, at most a
+//! and wakes only every [`RtdeParams::hold_exchange_period`] (half the rest period, at most a
 //! third of the hold watchdog: 100 ms by default): the socket's low-water mark holds the
 //! packages back until a period's worth has queued; the task reads them, publishes the newest and
 //! sends one Hold command. The control loop rings [`TaskBell`] when the rest ends; the task then
@@ -38,7 +38,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::link_log::LinkLog;
-use crate::config::RtdeSection;
+use crate::rtde::RtdeParams;
 use crate::rtde::program::{SCRIPT_FEEDBACK_WINDOW, listen_after_upload, send_script};
 use crate::rtde::state::{program_status, robot_mode, runtime_state};
 use crate::rtde::{
@@ -158,13 +158,13 @@ fn command_of(out: &OutputCommand, resting: bool, acceleration: f64, counter: i3
 }
 
 pub struct RobotLink {
-    pub rtde: RtdeSection,
+    pub rtde: RtdeParams,
     pub state: SlotWriter<RobotState>,
     pub command: SlotReader<OutputCommand>,
     pub flags: Arc<LinkFlags>,
     /// Rung by the control loop when a rest ends.
     pub bell: Arc<TaskBell>,
-    /// Exchange period while resting ([`RtdeSection::hold_exchange_period`]).
+    /// Exchange period while resting ([`RtdeParams::hold_exchange_period`]).
     pub rest_period: Duration,
 }
 
@@ -658,7 +658,7 @@ mod tests {
         let (state, _) = slot::<RobotState>();
         let (command_w, command) = slot::<OutputCommand>();
         let link = RobotLink {
-            rtde: RtdeSection::default(),
+            rtde: RtdeParams::default(),
             state,
             command,
             flags: Arc::new(LinkFlags::default()),

@@ -20,12 +20,12 @@ pub fn write_config_file(
         .map_err(|e| format!("{}: {e}", original.display()))?;
     let mut doc: DocumentMut = text.parse().map_err(|e| format!("{}: {e}", original.display()))?;
     let rtde = &mut doc["rtde"];
-    rtde["host"] = value(cfg.rtde.host.as_str());
-    rtde["port"] = value(i64::from(cfg.rtde.port));
-    rtde["script_port"] = value(i64::from(cfg.rtde.script_port));
-    rtde["dashboard_port"] = value(i64::from(cfg.rtde.dashboard_port));
+    rtde["host"] = value(cfg.rtde().host.as_str());
+    rtde["port"] = value(i64::from(cfg.rtde().port));
+    rtde["script_port"] = value(i64::from(cfg.rtde().script_port));
+    rtde["dashboard_port"] = value(i64::from(cfg.rtde().dashboard_port));
     let boxes = doc["skin"]["box"].as_array_of_tables_mut().ok_or("the config has no [[skin.box]] tables")?;
-    for (t, b) in boxes.iter_mut().zip(&cfg.skin.boxes) {
+    for (t, b) in boxes.iter_mut().zip(&cfg.skin().boxes) {
         t["transport"] = value("udp");
         t.remove("interface");
         t["source"] = value(b.source.as_str());

@@ -17,7 +17,8 @@ use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use crate::config::{Config, SkinMode};
+use crate::config::Config;
+use crate::skin::SkinMode;
 use crate::sim::skinsim::Scenario;
 pub use config_file::write_config_file;
 pub use session::{Live, ModeRun, PhaseStats, TracePoint, free_udp_port, loopback_config, run_mode};
@@ -200,7 +201,7 @@ fn demo_main(args: Args, config: Option<PathBuf>) -> Result<(), String> {
         "skind demo: scenario {} ({:.0} s per mode), {} cells, ur-sim and skin-sim in-process on loopback",
         opts.scenario.name,
         secs,
-        opts.config.skin.cells.len()
+        opts.config.skin().cells.len()
     );
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 
 use nalgebra::{Vector3, Vector4};
 
-use crate::config::{Config, SkinMode, Transport as BoxTransport};
+use crate::config::Config;
+use crate::skin::{SkinMode, Transport as BoxTransport};
 use crate::model::{DOF, forward_kinematics};
 use crate::pipeline::supervisor::SupervisorState;
 use crate::runtime::daemon::{Daemon, Options, TraceSample};
@@ -110,18 +111,22 @@ pub fn free_udp_port() -> Result<u16, String> {
 /// `config` pointed at the in-process simulators: RTDE, script and dashboard ports of `ursim`,
 /// every box over UDP on loopback (ingress on an ephemeral port, COMMAND on a free port).
 pub fn loopback_config(config: &Config, ursim: &UrSim) -> Result<Config, String> {
-    let mut cfg = config.clone();
-    cfg.rtde.host = "127.0.0.1".into();
-    cfg.rtde.port = ursim.rtde_addr().port();
-    cfg.rtde.script_port = ursim.primary_addr().map_or(0, |a| a.port());
-    cfg.rtde.dashboard_port = ursim.dashboard_addr().map_or(0, |a| a.port());
-    for b in &mut cfg.skin.boxes {
-        b.transport = BoxTransport::Udp;
-        b.interface = None;
-        b.source = "127.0.0.1".into();
-        b.listen = Some("127.0.0.1:0".into());
-        b.command = Some(format!("127.0.0.1:{}", free_udp_port()?));
-    }
+    let command_ports = config.skin().boxes.iter().map(|_| free_udp_port()).collect::<Result<Vec<_>, _>>()?;
+    let cfg = config
+        .with_edits(|f| {
+            f.rtde.host = "127.0.0.1".into();
+            f.rtde.port = ursim.rtde_addr().port();
+            f.rtde.script_port = ursim.primary_addr().map_or(0, |a| a.port());
+            f.rtde.dashboard_port = ursim.dashboard_addr().map_or(0, |a| a.port());
+            for (b, port) in f.skin.boxes.iter_mut().zip(&command_ports) {
+                b.transport = BoxTransport::Udp;
+                b.interface = None;
+                b.source = "127.0.0.1".into();
+                b.listen = Some("127.0.0.1:0".into());
+                b.command = Some(format!("127.0.0.1:{port}"));
+            }
+        })
+        .map_err(|e| e.to_string())?;
     Ok(cfg)
 }
 
@@ -187,19 +192,26 @@ pub async fn run_mode(
     }
 
     // skin-sim: the boxes send to the daemon's actual ingress addresses.
-    let mut skin_cfg = cfg.clone();
-    for (b, addr) in skin_cfg.skin.boxes.iter_mut().zip(&daemon.listen) {
-        let a: SocketAddr = addr.ok_or("a UDP box without a local address")?;
-        b.listen = Some(a.to_string());
-    }
+    let listen = daemon
+        .listen
+        .iter()
+        .map(|addr| addr.ok_or("a UDP box without a local address").map(|a: SocketAddr| a.to_string()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let skin_cfg = cfg
+        .with_edits(|f| {
+            for (b, a) in f.skin.boxes.iter_mut().zip(listen) {
+                b.listen = Some(a);
+            }
+        })
+        .map_err(|e| e.to_string())?;
     let sim_opts = SimOptions { mode: Some(mode), ..SimOptions::default() };
     let mut skin = SkinSim::new(&skin_cfg, scenario.clone(), sim_opts).map_err(|e| format!("skin-sim: {e}"))?;
-    let mut transport = Transport::udp(&skin_cfg.skin.boxes, None).map_err(|e| format!("skin-sim: {e}"))?;
+    let mut transport = Transport::udp(&skin_cfg.skin().boxes, None).map_err(|e| format!("skin-sim: {e}"))?;
     let stop = Arc::new(AtomicBool::new(false));
     let shared_q: SharedQ = Arc::new(Mutex::new(None));
     let observer = rtde_q::spawn(
         ursim.rtde_addr(),
-        cfg.rtde.frequency,
+        cfg.rtde().frequency,
         shared_q.clone(),
         stop.clone(),
         Arc::new(rtde_q::RtdeQStats::default()),
@@ -299,7 +311,7 @@ pub async fn run_mode(
             st
         })
         .collect();
-    let most_touched = touched.and_then(|i| cfg.skin.cells.get(i).map(|c| (c.id, i)));
+    let most_touched = touched.and_then(|i| cfg.skin().cells.get(i).map(|c| (c.id, i)));
     let (cell_displacement_m, moved_away_m) = match most_touched {
         Some((_, i)) => displacement(&cfg, i, &q_start, &q_end),
         None => (0.0, 0.0),
@@ -338,9 +350,9 @@ pub async fn run_mode(
 /// Where cell `i` is in the base frame at `q_start` and `q_end`: how far it moved, and how far
 /// along its start normal's opposite (the direction the object pushes it).
 fn displacement(cfg: &Config, i: usize, q_start: &[f64; DOF], q_end: &[f64; DOF]) -> (f64, f64) {
-    let cell = &cfg.skin.cells[i];
+    let cell = &cfg.skin().cells[i];
     let at = |q: &[f64; DOF]| {
-        let f = forward_kinematics(&cfg.robot, q);
+        let f = forward_kinematics(&cfg.robot(), q);
         let pose = f.t[cell.link.min(DOF)] * cell.pose;
         let p: Vector4<f64> = pose.column(3).into_owned();
         let n: Vector3<f64> = pose.fixed_view::<3, 1>(0, 2).into_owned();

@@ -30,14 +30,14 @@ impl SkinThread {
         duration: Option<Duration>,
     ) -> Result<SkinThread, String> {
         let mut sim = SkinSim::new(cfg, scenario, opts).map_err(|e| format!("skin-sim: {e}"))?;
-        let mut transport = Transport::udp(&cfg.skin.boxes, None).map_err(|e| format!("skin-sim: {e}"))?;
+        let mut transport = Transport::udp(&cfg.skin().boxes, None).map_err(|e| format!("skin-sim: {e}"))?;
         let stop = Arc::new(AtomicBool::new(false));
         let mut observer = None;
         let mut live_q = None;
         if let Some(addr) = rtde {
             let q: SharedQ = Arc::new(Mutex::new(None));
             let stats = Arc::new(rtde_q::RtdeQStats::default());
-            observer = Some(rtde_q::spawn(addr, cfg.rtde.frequency, q.clone(), stop.clone(), stats));
+            observer = Some(rtde_q::spawn(addr, cfg.rtde().frequency, q.clone(), stop.clone(), stats));
             let t0 = Instant::now();
             while q.lock().map(|g| g.is_none()).unwrap_or(true) {
                 if t0.elapsed() > Duration::from_secs(5) {

@@ -4,7 +4,8 @@
 //! clock or touches a socket, so the same seed, scenario and call sequence give byte-identical
 //! frames.
 
-use crate::config::{Config, SkinMode};
+use crate::config::Config;
+use crate::skin::SkinMode;
 use crate::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
 use nalgebra::{Matrix3, Vector3};
 use skin_protocol::{
@@ -243,13 +244,13 @@ impl SkinSim {
     /// cell table simulated.
     pub fn new(config: &Config, scenario: Scenario, options: SimOptions) -> Result<SkinSim, SimError> {
         let model = options.sensor.with(&scenario.sensor);
-        let rate = options.sample_rate_hz.unwrap_or(config.skin.sample_rate_hz);
+        let rate = options.sample_rate_hz.unwrap_or(config.skin().sample_rate_hz);
         if !(rate >= f64::from(MIN_RATE_HZ) && rate <= f64::from(MAX_RATE_HZ)) {
             return Err(SimError(format!("sample rate {rate} Hz is outside {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz")));
         }
-        let mode = mode_of(options.mode.unwrap_or(config.skin.mode));
+        let mode = mode_of(options.mode.unwrap_or(config.skin().mode));
         let mut boxes: Vec<BoxRt> = config
-            .skin
+            .skin()
             .boxes
             .iter()
             .map(|b| BoxRt {
@@ -268,13 +269,13 @@ impl SkinSim {
         let mut faults: Vec<CellFault> = scenario.faults.clone();
         faults.extend(options.cell_faults.iter().copied());
         for f in &faults {
-            if !config.skin.cells.iter().any(|c| c.id == f.cell) {
+            if !config.skin().cells.iter().any(|c| c.id == f.cell) {
                 return Err(SimError(format!("fault on cell {}, which is not in the cell table", f.cell)));
             }
         }
         let th = model.thresholds;
-        let mut cells = Vec::with_capacity(config.skin.cells.len());
-        for (index, c) in config.skin.cells.iter().enumerate() {
+        let mut cells = Vec::with_capacity(config.skin().cells.len());
+        for (index, c) in config.skin().cells.iter().enumerate() {
             let box_slot = match boxes.iter().position(|b| b.id == c.box_id) {
                 Some(s) => s,
                 None => return Err(SimError(format!("cell {} names box {}, which is not configured", c.id, c.box_id))),
@@ -333,7 +334,7 @@ impl SkinSim {
         let shapes = Vec::with_capacity(scenario.objects.len());
         let scenario_origin_ns = (!options.scenario_clock.on_first_command).then_some(0);
         Ok(SkinSim {
-            robot: config.robot.clone(),
+            robot: config.robot().clone(),
             fault_rng: Rng::stream(options.seed, 0, 3),
             scenario,
             model,

@@ -5,7 +5,7 @@
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
-use crate::config::BoxEntry;
+use crate::skin::InterfaceBox;
 use skin_protocol::ethernet::{self, EthernetHeader};
 
 /// Where and how frames go.
@@ -59,7 +59,7 @@ pub fn resolve(addr: &str) -> io::Result<SocketAddr> {
 impl Transport {
     /// UDP sockets for `boxes`: each binds its `command` address (127.0.0.1:0 when none) and sends to
     /// `dest`, else to its `listen` address (the daemon's ingress).
-    pub fn udp(boxes: &[BoxEntry], dest: Option<SocketAddr>) -> io::Result<Transport> {
+    pub fn udp(boxes: &[InterfaceBox], dest: Option<SocketAddr>) -> io::Result<Transport> {
         let mut out = Vec::new();
         for b in boxes {
             let bind = match &b.command {
@@ -105,7 +105,7 @@ impl Transport {
 
     /// A raw-Ethernet socket on `interface` for `boxes` (source MAC of each box: its `source` when
     /// that is a MAC, else 02:00:00:00:<box id>), sending to `dest_mac`.
-    pub fn ethernet(interface: &str, boxes: &[BoxEntry], dest_mac: [u8; 6]) -> io::Result<Transport> {
+    pub fn ethernet(interface: &str, boxes: &[InterfaceBox], dest_mac: [u8; 6]) -> io::Result<Transport> {
         let macs = boxes.iter().map(|b| (b.id, parse_mac(&b.source).unwrap_or_else(|| default_mac(b.id)))).collect();
         Ok(Transport::Ethernet(PacketSocket::open(interface, macs, dest_mac)?))
     }

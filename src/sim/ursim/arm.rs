@@ -164,7 +164,7 @@ mod tests {
 
     #[test]
     fn parses_the_rendered_program() {
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let p = crate::rtde::ProgramParams::from_section(&crate::rtde::RtdeParams::default()).unwrap();
         let s = crate::rtde::render_program(&p).unwrap();
         let sp = SkindProgram::parse(&s).unwrap();
         assert_eq!(sp.in_base, 24);

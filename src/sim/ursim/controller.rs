@@ -869,7 +869,7 @@ mod tests {
     fn a_killed_program_leaves_its_status_register_as_it_was() {
         let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
         let _rx = connect(&mut c, 1, 8);
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let p = crate::rtde::ProgramParams::from_section(&crate::rtde::RtdeParams::default()).unwrap();
         for (kill, status) in [(true, program_status::RUNNING), (false, program_status::STOPPED)] {
             c.load_script(&crate::rtde::render_program(&p).unwrap()).unwrap();
             c.inputs.int[24] += 1;
@@ -902,7 +902,7 @@ mod tests {
         c.drop_connection(1);
         assert_eq!((c.inputs.int[ib], c.inputs.int[ib + 1], c.inputs.double[ib]), (7, 1, 0.5));
 
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let p = crate::rtde::ProgramParams::from_section(&crate::rtde::RtdeParams::default()).unwrap();
         c.load_script(&crate::rtde::render_program(&p).unwrap()).unwrap();
         for _ in 0..20 {
             c.tick();
@@ -927,7 +927,7 @@ mod tests {
     #[test]
     fn a_replaced_program_brings_the_arm_to_rest_while_the_new_one_waits() {
         let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let p = crate::rtde::ProgramParams::from_section(&crate::rtde::RtdeParams::default()).unwrap();
         let script = crate::rtde::render_program(&p).unwrap();
         c.load_script(&script).unwrap();
         c.inputs.double[24] = 0.5;
