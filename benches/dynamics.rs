@@ -7,7 +7,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use skind::config::ControlSection;
-use skind::control::behaviour::{Behaviour, BehaviourParams};
+use skind::control::behaviour::Behaviour;
 use skind::model::RobotModel;
 use skind::model::dynamics::Dynamics;
 
@@ -38,7 +38,7 @@ fn tick(c: &mut Criterion) {
     for name in ["reactive", "kinesthetic", "joint-compliant", "joint-spline"] {
         let mut section = ControlSection { behaviour: name.into(), ..Default::default() };
         section.q_g = Some([0.5, -1.0, 1.2, -0.3, 0.6, 0.3]);
-        let mut b = Behaviour::from_params(&robot, BehaviourParams::from_section(&section, &robot, 0.002));
+        let mut b = Behaviour::new(&robot, skind::config::behaviour_params(&section, &robot, 0.002));
         b.reset(&q, &[0.0; 6]);
         let mut t = 0.0;
         g.bench_function(name, |bench| {

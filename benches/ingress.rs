@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use skin_protocol::{CellSample, Event, FrameHeader, FrameWriter, MAX_FRAME, Modality, Record};
-use skind::config::{BoxEntry, SkinMode, Transport};
+
 use skind::pipeline::SkinInput;
 use skind::runtime::control_socket::SharedNoise;
 use skind::runtime::daemon::{BoxCommander, BoxSetup, FrameHandler};
@@ -15,12 +15,13 @@ use skind::runtime::doorbell::Doorbell;
 use skind::runtime::queue::{RecordConsumer, record_queue};
 use skind::runtime::stats::BoxCounters;
 use skind::skin::CellIndex;
+use skind::skin::{InterfaceBox, SkinMode, Transport};
 
 const CELLS: u16 = 253;
 
 /// A frame handler for box 1 with 253 cells, commanded into `mode`, and its queue's consumer.
 fn handler(mode: SkinMode) -> (FrameHandler, RecordConsumer<SkinInput>) {
-    let b = BoxEntry {
+    let b = InterfaceBox {
         id: 1,
         transport: Transport::Udp,
         listen: Some("127.0.0.1:0".into()),

@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use skind::calibration::NoiseCollector;
-use skind::config::{Gains, Thresholds};
 use skind::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot};
+use skind::skin::{Gains, Thresholds};
 
 fn params() -> Params {
     Params {

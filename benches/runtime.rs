@@ -4,7 +4,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use skind::pipeline::supervisor::{Inputs, Supervisor, SupervisorConfig};
+use skind::pipeline::supervisor::{Inputs, Supervisor};
 use skind::runtime::histogram::Histogram;
 use skind::runtime::queue::record_queue;
 use skind::runtime::sequence::SeqTracker;
@@ -68,7 +68,7 @@ fn bench(c: &mut Criterion) {
         })
     });
 
-    let cfg = SupervisorConfig::from_sections(&Default::default(), &Default::default());
+    let cfg = skind::config::supervisor_config(&Default::default(), &Default::default());
     let mut sup = Supervisor::new(cfg);
     sup.begin_connecting(0, 0, 0).unwrap();
     let mut now = 1_000_000u64;

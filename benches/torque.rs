@@ -15,9 +15,9 @@ use std::time::Duration;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_main};
-use skind::config::{Cell, Thresholds};
 use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
 use skind::model::{DOF, RobotModel};
+use skind::skin::{Cell, Thresholds};
 use torque_common::{Rng, gains, random_cells};
 
 /// Thread CPU time as a criterion measurement.
@@ -104,7 +104,7 @@ const Q_B: [f64; DOF] = [0.101, -1.199, 1.301, -0.399, 0.801, 0.201];
 
 fn data(cells: &[Cell], active: usize, alg: Algorithm) -> DataController {
     let robot = RobotModel::ur5();
-    let mut c = DataController::from_parts(&robot, cells, &thresholds(), &gains(), alg);
+    let mut c = DataController::new(&robot, cells, &thresholds(), &gains(), alg);
     for i in 0..active {
         c.on_sample(i * cells.len() / active.max(1), FC, 0.0);
     }
@@ -113,7 +113,7 @@ fn data(cells: &[Cell], active: usize, alg: Algorithm) -> DataController {
 
 fn event(cells: &[Cell], active: usize) -> EventController {
     let robot = RobotModel::ur5();
-    let mut c = EventController::from_parts(&robot, cells, &thresholds(), &gains(), Algorithm::ComponentWise);
+    let mut c = EventController::new(&robot, cells, &thresholds(), &gains(), Algorithm::ComponentWise);
     c.update(&Q_A);
     for i in 0..active {
         c.on_event(i * cells.len() / active.max(1), CellEvent::Force(FC));

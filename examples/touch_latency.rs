@@ -30,12 +30,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use skind::config::{SkinMode, load};
+use skind::config::load;
 use skind::runtime::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::rt::monotonic_ns;
 use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::skin::SkinMode;
 
 fn scenario(touches: usize, period_s: f64) -> String {
     let mut s = String::from(
@@ -71,13 +72,21 @@ fn main() {
         let mut sc = SimConfig::loopback(Flavour::ESeries);
         sc.initial_q = scenario.q_at(0.0);
         let ur = UrSim::start(sc).await.expect("ur-sim");
-        config.rtde.port = ur.rtde_addr().port();
-        config.rtde.script_port = ur.primary_addr().unwrap().port();
-        config.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+        config = config
+            .with_edits(|f| {
+                f.rtde.port = ur.rtde_addr().port();
+                f.rtde.script_port = ur.primary_addr().unwrap().port();
+                f.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+            })
+            .expect("a valid edit");
         let listen = format!("127.0.0.1:{}", free());
-        config.skin.boxes[0].listen = Some(listen.clone());
-        config.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free()));
-        let mut transport = Transport::udp(&config.skin.boxes, Some(listen.parse().unwrap())).unwrap();
+        config = config
+            .with_edits(|f| {
+                f.skin.boxes[0].listen = Some(listen.clone());
+                f.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free()));
+            })
+            .expect("a valid edit");
+        let mut transport = Transport::udp(&config.skin().boxes, Some(listen.parse().unwrap())).unwrap();
         let mut daemon =
             Daemon::start(&config, &Options { mode: Some(mode), trace: true, ..Options::default() }).await.unwrap();
 
@@ -102,7 +111,7 @@ fn main() {
         let sender = std::thread::spawn(move || {
             let mut sim = SkinSim::new(&sim_cfg, scenario, SimOptions { mode: Some(mode), ..SimOptions::default() })
                 .expect("sim");
-            let ids: Vec<u16> = sim_cfg.skin.cells.iter().map(|c| c.id).collect();
+            let ids: Vec<u16> = sim_cfg.skin().cells.iter().map(|c| c.id).collect();
             let mut out = Outbox::new();
             let mut rx = vec![0u8; 2048];
             let mut touch_ns = Vec::new();

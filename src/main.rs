@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use skind::skin::SkinMode;
 use skind::runtime::daemon::{self, Options};
+use skind::skin::SkinMode;
 
 #[derive(Parser)]
 #[command(

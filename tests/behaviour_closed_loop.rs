@@ -224,12 +224,12 @@ fn a_push_into_a_joint_limit_stops_short_of_the_robots_limit() {
         // 30 N m on the base joint towards +q for 8 s: far more than enough to reach the limit.
         let tau = if t < 8.0 { [30.0, 0.0, 0.0, 0.0, 0.0, 0.0] } else { [0.0; 6] };
         let cmd = b.tick(t, DT, &arm.q, &arm.qd, &tau);
-        let out_of_range = arm.speedj_step(&sent, cfg.rtde.acceleration, 1.0, DT);
+        let out_of_range = arm.speedj_step(&sent, cfg.rtde().acceleration, 1.0, DT);
         assert!(!out_of_range, "t = {t:.3} s: joint 1 reached the robot's limit (q = {:.5} rad)", arm.q[0]);
         sent = cmd.qd_cmd;
         closest = closest.min(JOINT_LIMIT - arm.q[0]);
     }
-    let margin = cfg.control.limits.position_margin;
+    let margin = cfg.file().control.limits.position_margin;
     println!("closest approach to the robot's limit: {closest:.5} rad (margin {margin} rad)");
     assert!(closest > 0.0 && closest < margin + 0.01, "the arm went up to the soft limit: {closest} rad left");
 }

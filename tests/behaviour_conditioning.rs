@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
-use skind::control::behaviour::{BehaviourParams, Conditioner, Flags, InFlight, Limits, limit_positions, stop_speed};
+use skind::control::behaviour::{Conditioner, Flags, InFlight, Limits, limit_positions, stop_speed};
 use skind::sim::ursim::arm::{Arm, Measurement};
 
 fn limits() -> Limits {
@@ -192,9 +192,9 @@ proptest! {
         seq in proptest::collection::vec((wild6(), prop::bool::ANY), 1..200),
     ) {
         let cfg = config();
-        let mut l = BehaviourParams::from_config(&cfg).limits;
+        let mut l = cfg.behaviour().limits;
         l.lag_periods = lag;
-        let a = cfg.rtde.acceleration;
+        let a = cfg.rtde().acceleration;
         let dt = 0.002;
         let q: [f64; 6] = core::array::from_fn(|j| if j % 2 == 0 { l.q_max[j] - from_limit[j] } else { l.q_min[j] + from_limit[j] });
         let mut arm = Arm { q, qd: [0.0; 6] };

@@ -1,7 +1,7 @@
 //! The `[control]` section: defaults, preset resolution, overrides and located errors.
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
-use skind::control::behaviour::{Behaviour, BehaviourParams, Preset};
+use skind::control::behaviour::{Behaviour, Preset};
 
 fn minimal() -> String {
     std::fs::read_to_string("config/minimal.toml").unwrap()
@@ -14,14 +14,14 @@ fn with_control(extra: &str) -> String {
 #[test]
 fn minimal_config_gives_the_reactive_preset_with_its_defaults() {
     let cfg = skind::config::load("config/minimal.toml").unwrap();
-    let p = BehaviourParams::from_config(&cfg);
+    let p = cfg.behaviour();
     assert_eq!(p.preset, Preset::Reactive);
     assert_eq!(p.weights, Preset::Reactive.weights());
     assert_eq!(p.damping, Preset::Reactive.damping());
     assert_eq!(p.resolver.friction, Preset::Reactive.friction());
     assert!((p.period - 0.002).abs() < 1e-15);
     assert_eq!(p.limits.q_max, [2.0 * core::f64::consts::PI - 0.05; 6], "the robot's limits less position_margin");
-    let _ = Behaviour::new(&cfg);
+    let _ = Behaviour::new(cfg.robot(), cfg.behaviour());
 }
 
 #[test]
@@ -34,7 +34,7 @@ fn every_value_is_overridable() {
          [control.limits]\nfilter_hz = 40.0\nqd_max = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]\nq_min = [-3.0, -3.0, -3.0, -3.0, -3.0, -3.0]\n",
     );
     let cfg = skind::config::parse(&text, "config/minimal.toml").unwrap_or_else(|e| panic!("{e:?}"));
-    let p = BehaviourParams::from_config(&cfg);
+    let p = cfg.behaviour();
     assert_eq!(p.preset, Preset::JointSpline);
     assert_eq!(p.q_g, Some([0.1, -1.5, 1.2, -1.0, -1.5, 0.0]));
     assert_eq!(p.t_f, 4.0);
@@ -141,7 +141,7 @@ fn fusion_weights_that_move_an_untouched_arm_are_refused() {
 #[test]
 fn presets_switch_at_run_time_without_a_jump() {
     let cfg = skind::config::load("config/minimal.toml").unwrap();
-    let mut b = Behaviour::new(&cfg);
+    let mut b = Behaviour::new(cfg.robot(), cfg.behaviour());
     let q = [0.5, -1.5, 1.2, -1.0, -1.5, 0.0];
     b.reset(&q, &[0.0; 6]);
     for k in 0..100 {

@@ -183,10 +183,10 @@ struct LimitRun {
 /// every joint starts at rest `d0` from a soft limit (odd joints the lower one) and is driven
 /// towards it by a constant `raw` rad/s for 3 s.
 fn condition_into_limits(d0: f64, raw: f64, delay: usize, lag: usize, speedj_a: f64) -> LimitRun {
-    use skind::control::behaviour::{BehaviourParams, Conditioner};
+    use skind::control::behaviour::Conditioner;
     use skind::sim::ursim::arm::{Arm, Measurement};
     let cfg = config();
-    let mut l = BehaviourParams::from_config(&cfg).limits;
+    let mut l = cfg.behaviour().limits;
     l.lag_periods = lag;
     let dir: [f64; 6] = core::array::from_fn(|j| if j % 2 == 0 { 1.0 } else { -1.0 });
     let limit: [f64; 6] = core::array::from_fn(|j| if dir[j] > 0.0 { l.q_max[j] } else { l.q_min[j] });
@@ -226,7 +226,7 @@ fn condition_into_limits(d0: f64, raw: f64, delay: usize, lag: usize, speedj_a: 
 /// 17-20 rad/s^2 and the arm passes the limit by 1 mrad, 3 mrad with the command a cycle late.
 #[test]
 fn a_push_into_a_soft_limit_brakes_within_accel_max_and_stops_at_it() {
-    let a_r = config().rtde.acceleration;
+    let a_r = config().rtde().acceleration;
     for delay in [0, 1] {
         for lag in [0, 2, 4] {
             for speedj_a in [a_r, 40.0] {

@@ -5,7 +5,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use skind::config::ControlSection;
-use skind::control::behaviour::{Behaviour, BehaviourParams, Preset};
+use skind::control::behaviour::{Behaviour, Preset};
 use skind::model::RobotModel;
 
 struct Counting;
@@ -36,7 +36,7 @@ fn ticks_do_not_allocate() {
     let robot = RobotModel::ur5();
     let mut section = ControlSection { behaviour: "joint-spline".into(), ..Default::default() };
     section.q_g = Some([0.5, -1.0, 1.2, -0.3, 0.6, 0.3]);
-    let mut b = Behaviour::from_params(&robot, BehaviourParams::from_section(&section, &robot, 0.002));
+    let mut b = Behaviour::new(&robot, skind::config::behaviour_params(&section, &robot, 0.002));
     let q = [0.3, -1.2, 1.0, -0.5, 0.4, 0.1];
     COUNTING.with(|c| c.set(true));
     let before = ALLOCATIONS.load(Ordering::SeqCst);

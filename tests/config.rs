@@ -24,15 +24,15 @@ fn line_of(text: &str, needle: &str) -> usize {
 #[test]
 fn example_configs_load() {
     let cfg = config::load(MINIMAL).expect("minimal.toml is valid");
-    assert_eq!(cfg.skin.cells.len(), 4);
-    assert_eq!(cfg.robot.name, "ur5");
-    let c2 = &cfg.skin.cells[1];
+    assert_eq!(cfg.skin().cells.len(), 4);
+    assert_eq!(cfg.robot().name, "ur5");
+    let c2 = &cfg.skin().cells[1];
     assert!((c2.normal() - nalgebra::Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-12);
 
     let tomm = config::load("config/tomm-right-arm.toml").expect("tomm-right-arm.toml is valid");
-    assert_eq!(tomm.skin.cells.len(), 253);
-    assert!(tomm.skin.cells.iter().all(|c| (2..=5).contains(&c.link)));
-    assert!(tomm.skin.cells.iter().all(|c| c.box_id == 1));
+    assert_eq!(tomm.skin().cells.len(), 253);
+    assert!(tomm.skin().cells.iter().all(|c| (2..=5).contains(&c.link)));
+    assert!(tomm.skin().cells.iter().all(|c| c.box_id == 1));
 }
 
 #[test]
@@ -145,16 +145,19 @@ fn box_rate_and_event_thresholds_are_checked() {
     assert_eq!(errs.len(), 2, "the proximity threshold is valid: {errs:?}");
 
     let cfg = config::load(MINIMAL).unwrap();
-    assert_eq!((cfg.skin.event_delta_force, cfg.skin.event_delta_proximity), (5, 96), "the defaults");
+    assert_eq!((cfg.skin().event_delta_force, cfg.skin().event_delta_proximity), (5, 96), "the defaults");
     let text = minimal().replace("sample_rate_hz = 250.0", "sample_rate_hz = 500\nevent_delta_force = 12");
     let cfg = config::parse(&text, MINIMAL).unwrap();
-    assert_eq!((cfg.skin.sample_rate_hz, cfg.skin.event_delta_force, cfg.skin.event_delta_proximity), (500.0, 12, 96));
+    assert_eq!(
+        (cfg.skin().sample_rate_hz, cfg.skin().event_delta_force, cfg.skin().event_delta_proximity),
+        (500.0, 12, 96)
+    );
 }
 
 /// The RTDE link thread's priority: a SCHED_FIFO priority below the control thread's, or 0.
 #[test]
 fn the_link_priority_is_below_the_control_threads() {
-    assert_eq!(config::parse(&minimal(), MINIMAL).unwrap().runtime.link_priority, 70, "default");
+    assert_eq!(config::parse(&minimal(), MINIMAL).unwrap().runtime().link_priority, 70, "default");
     let (text, errs) = errors_with(
         "period_us = 2000",
         "period_us = 2000
@@ -199,9 +202,9 @@ fn a_hold_watchdog_faster_than_the_run_watchdog_is_located() {
 #[test]
 fn soft_limits_keep_the_position_margin_from_the_robots_limits() {
     let cfg = config::parse(&minimal(), MINIMAL).unwrap();
-    let params = skind::control::behaviour::BehaviourParams::from_config(&cfg);
+    let params = cfg.behaviour();
     let two_pi = 2.0 * std::f64::consts::PI;
-    assert_eq!(cfg.control.limits.position_margin, 0.05);
+    assert_eq!(cfg.file().control.limits.position_margin, 0.05);
     assert_eq!((params.limits.q_min[0], params.limits.q_max[0]), (-two_pi + 0.05, two_pi - 0.05));
 
     let too_close = "[control.limits]\nq_max = [6.26, 3.0, 3.0, 3.0, 3.0, 3.0]";
@@ -230,7 +233,7 @@ fn soft_limits_keep_the_position_margin_from_the_robots_limits() {
 #[test]
 fn the_hold_exchange_feeds_the_hold_watchdog_and_halves_the_rest_period() {
     use std::time::Duration;
-    let rtde = skind::config::RtdeSection::default(); // hold watchdog 500 ms
+    let rtde = skind::rtde::RtdeParams::default(); // hold watchdog 500 ms
     assert_eq!(rtde.hold_exchange_period(200), Duration::from_millis(100));
     assert_eq!(rtde.hold_exchange_period(1000), Duration::from_micros(166_666));
     assert_eq!(rtde.hold_exchange_period(1), Duration::from_millis(1));
@@ -395,7 +398,7 @@ fn an_e_series_config_with_a_10_ms_stale_limit_loads() {
     let text = e_series("10");
     assert!(text.contains("model = \"ur5e\"") && text.contains("stale_after_ms = 10"));
     let c = config::parse(&text, MINIMAL).unwrap_or_else(|e| panic!("{:?}", e.0));
-    assert_eq!(c.rtde.stale_after_ms, 10);
+    assert_eq!(c.rtde().stale_after_ms, 10);
     let errs = config::parse(&e_series("3"), MINIMAL).unwrap_err().0;
     assert_eq!(errs.len(), 1, "{errs:?}");
     assert_eq!(errs[0].key, "rtde.stale_after_ms");
@@ -511,7 +514,7 @@ fn a_queue_capacity_below_four_frames_or_absurdly_large_is_refused() {
     assert!(errs.iter().any(|e| e.key == "runtime.queue_capacity"), "one frame short: {errs:?}");
     for ok in [596, 1 << 20] {
         let text = minimal().replace("period_us = 2000", &format!("period_us = 2000\nqueue_capacity = {ok}"));
-        assert_eq!(config::parse(&text, MINIMAL).expect("a valid capacity").runtime.queue_capacity, ok);
+        assert_eq!(config::parse(&text, MINIMAL).expect("a valid capacity").runtime().queue_capacity, ok);
     }
 }
 
@@ -705,7 +708,7 @@ fn the_robot_host_is_required() {
     assert!(errs[0].message.contains("neither an IP address nor a host name"), "{}", errs[0]);
     for ok in ["192.168.1.102", "ur5-right.lab", "::1"] {
         let text = minimal().replace("host = \"127.0.0.1\"", &format!("host = \"{ok}\""));
-        assert_eq!(config::parse(&text, MINIMAL).unwrap().rtde.host, ok);
+        assert_eq!(config::parse(&text, MINIMAL).unwrap().rtde().host, ok);
     }
 }
 

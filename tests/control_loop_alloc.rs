@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use crossbeam_channel::Sender;
 use skin_protocol::{CellSample, Record};
-use skind::config::{self, Config, SkinMode};
+use skind::config::{self, Config};
 use skind::pipeline::supervisor::{FaultReason, SupervisorState};
 use skind::pipeline::{Pipeline, PipelineStatus, SkinInput};
 use skind::rtde::RobotState;
@@ -15,6 +15,7 @@ use skind::runtime::daemon::{ControlLoop, ControlRequest, LinkFlags, OutputComma
 use skind::runtime::queue::{RecordConsumer, RecordProducer, record_queue};
 use skind::runtime::rt::{LoopStats, TickContext};
 use skind::runtime::slot::{SlotReader, SlotWriter, slot};
+use skind::skin::SkinMode;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc::new();
@@ -38,13 +39,13 @@ impl Rig {
     }
 
     fn in_mode(cfg: &Config, queue: usize, trace: bool, mode: SkinMode) -> Self {
-        let ids: Vec<u16> = cfg.skin.cells.iter().map(|c| c.id).collect();
-        let rows: Vec<[f64; 4]> = cfg.skin.cells.iter().map(|c| c.baseline).collect();
+        let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
+        let rows: Vec<[f64; 4]> = cfg.skin().cells.iter().map(|c| c.baseline).collect();
         let (skin, consumer) = record_queue::<SkinInput>(queue);
         let (robot, robot_r) = slot::<RobotState>();
         let (command_w, command) = slot::<OutputCommand>();
         let (status_w, status) = slot::<PipelineStatus>();
-        let params = Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds, gains: cfg.gains }));
+        let params = Arc::new(ParamsSlot::new(Params { thresholds: cfg.thresholds(), gains: cfg.gains() }));
         let (requests, req_rx) = crossbeam_channel::bounded(8);
         let link = Arc::new(LinkFlags::default());
         link.connected.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -57,7 +58,7 @@ impl Rig {
             (None, None)
         };
         let lp = ControlLoop::new(
-            Pipeline::new(cfg, mode, false),
+            Pipeline::new(&cfg.pipeline(), mode, false),
             vec![consumer],
             robot_r,
             command_w,

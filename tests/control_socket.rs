@@ -9,12 +9,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use skind::config::{Gains, SkinMode, Thresholds};
 use skind::runtime::control_socket::mock::MockHandler;
 use skind::runtime::control_socket::{
     Behaviour, Client, ClientError, Limits, MAX_CONNECTIONS, MAX_REQUEST_BYTES, Params, ParamsReader,
     RESERVED_CONNECTIONS, Reply, Request, RequestCounters, bind, serve, serve_with,
 };
+use skind::skin::{Gains, SkinMode, Thresholds};
 
 fn params() -> Params {
     Params {

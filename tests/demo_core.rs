@@ -4,9 +4,9 @@
 
 use std::path::PathBuf;
 
-use skind::config::SkinMode;
 use skind::sim::demo::{DemoOptions, png_size, run_demo, summary_text};
 use skind::sim::skinsim::Scenario;
+use skind::skin::SkinMode;
 
 fn root(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)

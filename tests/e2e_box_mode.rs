@@ -12,9 +12,9 @@ use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, CellSample, Command, EventMask, Flags, FrameHeader, FrameWriter, MAX_FRAME, Modality,
     Mode, Record, Status,
 };
-use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
@@ -114,10 +114,14 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
     rt.block_on(async {
         let (socket, ur, mut config) = arm_with_hand_driven_box().await;
         // Not the defaults, to see them come from the config.
-        config.skin.sample_rate_hz = 200.0;
-        config.skin.event_delta_force = 9;
-        config.skin.event_delta_proximity = 80;
-        let cells: Vec<u16> = config.skin.cells.iter().take(8).map(|c| c.id).collect();
+        config = config
+            .with_edits(|f| {
+                f.skin.sample_rate_hz = 200.0;
+                f.skin.event_delta_force = 9;
+                f.skin.event_delta_proximity = 80;
+            })
+            .expect("a valid edit");
+        let cells: Vec<u16> = config.skin().cells.iter().take(8).map(|c| c.id).collect();
         let daemon = start_daemon(&config, SkinMode::Event).await;
         let to = daemon.listen[0].expect("UDP box");
         let mut b = ModalBox {

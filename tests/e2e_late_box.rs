@@ -6,11 +6,12 @@ use std::net::UdpSocket;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use skind::config::{SkinMode, load};
+use skind::config::load;
 use skind::runtime::daemon::{Daemon, Options};
 use skind::sim::skinsim::runner::{RunOptions, run_realtime};
 use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Scenario, SimOptions, SkinSim};
+use skind::skin::SkinMode;
 
 /// The example arm with its box on free loopback ports (listen, command) and no robot (the mode
 /// hand-shake needs none); the listen address.
@@ -18,9 +19,13 @@ fn box_on_free_ports() -> (skind::config::Config, String) {
     let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
     let free = || UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let listen = format!("127.0.0.1:{}", free());
-    config.skin.boxes[0].listen = Some(listen.clone());
-    config.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free()));
-    config.rtde.port = 9;
+    config = config
+        .with_edits(|f| {
+            f.skin.boxes[0].listen = Some(listen.clone());
+            f.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free()));
+            f.rtde.port = 9;
+        })
+        .expect("a valid edit");
     (config, listen)
 }
 
@@ -38,7 +43,7 @@ fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
         assert_eq!(report.boxes[0].last_heard_ms, None, "no frame yet: {:?}", report.boxes[0]);
         let cfg = config.clone();
         let stats = tokio::task::spawn_blocking(move || {
-            let mut t = Transport::udp(&cfg.skin.boxes, Some(listen.parse().unwrap())).unwrap();
+            let mut t = Transport::udp(&cfg.skin().boxes, Some(listen.parse().unwrap())).unwrap();
             let mut sim = SkinSim::new(&cfg, Scenario::idle(), SimOptions::default()).unwrap();
             let ro = RunOptions { duration: Some(Duration::from_millis(2500)), ..RunOptions::default() };
             run_realtime(&mut sim, &mut t, &ro, &AtomicBool::new(false));
@@ -58,7 +63,7 @@ fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
 /// One run of a box at SPEC 2.1's default addressing (a fresh start: RESTART on its first frame,
 /// broadcast until its first command) for `ms`: its statistics, and whether it still broadcasts.
 fn run_broadcasting_box(cfg: &skind::config::Config, listen: &str, ms: u64) -> (skind::sim::skinsim::SimStats, bool) {
-    let mut t = Transport::udp(&cfg.skin.boxes, Some(listen.parse().unwrap())).unwrap();
+    let mut t = Transport::udp(&cfg.skin().boxes, Some(listen.parse().unwrap())).unwrap();
     t.broadcast_until_command().unwrap();
     let mut sim = SkinSim::new(cfg, Scenario::idle(), SimOptions::default()).unwrap();
     let ro = RunOptions { duration: Some(Duration::from_millis(ms)), ..RunOptions::default() };

@@ -8,9 +8,9 @@
 use std::time::Duration;
 
 use skin_protocol::{CellSample, Event, EventMask, KeyframeEntry, Modality, Record};
-use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{HandBox, arm_with_hand_driven_box, poll_until, start_daemon};
@@ -24,7 +24,7 @@ fn force(cell: u16, value: u16) -> Vec<Record> {
 /// A KEYFRAME snapshot of the first 20 cells at rest, `pressed` pushing `by` counts on each force
 /// channel.
 fn snapshot(config: &skind::config::Config, pressed: u16, by: u16) -> Vec<Record> {
-    let cells = &config.skin.cells[..20];
+    let cells = &config.skin().cells[..20];
     cells
         .iter()
         .map(|c| {
@@ -67,7 +67,7 @@ fn a_lost_release_is_recovered_by_a_keyframe() {
         let mut b = HandBox::new(socket, &daemon);
         until(&daemon, &mut b, "active", |s, _| s.state == "active").await;
 
-        let cell = &config.skin.cells[0];
+        let cell = &config.skin().cells[0];
         let rest: [u16; 3] = std::array::from_fn(|ch| (cell.baseline[ch] * 1023.0).round() as u16);
         b.send(&force(cell.id, rest[0] + 150));
         let s = until(&daemon, &mut b, "touch seen", |s, _| s.cells_active == 1).await;
@@ -104,7 +104,7 @@ fn a_touch_held_across_a_restart_is_felt_from_the_starts_snapshot() {
         let mut b = HandBox::new(socket, &daemon);
         let s = until(&daemon, &mut b, "snapshot asked for", |_, b| b.keyframe_requests == 1).await;
         assert_eq!(s.cells_active, 0);
-        let cell = config.skin.cells[0].id;
+        let cell = config.skin().cells[0].id;
         b.send(&snapshot(&config, cell, 150));
         let s = until(&daemon, &mut b, "the held touch felt", |s, _| s.cells_active == 1).await;
         assert_eq!(s.boxes[0].sequence_gaps, 0, "no loss: the snapshot came on the start's request");

@@ -6,7 +6,7 @@
 
 use std::time::{Duration, Instant};
 
-use skind::config::Recovery;
+use skind::pipeline::Recovery;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 
@@ -35,7 +35,10 @@ async fn until(
 fn a_recover_while_the_cause_is_present_is_refused_and_the_cleared_fault_says_what_it_waits_for() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
-        let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|c| c.runtime.recovery = Recovery::Manual).await;
+        let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|c| {
+            *c = c.with_edits(|f| f.runtime.recovery = Recovery::Manual).expect("a valid edit")
+        })
+        .await;
 
         // The box falls silent.
         let s = until(&daemon, &mut b, false, "faulted", |s| s.state == "faulted").await;

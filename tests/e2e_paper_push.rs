@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use skind::config::{Config, SkinMode, load};
+use skind::config::{Config, load};
 use skind::pipeline::supervisor::FaultReason;
 use skind::replay::cell_pose;
 use skind::runtime::daemon::{Daemon, Options, RunSummary, TraceSample};
@@ -18,6 +18,7 @@ use skind::sim::skinsim::scenario::{CellFault, FaultKind};
 use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Scenario, SimOptions, SimStats, SkinSim, rtde_q};
 use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+use skind::skin::SkinMode;
 
 /// A scenario and how much of it to run.
 #[derive(Clone, Copy)]
@@ -62,21 +63,33 @@ fn run_with_faults(mode: SkinMode, scene: Scene, faults: &[CellFault]) -> (Confi
         let mut sc = SimConfig::loopback(Flavour::ESeries);
         sc.initial_q = scenario.q_at(0.0);
         let ur = UrSim::start(sc).await.expect("ur-sim");
-        config.rtde.port = ur.rtde_addr().port();
-        config.rtde.script_port = ur.primary_addr().unwrap().port();
-        config.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+        config = config
+            .with_edits(|f| {
+                f.rtde.port = ur.rtde_addr().port();
+                f.rtde.script_port = ur.primary_addr().unwrap().port();
+                f.rtde.dashboard_port = ur.dashboard_addr().unwrap().port();
+            })
+            .expect("a valid edit");
         // Generous supervisor time-outs: on a loaded 2-core VM a debug build's threads can stall
         // for 100 ms, and this test is about the response, not the fault timing (the supervisor's
         // own tests cover that).
-        config.runtime.skin_silence_ms = 1000;
-        config.runtime.heartbeat_timeout_ms = 2000;
-        config.rtde.stale_after_ms = 500;
+        config = config
+            .with_edits(|f| {
+                f.runtime.skin_silence_ms = 1000;
+                f.runtime.heartbeat_timeout_ms = 2000;
+                f.rtde.stale_after_ms = 500;
+            })
+            .expect("a valid edit");
         let listen = format!("127.0.0.1:{}", free_port());
-        config.skin.boxes[0].listen = Some(listen.clone());
-        config.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free_port()));
+        config = config
+            .with_edits(|f| {
+                f.skin.boxes[0].listen = Some(listen.clone());
+                f.skin.boxes[0].command = Some(format!("127.0.0.1:{}", free_port()));
+            })
+            .expect("a valid edit");
         // The box's sockets exist before the daemon starts, so its SET_MODE finds the box.
         let mut transport =
-            Transport::udp(&config.skin.boxes, Some(listen.parse().unwrap())).expect("skin-sim sockets");
+            Transport::udp(&config.skin().boxes, Some(listen.parse().unwrap())).expect("skin-sim sockets");
         let opts = Options { mode: Some(mode), trace: true, ..Options::default() };
         let mut daemon = Daemon::start(&config, &opts).await.expect("daemon");
         assert_eq!(daemon.listen[0].map(|a| a.to_string()), Some(listen));
@@ -352,7 +365,7 @@ fn multi_contact_with_force_events_in_data_and_event_mode_over_loopback() {
 fn a_pressed_cell_that_dies_during_the_push_is_zeroed_in_both_modes() {
     // The cell the push presses most (index 141 of the table: `response` above).
     let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
-    let pressed = config.skin.cells[141].id;
+    let pressed = config.skin().cells[141].id;
     let dead = CellFault { cell: pressed, kind: FaultKind::Dead, start: 4.7 };
     for mode in [SkinMode::Data, SkinMode::Event] {
         let (_, r) = run_with_faults(mode, PAPER_PUSH, &[dead]);

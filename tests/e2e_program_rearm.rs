@@ -5,9 +5,9 @@
 
 use std::time::Duration;
 
-use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
 use skind::sim::ursim::SimEvent;
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{

@@ -6,12 +6,12 @@ use std::collections::HashSet;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::{Daemon, Options, RecordOptions};
 use skind::sim::skinsim::runner::{RunOptions, run_realtime};
 use skind::sim::skinsim::transport::Transport;
 use skind::sim::skinsim::{Scenario, SimOptions, SkinSim};
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::example_arm_on_ursim;
@@ -23,8 +23,12 @@ fn a_recording_has_a_row_per_tick_with_the_arm_state_and_the_pressed_cell() {
     let (config, summary, status) = rt.block_on(async {
         let (ur, config) = example_arm_on_ursim(|c| {
             // Generous time-outs: a loaded machine's debug build, and this is about the file.
-            c.runtime.skin_silence_ms = 1000;
-            c.rtde.stale_after_ms = 500;
+            *c = c
+                .with_edits(|f| {
+                    f.runtime.skin_silence_ms = 1000;
+                    f.rtde.stale_after_ms = 500;
+                })
+                .expect("a valid edit");
         })
         .await;
         let record = Some(RecordOptions { path: path.clone(), interval: Duration::ZERO });
@@ -33,7 +37,7 @@ fn a_recording_has_a_row_per_tick_with_the_arm_state_and_the_pressed_cell() {
         let to = daemon.listen[0].expect("UDP box");
         let cfg = config.clone();
         tokio::task::spawn_blocking(move || {
-            let mut t = Transport::udp(&cfg.skin.boxes, Some(to)).expect("skin-sim sockets");
+            let mut t = Transport::udp(&cfg.skin().boxes, Some(to)).expect("skin-sim sockets");
             let scenario =
                 Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios/paper-push.toml")).unwrap();
             let mut sim = SkinSim::new(&cfg, scenario, SimOptions::default()).expect("skin-sim");
@@ -80,7 +84,7 @@ fn a_recording_has_a_row_per_tick_with_the_arm_state_and_the_pressed_cell() {
     assert!(q.iter().zip(initial).all(|(a, b)| (a - b).abs() < 1e-3), "{q:?}");
 
     // Contact: rows with active cells name a configured cell, and the arm is commanded to move.
-    let ids: HashSet<String> = config.skin.cells.iter().map(|c| c.id.to_string()).collect();
+    let ids: HashSet<String> = config.skin().cells.iter().map(|c| c.id.to_string()).collect();
     let touched: Vec<&Vec<&str>> = rows.iter().filter(|r| r[col("active_cells")] != "0").collect();
     assert!(touched.len() > 100, "{} rows in contact", touched.len());
     assert!(touched.iter().all(|r| ids.contains(r[col("fz_cell")])), "pressed cells are configured ids");

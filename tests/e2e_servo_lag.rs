@@ -10,11 +10,12 @@
 use std::time::{Duration, Instant};
 
 use skin_protocol::{Event, Modality, Record};
-use skind::config::{Config, SkinMode, load};
+use skind::config::{Config, load};
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 use skind::sim::demo::loopback_config;
 use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{HandBox, poll_until, start_daemon};
@@ -58,11 +59,19 @@ async fn arm(behaviour: &str, lag_cycles: usize, qd_noise: f64) -> (std::net::Ud
     sim.qd_noise = qd_noise;
     let ur = UrSim::start(sim).await.expect("ur-sim");
     let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
-    config.control.behaviour = behaviour.into();
+    config = config
+        .with_edits(|f| {
+            f.control.behaviour = behaviour.into();
+        })
+        .expect("a valid edit");
     let mut config = loopback_config(&config, &ur).expect("loopback config");
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("box socket");
     socket.set_nonblocking(true).expect("non-blocking");
-    config.skin.boxes[0].command = Some(socket.local_addr().unwrap().to_string());
+    config = config
+        .with_edits(|f| {
+            f.skin.boxes[0].command = Some(socket.local_addr().unwrap().to_string());
+        })
+        .expect("a valid edit");
     (socket, ur, config)
 }
 
@@ -85,7 +94,7 @@ fn every_behaviour_stays_stable_on_a_lagging_noisy_arm() {
             assert!(drift < 0.005, "{behaviour}: the untouched arm drifted {drift:.4} rad");
 
             // A push on a forearm cell for 0.6 s, then the release.
-            let cell = &config.skin.cells[0];
+            let cell = &config.skin().cells[0];
             let rest: u16 = (cell.baseline[0] * 1023.0).round() as u16;
             let pushed = watch(&mut b, &ur, Duration::from_millis(600), &force(cell.id, rest + 200)).await;
             assert!(pushed > 0.01, "{behaviour}: the push did not move the arm ({pushed:.4} rad/s)");

@@ -6,9 +6,9 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
 use skin_protocol::{FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
-use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
@@ -54,16 +54,20 @@ fn a_second_box_is_waited_for_and_its_silence_is_a_fault_that_names_it() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (ur, config) = example_arm_on_ursim(|config| {
-            let mut second = config.skin.boxes[0].clone();
-            second.id = 2;
-            config.skin.boxes.push(second);
+            *config = config
+                .with_edits(|f| {
+                    let mut second = f.skin.boxes[0].clone();
+                    second.id = 2;
+                    f.skin.boxes.push(second);
+                })
+                .expect("a valid edit");
         })
         .await;
-        assert_eq!(config.runtime.heartbeat_timeout_ms, 500);
+        assert_eq!(config.runtime().heartbeat_timeout_ms, 500);
         let daemon = start_daemon(&config, SkinMode::Event).await;
         let to = |i: usize| daemon.listen[i].expect("UDP box");
         let new_box = |i: usize| HeartbeatBox {
-            id: config.skin.boxes[i].id,
+            id: config.skin().boxes[i].id,
             socket: UdpSocket::bind("127.0.0.1:0").unwrap(),
             to: to(i),
             sequence: 0,

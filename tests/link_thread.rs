@@ -4,9 +4,9 @@
 
 use std::time::Duration;
 
-use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::link_thread::LINK_THREAD_NAME;
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
@@ -45,7 +45,7 @@ fn the_rtde_link_runs_on_its_own_real_time_thread() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (ur, config) = example_arm_on_ursim(|_| {}).await;
-        assert_eq!((config.runtime.link_priority, config.runtime.core), (70, Some(1)));
+        assert_eq!((config.runtime().link_priority, config.runtime().core), (70, Some(1)));
         let daemon = start_daemon(&config, SkinMode::Data).await;
         let tids = threads_named(LINK_THREAD_NAME);
         assert_eq!(tids.len(), 1, "one link thread");

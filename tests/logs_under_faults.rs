@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use skin_protocol::{Command, MAX_FRAME, Record};
-use skind::config::{SkinMode, load};
+use skind::config::load;
 use skind::rtde::RobotState;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
@@ -19,6 +19,7 @@ use skind::runtime::doorbell::TaskBell;
 use skind::runtime::slot::slot;
 use skind::sim::demo::loopback_config;
 use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::skin::SkinMode;
 
 mod daemon_common;
 use daemon_common::{arm_with_hand_driven_box, poll_until, start_daemon};
@@ -134,12 +135,12 @@ fn a_peer_that_stalls_every_session_gives_one_error_per_window_and_the_recovery_
         let (_cmd, command) = slot::<OutputCommand>();
         let flags = Arc::new(LinkFlags::default());
         let link = RobotLink {
-            rtde: config.rtde.clone(),
+            rtde: config.rtde().clone(),
             state,
             command,
             flags: flags.clone(),
             bell: Arc::new(TaskBell::new().unwrap()),
-            rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+            rest_period: config.rtde().hold_exchange_period(config.runtime().rest_period_ms),
         };
         let (_shutdown, shutdown_rx) = tokio::sync::watch::channel(false);
         let task = tokio::spawn(link.run(shutdown_rx));

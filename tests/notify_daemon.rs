@@ -87,10 +87,14 @@ fn start_with(name: &str, nohup: bool) -> Run {
 
     let dir = std::env::temp_dir().join(format!("skind-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut cfg = loopback_config(&config, &ursim).unwrap();
-    for b in &mut cfg.skin.boxes {
-        b.listen = Some(format!("127.0.0.1:{}", free_udp_port().unwrap()));
-    }
+    let cfg = loopback_config(&config, &ursim).unwrap();
+    let cfg = cfg
+        .with_edits(|f| {
+            for b in &mut f.skin.boxes {
+                b.listen = Some(format!("127.0.0.1:{}", free_udp_port().unwrap()));
+            }
+        })
+        .expect("a valid edit");
     let cfg_path = dir.join("arm.toml");
     write_config_file(&original, &cfg, Some(&dir.join("skind.sock")), &cfg_path).unwrap();
     let cfg = skind::config::load(&cfg_path).unwrap();

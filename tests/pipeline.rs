@@ -2,9 +2,10 @@
 //! controlled stop, and a whole control-loop tick without allocation.
 
 use skin_protocol::{CellSample, Event, Modality, Record, Status};
-use skind::config::{self, Config, SkinMode};
+use skind::config::{self, Config};
 use skind::pipeline::supervisor::{FaultReason, SupervisorState};
-use skind::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
+use skind::pipeline::{Pipeline, PipelineParams, RobotInput, SkinInput, TickInput};
+use skind::skin::SkinMode;
 
 const PERIOD_NS: u64 = 2_000_000;
 /// A pose with the forearm well away from every limit.
@@ -41,7 +42,11 @@ struct Rig {
 
 impl Rig {
     fn new(cfg: &Config, mode: SkinMode, dry_run: bool) -> Self {
-        Self { p: Pipeline::new(cfg, mode, dry_run), now: 1_000_000_000, q: Q0, qd: [0.0; 6], connected: true }
+        Self::of(&cfg.pipeline(), mode, dry_run)
+    }
+
+    fn of(params: &PipelineParams, mode: SkinMode, dry_run: bool) -> Self {
+        Self { p: Pipeline::new(params, mode, dry_run), now: 1_000_000_000, q: Q0, qd: [0.0; 6], connected: true }
     }
 
     fn frame(&mut self, records: &[Record]) {
@@ -99,9 +104,13 @@ fn becomes_active_with_skin_and_robot_and_rests_without_touch() {
 #[test]
 fn every_box_must_be_heard_and_one_silent_box_faults() {
     let mut cfg = config();
-    let mut second = cfg.skin.boxes[0].clone();
-    second.id = 2;
-    cfg.skin.boxes.push(second);
+    cfg = cfg
+        .with_edits(|f| {
+            let mut second = f.skin.boxes[0].clone();
+            second.id = 2;
+            f.skin.boxes.push(second);
+        })
+        .expect("a valid edit");
     let mut rig = Rig::new(&cfg, SkinMode::Data, false);
     let frame_of = |rig: &mut Rig, box_id: u16| {
         rig.p.on_skin(&SkinInput::Frame { box_id, arrival_ns: rig.now, gaps: 0, order: rig.now });
@@ -121,7 +130,7 @@ fn every_box_must_be_heard_and_one_silent_box_faults() {
     assert_eq!(rig.state(), SupervisorState::Active);
     assert_eq!(rig.p.status().problem, None);
     // Box 2 falls silent while box 1 keeps sending: skin_silence_ms later, a fault naming it.
-    let silence_ticks = cfg.runtime.skin_silence_ms * 1_000_000 / PERIOD_NS;
+    let silence_ticks = cfg.runtime().skin_silence_ms * 1_000_000 / PERIOD_NS;
     for _ in 0..=silence_ticks {
         frame_of(&mut rig, 1);
         rig.tick();
@@ -193,7 +202,7 @@ fn event_mode_reacts_like_data_mode() {
 #[test]
 fn skin_silence_faults_ramps_to_zero_and_recovers() {
     let cfg = config();
-    let decel = cfg.runtime.fault_deceleration;
+    let decel = cfg.runtime().fault_deceleration;
     let mut rig = Rig::new(&cfg, SkinMode::Data, false);
     for _ in 0..150 {
         rig.frame(&[Record::Data(pressed(1, 150))]);
@@ -202,7 +211,7 @@ fn skin_silence_faults_ramps_to_zero_and_recovers() {
     let moving = rig.qd;
     assert!(norm(&moving) > 0.01);
     // The box goes quiet: after skin_silence_ms the supervisor faults.
-    let silence_ticks = cfg.runtime.skin_silence_ms * 1_000_000 / PERIOD_NS;
+    let silence_ticks = cfg.runtime().skin_silence_ms * 1_000_000 / PERIOD_NS;
     let mut prev = rig.qd;
     let mut faulted_at = None;
     for k in 0..(silence_ticks + 400) {
@@ -244,7 +253,7 @@ fn missed_heartbeats_fault_in_event_mode() {
     }
     assert_eq!(rig.state(), SupervisorState::Active);
     // Frames without heartbeats do not count as heartbeats.
-    let ticks = cfg.runtime.heartbeat_timeout_ms * 1_000_000 / PERIOD_NS + 5;
+    let ticks = cfg.runtime().heartbeat_timeout_ms * 1_000_000 / PERIOD_NS + 5;
     for _ in 0..ticks {
         rig.frame(&[]);
         rig.tick();
@@ -367,9 +376,8 @@ fn force_events(value: u16) -> Vec<Record> {
 #[test]
 fn event_mode_rests_when_quiet_and_a_touch_gets_the_same_response_as_without_rest() {
     let cfg = config();
-    let mut never = cfg.clone();
-    never.runtime.rest_period_ms = 0;
-    let rest_ns = cfg.runtime.rest_period_ms * 1_000_000;
+    let never = cfg.with_edits(|f| f.runtime.rest_period_ms = 0).expect("a valid edit");
+    let rest_ns = cfg.runtime().rest_period_ms * 1_000_000;
     let mut resting = Rig::new(&cfg, SkinMode::Event, false);
     let mut awake = Rig::new(&never, SkinMode::Event, false);
     // Quiet: heartbeats only, 2 ms ticks until the rest begins.
@@ -386,7 +394,7 @@ fn event_mode_rests_when_quiet_and_a_touch_gets_the_same_response_as_without_res
         }
     }
     let k = rested_at.expect("the quiet arm rests");
-    let quiet_ticks = (cfg.runtime.rest_after_ms * 1_000_000 / PERIOD_NS) as usize;
+    let quiet_ticks = (cfg.runtime().rest_after_ms * 1_000_000 / PERIOD_NS) as usize;
     assert!((quiet_ticks..quiet_ticks + 5).contains(&k), "rested after {k} ticks");
     assert_eq!(resting.state(), SupervisorState::Active);
     // Resting: one tick per rest period for 2 s; heartbeats still arrive; nothing moves.
@@ -529,7 +537,7 @@ fn leaving_a_rest_keeps_the_slack_until_a_fresh_robot_state_arrives() {
         }
     }
     let slack_ms =
-        cfg.rtde.stale_after_ms + cfg.rtde.hold_exchange_period(cfg.runtime.rest_period_ms).as_millis() as u64;
+        cfg.rtde().stale_after_ms + cfg.rtde().hold_exchange_period(cfg.runtime().rest_period_ms).as_millis() as u64;
     assert_eq!(faulted_at, Some(slack_ms + 2), "stale once older than stale_after + the exchange period");
 }
 
@@ -539,8 +547,7 @@ fn leaving_a_rest_keeps_the_slack_until_a_fresh_robot_state_arrives() {
 #[test]
 fn the_tick_that_ends_a_rest_integrates_one_nominal_period() {
     let cfg = config();
-    let mut never = cfg.clone();
-    never.runtime.rest_period_ms = 0;
+    let never = cfg.with_edits(|f| f.runtime.rest_period_ms = 0).expect("a valid edit");
     let mut resting = Rig::new(&cfg, SkinMode::Event, false);
     let mut awake = Rig::new(&never, SkinMode::Event, false);
     for _ in 0..200 {
@@ -568,9 +575,9 @@ fn the_tick_that_ends_a_rest_integrates_one_nominal_period() {
 /// than 40 rad/s^2 and stop the program.
 #[test]
 fn controlled_stop_with_a_large_fault_deceleration_does_not_panic() {
-    let mut cfg = config();
-    cfg.runtime.fault_deceleration = 50.0;
-    let mut rig = Rig::new(&cfg, SkinMode::Data, false);
+    let mut params = config().pipeline();
+    params.fault_deceleration = 50.0;
+    let mut rig = Rig::of(&params, SkinMode::Data, false);
     for _ in 0..150 {
         rig.frame(&[Record::Data(pressed(1, 150))]);
         rig.tick();
@@ -605,8 +612,8 @@ fn controlled_stop_with_a_large_fault_deceleration_does_not_panic() {
 fn a_keyframe_clears_a_cell_whose_release_fell_under_the_event_threshold() {
     use skin_protocol::KeyframeEntry;
     let cfg = config_with(|t| t.replace("f_z_e_th = 0.05", "f_z_e_th = 0.5 "));
-    let cell = &cfg.skin.cells[0];
-    let raw = |fz: f64| (((fz / cfg.gains.alpha_p) / cell.scale[3] + cell.baseline[3]) * 65536.0).round() as u16;
+    let cell = &cfg.skin().cells[0];
+    let raw = |fz: f64| (((fz / cfg.gains().alpha_p) / cell.scale[3] + cell.baseline[3]) * 65536.0).round() as u16;
     let prox = |v: u16| {
         Record::Event(Event { cell: cell.id, modality: Modality::Proximity, channel: 0, value: v, time_offset_us: 0 })
     };
@@ -688,7 +695,7 @@ enum Fault {
 /// fault (rad/s^2), and the most any joint's |command| rose from one fault tick to the next
 /// (rad/s), when cell 1 pushes it towards its limits for `press_ticks` and then `fault` comes.
 fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64, f64) {
-    let (q_min, q_max) = cfg.control.limits.soft_position_limits([(-7.0, 7.0); 6]);
+    let (q_min, q_max) = cfg.file().control.limits.soft_position_limits([(-7.0, 7.0); 6]);
     let mut rig = Rig::new(cfg, SkinMode::Data, false);
     for _ in 0..10 {
         rig.frame(&[Record::Data(pressed(1, 4))]);
@@ -749,7 +756,7 @@ fn run_to_limit(cfg: &Config, press_ticks: usize, fault: Fault) -> (f64, f64, f6
 fn a_fault_ramp_keeps_the_arm_inside_the_soft_position_limits() {
     for decel in [1.0, 3.0, 4.0, 6.0] {
         let cfg = soft_limits_config(decel);
-        let a_max = cfg.control.limits.accel_max.iter().fold(0.0f64, |m, a| m.max(*a));
+        let a_max = cfg.file().control.limits.accel_max.iter().fold(0.0f64, |m, a| m.max(*a));
         let (no_fault, _, _) = run_to_limit(&cfg, 600, Fault::None);
         assert!(no_fault <= 1e-9, "without a fault the conditioning keeps the limits: {no_fault} rad");
         for fault in [Fault::LinkDown, Fault::BadState, Fault::SlowArmBadStates] {
@@ -783,8 +790,8 @@ fn a_fault_ramp_keeps_the_arm_inside_the_soft_position_limits() {
 fn switches_and_recovery_keep_the_rate_and_velocity_limits() {
     use skind::control::behaviour::Preset;
     let cfg = config();
-    let a_max = cfg.control.limits.accel_max;
-    let v_max = cfg.control.limits.qd_max;
+    let a_max = cfg.file().control.limits.accel_max;
+    let v_max = cfg.file().control.limits.qd_max;
     let mut rig = Rig::new(&cfg, SkinMode::Data, false);
     let mut prev = [0.0; 6];
     let (mut worst_a, mut worst_v) = (0.0f64, 0.0f64);
@@ -837,7 +844,7 @@ fn after_a_stalled_state_stream_the_ramp_never_commands_more_than_the_arm_does()
     assert!(peak > 0.05, "the touch moves the arm: {moving:?}");
     // The stall: the last state again and again, for stale_after_ms plus half the ramp.
     let last = RobotInput { qd: rig.qd, ..robot(rig.now, rig.q) };
-    let stall_ns = cfg.rtde.stale_after_ms * 1_000_000 + (0.5 * peak / 1.0 * 1e9) as u64;
+    let stall_ns = cfg.rtde().stale_after_ms * 1_000_000 + (0.5 * peak / 1.0 * 1e9) as u64;
     let mut ramp = [0.0; 6];
     for _ in 0..stall_ns / PERIOD_NS {
         rig.frame(&[Record::Data(pressed(1, 400))]);

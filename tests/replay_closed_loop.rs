@@ -2,9 +2,10 @@
 //! the closed loop moving the arm away from paper-push's stimulus, and data mode vs event mode
 //! (the first paper's Fig. 7 claim). docs/replay.md has the tolerances and why.
 
-use skind::config::{Config, SkinMode, load};
+use skind::config::{Config, load};
 use skind::replay::{ClosedLoop, GenerateOptions, Generated, replay};
 use skind::sim::skinsim::Scenario;
+use skind::skin::SkinMode;
 
 fn config() -> Config {
     load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("example config")
@@ -35,7 +36,7 @@ fn normal_displacement(g: &Generated, cell: u16) -> (f64, f64) {
     let first = g.cell_trace.first().expect("trace");
     let n = {
         let c = config();
-        let i = c.skin.cells.iter().position(|c| c.id == cell).expect("cell");
+        let i = c.skin().cells.iter().position(|c| c.id == cell).expect("cell");
         skind::replay::cell_pose(&c, i, &g.q[0]).1
     };
     let last = g.cell_trace.last().expect("trace");
@@ -50,8 +51,8 @@ fn replaying_a_recording_twice_gives_byte_identical_commands_and_the_closed_loop
         let g = closed(&c, mode, None);
         assert!(g.commands.moving_ticks() > 50, "{mode:?}: the push must move the arm");
         let ticks = g.commands.samples.len() as u64;
-        let (a, ca) = replay(&c, mode, &g.recording, 0, ticks);
-        let (b, cb) = replay(&c, mode, &g.recording, 0, ticks);
+        let (a, ca) = replay(&c.pipeline(), mode, &g.recording, 0, ticks);
+        let (b, cb) = replay(&c.pipeline(), mode, &g.recording, 0, ticks);
         assert_eq!(a.to_bytes(), b.to_bytes(), "{mode:?}: two replays differ");
         assert_eq!(ca, cb);
         // The open-loop replay of what the closed loop saw is the closed loop's command stream.
@@ -61,7 +62,7 @@ fn replaying_a_recording_twice_gives_byte_identical_commands_and_the_closed_loop
         // A changed input changes the stream (the comparison can fail).
         let mut other = g.recording.clone();
         other.items.retain(|i| !matches!(i, skind::replay::Timed::Skin { arrival_ns, .. } if *arrival_ns > 4_500_000_000 && *arrival_ns < 4_600_000_000));
-        let (d, _) = replay(&c, mode, &other, 0, ticks);
+        let (d, _) = replay(&c.pipeline(), mode, &other, 0, ticks);
         assert_ne!(a.to_bytes(), d.to_bytes(), "{mode:?}: dropping 100 ms of frames must show");
     }
 }

@@ -5,10 +5,11 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use skind::config::{Config, SkinMode, load};
+use skind::config::{Config, load};
 use skind::replay::{pcap, replay};
 use skind::runtime::daemon::{Daemon, Options};
 use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
+use skind::skin::SkinMode;
 
 fn config() -> Config {
     load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("example config")
@@ -71,7 +72,7 @@ fn a_written_capture_reads_back_and_replays_on_the_virtual_clock() {
 
     // On the virtual clock: paced on the capture's timestamps relative to the first.
     let rec = pcap::to_recording(&cap, 1_000_000_000);
-    let (cmds, counters) = replay(&c, SkinMode::Data, &rec, 1_000_000_000, 510);
+    let (cmds, counters) = replay(&c.pipeline(), SkinMode::Data, &rec, 1_000_000_000, 510);
     assert_eq!(counters.frames, fr.len() as u64);
     assert_eq!(counters.records, records);
     assert_eq!((counters.malformed_frames, counters.sequence_gaps), (0, 0));
@@ -85,11 +86,15 @@ fn a_capture_played_into_the_daemon_socket_arrives_whole() {
     let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
     let listen = probe.local_addr().unwrap();
     drop(probe);
-    c.skin.boxes[0].listen = Some(listen.to_string());
-    c.skin.boxes[0].command = Some("127.0.0.1:9".into()); // discard: nothing answers SET_MODE
-    c.rtde.port = 9; // no robot: the box counters do not depend on it
-    c.rtde.script_port = 9;
-    c.rtde.dashboard_port = 9;
+    c = c
+        .with_edits(|f| {
+            f.skin.boxes[0].listen = Some(listen.to_string());
+            f.skin.boxes[0].command = Some("127.0.0.1:9".into()); // discard: nothing answers SET_MODE
+            f.rtde.port = 9; // no robot: the box counters do not depend on it
+            f.rtde.script_port = 9;
+            f.rtde.dashboard_port = 9;
+        })
+        .expect("a valid edit");
     let (fr, records) = frames(&c, 4.0, 1.0);
     let cap = pcap::read(write_pcap(&fr, listen.port()).as_slice(), None).unwrap();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();

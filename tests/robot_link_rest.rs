@@ -28,12 +28,12 @@ fn link_for(
     let flags = Arc::new(LinkFlags::default());
     let bell = Arc::new(TaskBell::new().unwrap());
     let link = RobotLink {
-        rtde: config.rtde.clone(),
+        rtde: config.rtde().clone(),
         state: state_w,
         command: cmd_r,
         flags: flags.clone(),
         bell: bell.clone(),
-        rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+        rest_period: config.rtde().hold_exchange_period(config.runtime().rest_period_ms),
     };
     (link, state_r, cmd_w, flags, bell, config)
 }
@@ -75,7 +75,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
         assert!((10..=30).contains(&states) && rest >= 10, "{states} states, {rest} rest exchanges");
         let age_ms = state_r.read().map(|s| s.age_ns(monotonic_ns()) as f64 * 1e-6).unwrap();
         assert!(age_ms < 200.0, "the newest state is {age_ms} ms old while resting");
-        let mode_register = config.rtde.input_register_base as usize + 1;
+        let mode_register = config.rtde().input_register_base as usize + 1;
         let (mode, playing) = ur.with_controller(|c| (c.inputs.int[mode_register], c.program.is_some()));
         assert_eq!((mode, playing), (CommandMode::Hold.register(), true), "the program holds while the loop rests");
         assert!(

@@ -62,18 +62,22 @@ fn start_link_via(ur: &UrSim, script_port: Option<u16>) -> Link {
     let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
     let mut config = loopback_config(&config, ur).unwrap();
     if let Some(port) = script_port {
-        config.rtde.script_port = port;
+        config = config
+            .with_edits(|f| {
+                f.rtde.script_port = port;
+            })
+            .expect("a valid edit");
     }
     let (state_w, _state_r) = slot::<RobotState>();
     let (cmd, cmd_r) = slot::<OutputCommand>();
     let flags = Arc::new(LinkFlags::default());
     let link = RobotLink {
-        rtde: config.rtde.clone(),
+        rtde: config.rtde().clone(),
         state: state_w,
         command: cmd_r,
         flags: flags.clone(),
         bell: Arc::new(TaskBell::new().unwrap()),
-        rest_period: config.rtde.hold_exchange_period(config.runtime.rest_period_ms),
+        rest_period: config.rtde().hold_exchange_period(config.runtime().rest_period_ms),
     };
     let (shutdown, shutdown_rx) = tokio::sync::watch::channel(false);
     let task = tokio::spawn(link.run(shutdown_rx));

@@ -5,7 +5,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skind::config::{Recovery, SkinMode};
+use skind::pipeline::Recovery;
 use skind::pipeline::supervisor::{Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use skind::runtime::alloc_guard::{self, AllocCounts, CountingAlloc};
 use skind::runtime::histogram::Histogram;
@@ -14,6 +14,7 @@ use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig};
 use skind::runtime::sequence::SeqTracker;
 use skind::runtime::slot::slot;
 use skind::runtime::stats::BoxCounters;
+use skind::skin::SkinMode;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc::new();

@@ -5,9 +5,10 @@
 //! one that pressed faults the supervisor, which ramps the command to zero.
 
 use skin_protocol::{CellSample, Record};
-use skind::config::{self, SkinMode};
+use skind::config;
 use skind::pipeline::supervisor::{FaultReason, SupervisorState};
 use skind::pipeline::{Pipeline, RobotInput, SkinInput, TickInput, TickOutput};
+use skind::skin::SkinMode;
 
 const PERIOD_NS: u64 = 2_000_000;
 const Q0: [f64; 6] = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0];
@@ -28,8 +29,14 @@ struct Rig {
 impl Rig {
     fn new() -> Self {
         let cfg = config::load("config/minimal.toml").unwrap();
-        assert_eq!(cfg.runtime.skin_silence_ms, 100);
-        Self { p: Pipeline::new(&cfg, SkinMode::Data, false), now: 1_000_000_000, q: Q0, qd: [0.0; 6], states: vec![] }
+        assert_eq!(cfg.runtime().skin_silence_ms, 100);
+        Self {
+            p: Pipeline::new(&cfg.pipeline(), SkinMode::Data, false),
+            now: 1_000_000_000,
+            q: Q0,
+            qd: [0.0; 6],
+            states: vec![],
+        }
     }
 
     /// One tick with a frame of `(cell, force)` samples.
@@ -116,7 +123,7 @@ fn a_silent_cell_that_did_not_press_is_counted_not_faulted() {
 #[test]
 fn event_mode_takes_no_cell_for_silent() {
     let cfg = config::load("config/minimal.toml").unwrap();
-    let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+    let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
     let mut now = 1_000_000_000u64;
     for _ in 0..500 {
         p.on_skin(&SkinInput::Frame { box_id: 1, arrival_ns: now, gaps: 0, order: now });
@@ -134,9 +141,9 @@ fn event_mode_takes_no_cell_for_silent() {
 #[test]
 fn event_mode_zeroes_a_pressed_cell_a_complete_snapshot_leaves_out() {
     let cfg = config::load("config/minimal.toml").unwrap();
-    let ids: Vec<u16> = cfg.skin.cells.iter().map(|c| c.id).collect();
+    let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
     assert_eq!(ids, [1, 2, 3, 4]);
-    let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+    let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
     let mut now = 1_000_000_000u64;
     let mut states = Vec::new();
     let mut tick = |p: &mut Pipeline, records: &[Record]| {
@@ -219,12 +226,16 @@ fn keyframes(id: u16, cells: &[u16], total: u16) -> Vec<Record> {
 /// complete snapshot does not take box 2's pressed cell for offline.
 #[test]
 fn a_snapshot_of_one_box_leaves_the_cells_of_another_alone() {
-    let mut cfg = config::load("config/minimal.toml").unwrap();
-    let mut second = cfg.skin.boxes[0].clone();
-    second.id = 2;
-    cfg.skin.boxes.push(second);
-    assert!(cfg.skin.cells.iter().all(|c| c.box_id == 1));
-    let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+    let cfg = config::load("config/minimal.toml").unwrap();
+    let cfg = cfg
+        .with_edits(|f| {
+            let mut second = f.skin.boxes[0].clone();
+            second.id = 2;
+            f.skin.boxes.push(second);
+        })
+        .expect("a valid edit");
+    assert!(cfg.skin().cells.iter().all(|c| c.box_id == 1));
+    let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
     let mut now = 1_000_000_000u64;
     let mut tick = |p: &mut Pipeline, box1: &[Record], box2: &[Record]| {
         frame_of(p, 1, now, box1);
@@ -260,7 +271,7 @@ fn a_late_duplicate_frame_does_not_complete_a_snapshot_early() {
         buf[..n].to_vec()
     };
     let cfg = config::load("config/minimal.toml").unwrap();
-    let mut r = Replayer::new(&cfg, SkinMode::Event);
+    let mut r = Replayer::new(&cfg.pipeline(), SkinMode::Event);
     let (mut now, mut seq) = (1_000_000_000u64, 1u32);
     let heartbeat = [Record::Status(Default::default())];
     let step = |r: &mut Replayer, frames: &[Vec<u8>], now: &mut u64| {
@@ -299,7 +310,7 @@ fn a_late_duplicate_frame_does_not_complete_a_snapshot_early() {
 #[test]
 fn a_box_that_takes_a_switch_into_data_mode_late_is_not_its_cells_silence() {
     let cfg = config::load("config/minimal.toml").unwrap();
-    let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+    let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
     let mut now = 1_000_000_000u64;
     let mut tick = |p: &mut Pipeline, records: &[Record]| {
         frame_of(p, 1, now, records);
@@ -330,11 +341,15 @@ fn a_box_that_takes_a_switch_into_data_mode_late_is_not_its_cells_silence() {
 /// out is zeroed; box 2's cells are left alone.
 #[test]
 fn records_of_a_frame_split_by_the_drain_stay_with_their_box() {
-    let mut cfg = config::load("config/minimal.toml").unwrap();
-    let mut second = cfg.skin.boxes[0].clone();
-    second.id = 2;
-    cfg.skin.boxes.push(second);
-    let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+    let cfg = config::load("config/minimal.toml").unwrap();
+    let cfg = cfg
+        .with_edits(|f| {
+            let mut second = f.skin.boxes[0].clone();
+            second.id = 2;
+            f.skin.boxes.push(second);
+        })
+        .expect("a valid edit");
+    let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
     let mut now = 1_000_000_000u64;
     let frame = |p: &mut Pipeline, queue: usize, box_id: u16, now: u64, records: &[Record]| {
         p.on_skin_from(queue, &SkinInput::Frame { box_id, arrival_ns: now, gaps: 0, order: now });
@@ -379,7 +394,7 @@ fn a_box_with_no_cell_online_zeroes_its_pressed_cell_in_both_modes() {
     use skin_protocol::{Health, Status};
     for switch_to_data in [false, true] {
         let cfg = config::load("config/minimal.toml").unwrap();
-        let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+        let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
         let mut now = 1_000_000_000u64;
         let mut tick = |p: &mut Pipeline, records: &[Record]| {
             p.on_skin(&SkinInput::Frame { box_id: 1, arrival_ns: now, gaps: 0, order: now });
@@ -422,11 +437,15 @@ fn a_box_with_no_cell_online_zeroes_its_pressed_cell_in_both_modes() {
 /// A drain that ends inside box 1's frame, before its STATUS: the heartbeat is still box 1's.
 #[test]
 fn a_heartbeat_split_off_its_frame_by_the_drain_is_its_boxs() {
-    let mut cfg = config::load("config/minimal.toml").unwrap();
-    let mut second = cfg.skin.boxes[0].clone();
-    second.id = 2;
-    cfg.skin.boxes.push(second);
-    let mut p = Pipeline::new(&cfg, SkinMode::Event, false);
+    let cfg = config::load("config/minimal.toml").unwrap();
+    let cfg = cfg
+        .with_edits(|f| {
+            let mut second = f.skin.boxes[0].clone();
+            second.id = 2;
+            f.skin.boxes.push(second);
+        })
+        .expect("a valid edit");
+    let mut p = Pipeline::new(&cfg.pipeline(), SkinMode::Event, false);
     let t = 1_000_000_000u64;
     p.on_skin_from(0, &SkinInput::Frame { box_id: 1, arrival_ns: t, gaps: 0, order: t });
     p.on_skin_from(1, &SkinInput::Frame { box_id: 2, arrival_ns: t + 5, gaps: 0, order: t + 5 });

@@ -9,10 +9,11 @@
 //!   fault the daemon with a sequence-gap storm.
 
 use skin_protocol::{CellSample, Event, Flags, FrameHeader, KeyframeEntry, Modality, Mode, Record, Status};
-use skind::config::{self, Config, SkinMode};
+use skind::config::{self, Config};
 use skind::pipeline::RobotInput;
 use skind::pipeline::supervisor::SupervisorState;
 use skind::replay::{Replayer, Timed};
+use skind::skin::SkinMode;
 
 const PERIOD_NS: u64 = 2_000_000;
 const Q0: [f64; 6] = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0];
@@ -78,7 +79,7 @@ impl Rig {
     }
 
     fn with(config: &Config, mode: SkinMode) -> Self {
-        Self { r: Replayer::new(config, mode), now: 1_000_000_000, q: Q0, qd: [0.0; 6] }
+        Self { r: Replayer::new(&config.pipeline(), mode), now: 1_000_000_000, q: Q0, qd: [0.0; 6] }
     }
 
     /// Delivers `bytes` (if any) and runs one tick; returns the commanded joint speeds.
@@ -251,7 +252,7 @@ fn a_late_frame_of_the_box_a_cell_left_does_not_set_it_back() {
         "[[skin.box]]\nid = 2\ntransport = \"udp\"\nlisten = \"127.0.0.1:50102\"\nsource = \"127.0.0.1\"\ncommand = \"127.0.0.1:50103\"\n\n[[skin.cell]]\nid = 1\n",
     );
     let cfg = config::parse(&text, concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).expect("two boxes");
-    assert_eq!(cfg.skin.boxes.len(), 2);
+    assert_eq!(cfg.skin().boxes.len(), 2);
     let mut rig = Rig::with(&cfg, SkinMode::Data);
     rig.tick(Some(frame_of(1, 0, Flags::RESTART, &[Record::Data(sample(1, RELEASED))])));
     rig.tick(Some(frame_of(1, 3, Flags::NONE, &[heartbeat()])));

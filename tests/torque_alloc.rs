@@ -52,7 +52,7 @@ fn ticks_allocate_nothing() {
     let mut rng = Rng(42);
     let robot = RobotModel::ur5();
     let cells = random_cells(&mut rng, 200);
-    let th = skind::config::Thresholds { f_c_th: 0.01, f_p_th: 0.05, f_z_th: 0.2, f_z_e_th: 0.05, q_e_th: 1e-4 };
+    let th = skind::skin::Thresholds { f_c_th: 0.01, f_p_th: 0.05, f_z_th: 0.2, f_z_e_th: 0.05, q_e_th: 1e-4 };
     let g = gains();
     let index = CellIndex::new(&cells).unwrap();
     let calibration = Calibration::new(&cells);
@@ -67,8 +67,8 @@ fn ticks_allocate_nothing() {
     let qs: Vec<[f64; 6]> = (0..120).map(|t| if t % 3 == 0 { [0.2; 6] } else { rng.q() }).collect();
 
     for alg in [Algorithm::ComponentWise, Algorithm::CellWise] {
-        let mut data = DataController::from_parts(&robot, &cells, &th, &g, alg);
-        let mut event = EventController::from_parts(&robot, &cells, &th, &g, alg);
+        let mut data = DataController::new(&robot, &cells, &th, &g, alg);
+        let mut event = EventController::new(&robot, &cells, &th, &g, alg);
         let before = allocations();
         let mut sink = 0.0;
         for (t, q) in qs.iter().enumerate() {

@@ -32,10 +32,10 @@ proptest! {
         let g = gains();
         let mut taus = Vec::new();
         for alg in [Algorithm::CellWise, Algorithm::ComponentWise] {
-            let mut d = DataController::from_parts(&robot, &cells, &th, &g, alg);
+            let mut d = DataController::new(&robot, &cells, &th, &g, alg);
             d.set_fz(0, fz);
             taus.push(d.update(&q));
-            let mut e = EventController::from_parts(&robot, &cells, &th, &g, alg);
+            let mut e = EventController::new(&robot, &cells, &th, &g, alg);
             e.update(&q);
             e.on_event(0, CellEvent::Force(fz / g.alpha_c));
             taus.push(e.tau());
@@ -61,12 +61,13 @@ proptest! {
 #[test]
 fn minimal_config_cell_moves_inward() {
     let cfg = skind::config::load("config/minimal.toml").unwrap();
-    let mut d = DataController::new(&cfg, Algorithm::ComponentWise);
+    let mut d =
+        DataController::new(cfg.robot(), &cfg.skin().cells, &cfg.thresholds(), &cfg.gains(), Algorithm::ComponentWise);
     d.on_sample(0, 0.5, 0.0); // F_z = 40 * 0.5 = 20 N
     let q = [0.0, -1.0, 1.0, 0.0, 0.5, 0.0];
     let tau = d.update(&q);
-    let frames = forward_kinematics(&cfg.robot, &q);
-    let pose = point_pose(&frames, 3, &cfg.skin.cells[0].pose);
+    let frames = forward_kinematics(&cfg.robot(), &q);
+    let pose = point_pose(&frames, 3, &cfg.skin().cells[0].pose);
     let n: Vector3<f64> = pose.fixed_view::<3, 1>(0, 2).into_owned();
     let p: Vector3<f64> = pose.fixed_view::<3, 1>(0, 3).into_owned();
     let jv = point_jacobian(&frames, 3, &p).fixed_rows::<3>(0).into_owned();

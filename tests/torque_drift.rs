@@ -8,11 +8,11 @@
 
 mod torque_common;
 
-use skind::config::Thresholds;
 use skind::control::torque::{
     Algorithm, CellEvent, CellTerms, DataController, EventController, JointTerms, cell_torque_componentwise,
 };
 use skind::model::{DOF, RobotModel};
+use skind::skin::Thresholds;
 use torque_common::*;
 
 #[cfg(not(debug_assertions))]
@@ -28,7 +28,7 @@ fn ten_million_events_do_not_drift() {
     let th = Thresholds { f_c_th: 0.0, f_p_th: 0.0, f_z_th: 0.0, f_z_e_th: 0.0, q_e_th: 0.0 };
     let g = gains();
     let q = [0.3, -1.1, 1.4, -0.2, 0.9, 0.1];
-    let mut event = EventController::from_parts(&robot, &cells, &th, &g, Algorithm::ComponentWise);
+    let mut event = EventController::new(&robot, &cells, &th, &g, Algorithm::ComponentWise);
     event.update(&q);
 
     // A plain running sum of the same increments, to show what the compensation removes.
@@ -55,7 +55,7 @@ fn ten_million_events_do_not_drift() {
     assert_eq!(event.stats().events_applied as usize + event.stats().events_ignored as usize, EVENTS);
 
     // Fresh sum over the active cells: a new data-mode controller with the same F_z,i.
-    let mut data = DataController::from_parts(&robot, &cells, &th, &g, Algorithm::ComponentWise);
+    let mut data = DataController::new(&robot, &cells, &th, &g, Algorithm::ComponentWise);
     for (i, &fz) in event.fz_all().iter().enumerate() {
         data.set_fz(i, fz);
     }

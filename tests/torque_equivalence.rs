@@ -44,7 +44,7 @@ proptest! {
         // Both data controllers give the same tau as the reference.
         let th = zero_thresholds();
         for alg in [Algorithm::CellWise, Algorithm::ComponentWise] {
-            let mut c = DataController::from_parts(&robot, &cells, &th, &gains(), alg);
+            let mut c = DataController::new(&robot, &cells, &th, &gains(), alg);
             for (i, &f) in fz.iter().enumerate() { c.set_fz(i, f); }
             let tau = c.update(&q);
             prop_assert!(max_diff(&tau, &reference) <= 1e-10 * max_abs(&reference).max(1e-12), "{:?}", alg);

@@ -3,10 +3,10 @@
 
 mod torque_common;
 
-use skind::config::{Cell, Gains, Thresholds};
 use skind::control::torque::{Algorithm, CellEvent, DataController, EventController};
 use skind::model::{DOF, RobotModel};
 use skind::skin::Fusion;
+use skind::skin::{Cell, Gains, Thresholds};
 use torque_common::*;
 
 /// One step of a stimulus: new (F_c, F_p) of some cells, and the joint position.
@@ -52,8 +52,8 @@ fn run(
     mut check: impl FnMut(&DataController, &EventController, &[f64; DOF], &[f64; DOF]),
 ) {
     let g = gains();
-    let mut data = DataController::from_parts(robot, cells, th, &g, Algorithm::ComponentWise);
-    let mut event = EventController::from_parts(robot, cells, th, &g, Algorithm::ComponentWise);
+    let mut data = DataController::new(robot, cells, th, &g, Algorithm::ComponentWise);
+    let mut event = EventController::new(robot, cells, th, &g, Algorithm::ComponentWise);
     let mut last = vec![(0.0, 0.0); cells.len()];
     let mut current = vec![(0.0, 0.0); cells.len()];
     for step in steps {
@@ -178,7 +178,7 @@ fn event_threshold_and_joint_threshold_follow_alg_5_and_6() {
     let cells = random_cells(&mut Rng(7), 3);
     let th = Thresholds { f_c_th: 0.0, f_p_th: 0.0, f_z_th: 0.0, f_z_e_th: 1.0, q_e_th: 0.01 };
     let g = Gains { alpha_c: 10.0, alpha_p: 0.0 };
-    let mut e = EventController::from_parts(&robot, &cells, &th, &g, Algorithm::ComponentWise);
+    let mut e = EventController::new(&robot, &cells, &th, &g, Algorithm::ComponentWise);
     let q0 = [0.1, -1.0, 1.2, 0.3, -0.4, 0.5];
     e.update(&q0);
     assert_eq!(e.stats().joint_events, 1); // the first update is always a joint event
@@ -220,11 +220,16 @@ fn event_threshold_and_joint_threshold_follow_alg_5_and_6() {
 #[test]
 fn a_release_is_never_lost_to_the_event_threshold() {
     let mut cfg = skind::config::load("config/minimal.toml").unwrap();
-    cfg.thresholds.f_z_e_th = 0.5;
+    cfg = cfg
+        .with_edits(|f| {
+            f.thresholds.f_z_e_th = 0.5;
+        })
+        .expect("a valid edit");
     let q0 = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0];
-    let mut c = EventController::new(&cfg, Algorithm::ComponentWise);
+    let mut c =
+        EventController::new(cfg.robot(), &cfg.skin().cells, &cfg.thresholds(), &cfg.gains(), Algorithm::ComponentWise);
     c.update(&q0);
-    let alpha_p = cfg.gains.alpha_p;
+    let alpha_p = cfg.gains().alpha_p;
     assert!(c.on_event(0, CellEvent::Proximity(1.2 / alpha_p)));
     assert!(c.on_event(0, CellEvent::Proximity(0.3 / alpha_p)));
     assert!(!c.on_event(0, CellEvent::Proximity(0.5 / alpha_p)), "0.2 N < F_z,e,th between two touches");

@@ -119,8 +119,8 @@ impl Row {
             _ => format!("active {}, command {}", fmt_mm(&recover, 0), fmt_mm(&follow, 0)),
         };
         let mode = match spec.mode {
-            skind::config::SkinMode::Data => "data",
-            skind::config::SkinMode::Event => "event",
+            skind::skin::SkinMode::Data => "data",
+            skind::skin::SkinMode::Event => "event",
         };
         Row {
             cells: vec![

@@ -11,10 +11,11 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use skin_protocol::{Frame, Record};
-use skind::config::{Config, SkinMode};
+use skind::config::Config;
 use skind::runtime::rt::monotonic_ns;
 use skind::sim::skinsim::transport::{Peer, Transport};
 use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
+use skind::skin::SkinMode;
 
 /// Link faults the sender applies.
 pub const NORMAL: u8 = 0;
@@ -133,7 +134,7 @@ pub fn spawn(
     let scenario = held_touch(press_s);
     let press_step = (press_s * 1e3).ceil() as u64 + 1;
     let ctl = Arc::new(SenderCtl::default());
-    let transport = Transport::udp(&config.skin.boxes, Some(dest)).expect("the box's socket");
+    let transport = Transport::udp(&config.skin().boxes, Some(dest)).expect("the box's socket");
     let mut sim =
         SkinSim::new(config, scenario, SimOptions { mode: Some(mode), ..SimOptions::default() }).expect("skin-sim");
     let mut link = Link { ctl: ctl.clone(), transport, offset: 0, lost_in_storm: 0, buf: Vec::with_capacity(2048) };

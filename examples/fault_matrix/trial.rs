@@ -8,12 +8,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use serde::Serialize;
-use skind::config::{Config, SkinMode, load};
-use skind::pipeline::supervisor::SupervisorConfig;
+use skind::config::{Config, load};
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::rt::monotonic_ns;
 use skind::sim::ursim::SimEvent;
+use skind::skin::SkinMode;
 
 use crate::child::{self, Ports, Skind};
 use crate::robot::{Robot, RobotLog, event_name, program_state_name};
@@ -323,14 +323,18 @@ impl InProcess {
 
 /// `config` pointed at `robot`, box 1 on loopback (ingress on an ephemeral port).
 fn loopback(mut config: Config, robot: &Robot) -> Config {
-    config.rtde.host = "127.0.0.1".into();
-    config.rtde.port = robot.rtde_addr().port();
-    config.rtde.script_port = robot.primary_addr().port();
-    config.rtde.dashboard_port = robot.dashboard_addr().port();
-    let b = &mut config.skin.boxes[0];
-    b.source = "127.0.0.1".into();
-    b.listen = Some("127.0.0.1:0".into());
-    b.command = Some(format!("127.0.0.1:{}", free_udp_port()));
+    config = config
+        .with_edits(|f| {
+            f.rtde.host = "127.0.0.1".into();
+            f.rtde.port = robot.rtde_addr().port();
+            f.rtde.script_port = robot.primary_addr().port();
+            f.rtde.dashboard_port = robot.dashboard_addr().port();
+            let b = &mut f.skin.boxes[0];
+            b.source = "127.0.0.1".into();
+            b.listen = Some("127.0.0.1:0".into());
+            b.command = Some(format!("127.0.0.1:{}", free_udp_port()));
+        })
+        .expect("a valid edit");
     config
 }
 
@@ -342,7 +346,7 @@ fn q0() -> [f64; 6] {
 async fn in_process_trial(spec: &Spec, rep: usize) -> Trial {
     let mut robot = Robot::start(q0()).await;
     let config = loopback(example_config(), &robot);
-    let limits = SupervisorConfig::from_sections(&config.runtime, &config.rtde);
+    let limits = config.supervisor();
     let mut d = InProcess::start(&config, spec.mode).await;
     let dest = d.daemon.listen[0].expect("a UDP box");
     let box_start = monotonic_ns();
@@ -498,7 +502,7 @@ async fn in_process_trial(spec: &Spec, rep: usize) -> Trial {
 
 /// The figures of one trial from its trace and the robot's log.
 fn analyse(spec: &Spec, rep: usize, config: &Config, m: Marks, ticks: &[Tick], log: &RobotLog) -> Trial {
-    let period_ms = config.runtime.period_us as f64 * 1e-3;
+    let period_ms = config.runtime().period_us as f64 * 1e-3;
     let mut t = Trial { fault: spec.id.to_string(), rep, extra: m.extra, note: m.note, ..Trial::default() };
     // The trial's end (the box stops, the daemon stops) is no part of the fault.
     let ticks = &ticks[..ticks.partition_point(|x| x.t_ns <= m.end)];
@@ -516,7 +520,7 @@ fn analyse(spec: &Spec, rep: usize, config: &Config, m: Marks, ticks: &[Tick], l
         t.detect_from_t0_ms = Some(ms(m.t0, det.t_ns));
         t.detect_ms = m.observable.map(|o| ms(o, det.t_ns));
         let v = ticks::before(ticks, det.t_ns).map_or(0.0, Tick::speed);
-        t.ramp_ms = Some(v / config.runtime.fault_deceleration * 1e3 + period_ms);
+        t.ramp_ms = Some(v / config.runtime().fault_deceleration * 1e3 + period_ms);
         t.zero_ms = ticks::first_after(ticks, m.t0, Tick::is_zero).map(|z| ms(det.t_ns, z.t_ns));
     }
     if let Some(from) = m.from {
@@ -711,8 +715,8 @@ pub struct Limits {
 pub fn limits() -> Limits {
     let c = example_config();
     Limits {
-        stale_after_ms: c.rtde.stale_after_ms as f64,
+        stale_after_ms: c.rtde().stale_after_ms as f64,
         cycle_ms: 1e3 / skind::sim::ursim::Flavour::ESeries.base_frequency(),
-        program_accel: c.rtde.acceleration,
+        program_accel: c.rtde().acceleration,
     }
 }

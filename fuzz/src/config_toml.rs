@@ -15,7 +15,8 @@
 
 use std::path::{Path, PathBuf};
 
-use skind::config::{Config, ConfigErrors, FusionReach, SkinMode};
+use skind::config::{Config, ConfigErrors, FusionReach};
+use skind::skin::SkinMode;
 use skind::pipeline::{Pipeline, RobotInput, TickInput};
 use skind::rtde::{ProgramParams, SessionConfig, render_program};
 use skind::runtime::control_socket::writeback;
@@ -71,12 +72,12 @@ pub fn config_toml(data: &[u8]) {
 
     // Thresholds and gains, as `set_params` takes them: each key checked, the set against what
     // the cells can report.
-    let mut p = Params { thresholds: cfg.thresholds, gains: cfg.gains };
+    let mut p = Params { thresholds: cfg.thresholds(), gains: cfg.gains() };
     for (k, key) in PARAM_KEYS.iter().enumerate() {
         let old = p.get(key).unwrap_or_default();
         let _ = p.set(key, value(words[k], old));
     }
-    let reach = FusionReach::of_scales(cfg.skin.cells.iter().map(|c| c.scale));
+    let reach = FusionReach::of_scales(cfg.skin().cells.iter().map(|c| c.scale));
     if p.validate_within(reach.as_ref()).is_ok() {
         let written = writeback::params_into(&text, &p).expect("an accepted config takes its parameters back");
         let back = parse(&written, &cells).unwrap_or_else(|e| panic!("written parameters refused: {e}\n{written}"));
@@ -102,10 +103,10 @@ pub fn config_toml(data: &[u8]) {
     }
 
     // Baselines of the first cell and an unknown one, as `skinctl tune --apply` writes them.
-    let Some(first) = cfg.skin.cells.first() else { return };
+    let Some(first) = cfg.skin().cells.first() else { return };
     let b = |w: u16| f64::from(w) / f64::from(u16::MAX);
     let baseline = [b(words[9]), b(words[10]), b(words[9] ^ words[10]), 0.5];
-    let unknown = (1..=u16::MAX).find(|id| cfg.skin.cells.iter().all(|c| c.id != *id)).unwrap_or(0);
+    let unknown = (1..=u16::MAX).find(|id| cfg.skin().cells.iter().all(|c| c.id != *id)).unwrap_or(0);
     let rows = [CellBaseline { id: first.id, baseline }, CellBaseline { id: unknown, baseline }];
     let inline = writeback::cells_file_in(&text).expect("an accepted config is TOML").is_none();
     let target = if inline { &text } else { &cells };
@@ -152,21 +153,21 @@ fn cells_name(text: &str) -> PathBuf {
 
 /// What the daemon derives from a config when it starts, short of sockets and threads.
 fn starts(cfg: &Config) {
-    CellIndex::new(&cfg.skin.cells).expect("an accepted cell table indexes");
-    SessionConfig::from_section(&cfg.rtde).expect("an accepted [rtde] sets up a session");
-    ProgramParams::from_section(&cfg.rtde)
+    CellIndex::new(&cfg.skin().cells).expect("an accepted cell table indexes");
+    SessionConfig::from_section(&cfg.rtde()).expect("an accepted [rtde] sets up a session");
+    ProgramParams::from_section(&cfg.rtde())
         .and_then(|p| render_program(&p))
         .expect("an accepted [rtde] renders the robot program");
-    for b in &cfg.skin.boxes {
-        if b.transport == skind::config::Transport::Udp {
+    for b in &cfg.skin().boxes {
+        if b.transport == skind::skin::Transport::Udp {
             SocketConfig::from_box(b).expect("an accepted UDP box has its socket settings");
         }
     }
-    let _ = BoxSetup::from_config(&cfg.skin);
+    let _ = BoxSetup::from_config(&cfg.skin());
     // Large tables are the benchmarks' business: a pipeline for at most 64 cells here.
-    if cfg.skin.cells.len() <= 64 {
+    if cfg.skin().cells.len() <= 64 {
         for mode in [SkinMode::Data, SkinMode::Event] {
-            let mut p = Pipeline::new(cfg, mode, false);
+            let mut p = Pipeline::new(&cfg.pipeline(), mode, false);
             let q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0];
             let robot = RobotInput { stamp_ns: 1_000_000, q, qd: [0.0; 6], safety_normal: true, program_playing: true };
             let out = p.tick(&TickInput { now_ns: 1_000_000, robot: Some(robot), rtde_connected: true, overruns: 0 });

@@ -15,7 +15,8 @@ use std::sync::Arc;
 use std::task::{Context, Poll, Waker};
 
 use skind::calibration::NoiseReport;
-use skind::config::{FusionReach, SkinMode};
+use skind::config::FusionReach;
+use skind::skin::SkinMode;
 use skind::runtime::control_socket::mock::MockHandler;
 use skind::runtime::control_socket::server::{Line, read_line_bounded};
 use skind::runtime::control_socket::{
@@ -87,10 +88,10 @@ fn ready<F: Future>(f: F) -> F::Output {
 pub fn control_socket_lines(data: &[u8]) {
     let Some((&opts, bytes)) = data.split_first() else { return };
     let cfg = config();
-    let ids: Vec<u16> = cfg.skin.cells.iter().map(|c| c.id).collect();
-    let rows: Vec<[f64; 4]> = cfg.skin.cells.iter().map(|c| c.baseline).collect();
-    let reach = FusionReach::of_scales(cfg.skin.cells.iter().map(|c| c.scale));
-    let initial = Params { thresholds: cfg.thresholds, gains: cfg.gains };
+    let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
+    let rows: Vec<[f64; 4]> = cfg.skin().cells.iter().map(|c| c.baseline).collect();
+    let reach = FusionReach::of_scales(cfg.skin().cells.iter().map(|c| c.scale));
+    let initial = Params { thresholds: cfg.thresholds(), gains: cfg.gains() };
     let handler = Arc::new(Handler {
         mock: MockHandler::new(initial, &ids, None),
         baselines: BaselineSlot::new(&ids, &rows),

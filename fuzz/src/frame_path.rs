@@ -27,7 +27,8 @@ use skin_protocol::{
     Ack, AckStatus, CellSample, Event, EventMask, Flags, FrameHeader, Health, KeyframeEntry, Modality, Mode, Record,
     Status,
 };
-use skind::config::{Config, SkinMode};
+use skind::config::Config;
+use skind::skin::SkinMode;
 use skind::pipeline::{FrameStamp, Pipeline, RobotInput, SkinInput, SkinState, TickInput};
 use skind::runtime::control_socket::SharedNoise;
 use skind::runtime::daemon::commands::AckLog;
@@ -339,7 +340,7 @@ pub fn frame_path(data: &[u8]) {
     let mut input = crate::input::Input::new(data);
     let Some(setup) = input.u8() else { return };
     let cfg = config();
-    assert_eq!(cfg.skin.cells.len(), CELLS);
+    assert_eq!(cfg.skin().cells.len(), CELLS);
     let mode = if setup & 1 == 0 { SkinMode::Data } else { SkinMode::Event };
     let link = link();
     drain_box_socket(&link.box_rx);
@@ -351,12 +352,12 @@ pub fn frame_path(data: &[u8]) {
     let mut t = Tally::default();
 
     // The daemon's path.
-    let mut entry = cfg.skin.boxes[0].clone();
+    let mut entry = cfg.skin().boxes[0].clone();
     entry.command = Some(link.box_rx.local_addr().expect("bound").to_string());
     let Ok(tx) = link.tx.try_clone() else { return };
-    let commander = Arc::new(BoxCommander::new(&entry, BoxSetup::from_config(&cfg.skin), tx).expect("a UDP commander"));
+    let commander = Arc::new(BoxCommander::new(&entry, BoxSetup::from_config(&cfg.skin()), tx).expect("a UDP commander"));
     commander.mark_mode(mode);
-    let ids: Vec<u16> = cfg.skin.cells.iter().map(|c| c.id).collect();
+    let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
     let noise = Arc::new(SharedNoise::new(&ids));
     if setup & 2 != 0 {
         noise.start();
@@ -368,7 +369,7 @@ pub fn frame_path(data: &[u8]) {
         BOX,
         producer,
         Arc::new(BoxCounters::new()),
-        Arc::new(CellIndex::new(&cfg.skin.cells).expect("the config's cells")),
+        Arc::new(CellIndex::new(&cfg.skin().cells).expect("the config's cells")),
         noise,
         commander.clone(),
         acked,
@@ -377,7 +378,7 @@ pub fn frame_path(data: &[u8]) {
     let mut d = Daemon {
         handler,
         queue,
-        pipeline: Pipeline::new(cfg, mode, false),
+        pipeline: Pipeline::new(&cfg.pipeline(), mode, false),
         expected: VecDeque::new(),
         stamp: None,
         markers: 0,
@@ -533,7 +534,7 @@ fn tick(d: &mut Daemon, cfg: &Config, now: u64, op: u8) {
     let out = d.pipeline.tick(&TickInput { now_ns: now, robot: Some(robot), rtde_connected: true, overruns: 0 });
     check_freshness(d.pipeline.skin(), &before, None, "tick");
     for (j, v) in out.qd_cmd.iter().enumerate() {
-        let limit = cfg.robot.limits[j].qd_max;
+        let limit = cfg.robot().limits[j].qd_max;
         assert!(v.is_finite() && v.abs() <= limit * (1.0 + 1e-9), "joint {j}: qd_cmd {v} beyond {limit}");
     }
     assert!(out.tau_skin.iter().all(|v| v.is_finite()), "tau_skin {:?}", out.tau_skin);

@@ -8,7 +8,8 @@
 //! malformed or foreign), commands finite and within the joint velocity limits, and two replays
 //! of the same capture command the same bytes.
 
-use skind::config::{Config, SkinMode};
+use skind::config::Config;
+use skind::skin::SkinMode;
 use skind::replay::pcap;
 use skind::replay::{CommandStream, Replayer, Timed};
 
@@ -48,7 +49,7 @@ fn replay(cfg: &Config, mode: SkinMode, items: &[Timed]) -> CommandStream {
     for i in items {
         r.push(i.clone());
     }
-    let period = cfg.runtime.period_us * 1000;
+    let period = cfg.runtime().period_us * 1000;
     let mut times: Vec<u64> = items.iter().map(Timed::arrival_ns).collect();
     times.sort_unstable();
     times.dedup();
@@ -59,7 +60,7 @@ fn replay(cfg: &Config, mode: SkinMode, items: &[Timed]) -> CommandStream {
     for &t in &times {
         let s = r.tick(t);
         for (j, v) in s.qd_cmd.iter().enumerate() {
-            let limit = cfg.robot.limits[j].qd_max;
+            let limit = cfg.robot().limits[j].qd_max;
             assert!(v.is_finite() && v.abs() <= limit * (1.0 + 1e-9), "joint {j}: qd_cmd {v} beyond {limit}");
         }
         assert!(s.tau_skin.iter().all(|v| v.is_finite()));

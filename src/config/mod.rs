@@ -27,8 +27,8 @@ pub use schema::{
     BoxEntry, CellEntry, ConfigFile, ControlGains, ControlLimits, ControlSection, ControlWeights, ResolverEntry,
     RtdeSection, RuntimeSection,
 };
-pub use validated::{Config, behaviour_params, supervisor_config};
 pub use validate::{CELL_OFFSET_MARGIN, MAX_BOXES, check_event_delta_force, check_event_delta_proximity};
+pub use validated::{Config, behaviour_params, supervisor_config};
 
 use std::path::Path;
 

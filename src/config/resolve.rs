@@ -304,7 +304,8 @@ pub(super) fn revalidate(path: &Path, file: ConfigFile, rows: Vec<CellEntry>) ->
     super::host::check(&file, super::host::configured_cpus(), &mut problems);
     let box_ids: Vec<u16> = file.skin.boxes.iter().map(|b| b.id).collect();
     let max_offset = validate::cell_offset_limit(&file);
-    let root: &[Seg] = if file.skin.cells_file.is_some() { &[Seg::Key("cell")] } else { &[Seg::Key("skin"), Seg::Key("cell")] };
+    let root: &[Seg] =
+        if file.skin.cells_file.is_some() { &[Seg::Key("cell")] } else { &[Seg::Key("skin"), Seg::Key("cell")] };
     validate::check_cells(&rows, &box_ids, max_offset, root, &mut problems);
     check_reach(&file, &rows, &mut problems);
     let errors = Source { path: path.to_path_buf(), text: String::new() }.problems(problems);

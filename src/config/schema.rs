@@ -12,9 +12,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::pipeline::Recovery;
+use crate::rtde::RtdeParams;
 #[cfg(doc)]
 use crate::rtde::{E_SERIES_CONTROLLER_HZ, SLOWEST_CONTROLLER_HZ};
-use crate::rtde::RtdeParams;
 use crate::runtime::params::RuntimeParams;
 #[cfg(doc)]
 use crate::skin::MAX_EVENT_DELTA_PROXIMITY;

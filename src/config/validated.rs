@@ -56,16 +56,7 @@ impl Config {
             cells,
         };
         let behaviour = behaviour_params(&file.control, &robot, file.runtime.period_us as f64 * 1e-6);
-        Self {
-            rtde: (&file.rtde).into(),
-            runtime: (&file.runtime).into(),
-            path,
-            robot,
-            skin,
-            behaviour,
-            rows,
-            file,
-        }
+        Self { rtde: (&file.rtde).into(), runtime: (&file.runtime).into(), path, robot, skin, behaviour, rows, file }
     }
 
     /// The file it was read from.

@@ -34,7 +34,9 @@ pub use input::{RobotInput, SkinInput, TickInput, TickOutput};
 pub use skin_state::{EVENT_MODALITIES, FrameStamp, SkinCounters, SkinState};
 
 pub use self::supervisor::Recovery;
-use self::supervisor::{FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState};
+use self::supervisor::{
+    FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState,
+};
 use crate::control::behaviour::{Behaviour, BehaviourParams, Flags, InFlight, Preset, limit_positions};
 use crate::control::torque::TorqueStats;
 use crate::model::{DOF, RobotModel};
@@ -241,7 +243,10 @@ impl Pipeline {
             frame_ctx: vec![FrameStamp::default(); p.skin.boxes.len().max(1)],
             // A cell is in one frame per sample period: at least 4 of them (two lost frames in a
             // row are no silence at the shortest skin_silence_ms the config allows).
-            cell_silence_ns: p.skin_silence_ms.saturating_mul(1_000_000).max((4e9 / p.skin.sample_rate_hz.max(1.0)) as u64),
+            cell_silence_ns: p
+                .skin_silence_ms
+                .saturating_mul(1_000_000)
+                .max((4e9 / p.skin.sample_rate_hz.max(1.0)) as u64),
             sequence_gaps: 0,
             ticks: 0,
             sent: InFlight::new(p.behaviour.limits.lag_periods),
@@ -253,8 +258,8 @@ impl Pipeline {
             stopped: false,
             rest: RestPolicy {
                 enabled: p.rest_period_ms > 0,
-                after_ticks: (p.rest_after_ms.saturating_mul(1000) / p.period_us.max(1))
-                    .min(u64::from(u32::MAX)) as u32,
+                after_ticks: (p.rest_after_ms.saturating_mul(1000) / p.period_us.max(1)).min(u64::from(u32::MAX))
+                    as u32,
                 velocity: p.rest_velocity,
             },
             quiet_ticks: 0,

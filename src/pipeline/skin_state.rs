@@ -17,11 +17,11 @@
 
 use skin_protocol::{CellSample, Event, EventMask, KeyframeEntry, Modality, Record};
 
-use crate::model::RobotModel;
-use crate::skin::{Gains, SkinMode, SkinParams, Thresholds};
 use crate::control::torque::{Algorithm, CellEvent, DataController, EventController, Tau, TorqueStats};
 use crate::model::DOF;
+use crate::model::RobotModel;
 use crate::skin::{Calibration, CellIndex, Fusion};
+use crate::skin::{Gains, SkinMode, SkinParams, Thresholds};
 
 /// The event modalities the skin state uses: force and proximity, the two that Alg. 1 fuses
 /// into a cell's force. In event mode the boxes are commanded to send only these (SET_MODE's event
@@ -146,10 +146,7 @@ impl SkinState {
             silent_pressed: None,
             ids: cells.iter().map(|c| c.id).collect(),
             pressed_silent_pending: false,
-            cell_box: cells
-                .iter()
-                .map(|c| skin.boxes.iter().position(|b| b.id == c.box_id).unwrap_or(0))
-                .collect(),
+            cell_box: cells.iter().map(|c| skin.boxes.iter().position(|b| b.id == c.box_id).unwrap_or(0)).collect(),
             boxes: skin.boxes.iter().map(|b| BoxWatch { box_id: b.id, ..Default::default() }).collect(),
             snapshot_mark: vec![0; cells.len()],
             data: DataController::new(robot, cells, thresholds, gains, Algorithm::ComponentWise),

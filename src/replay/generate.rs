@@ -14,11 +14,11 @@ use nalgebra::Vector3;
 
 use super::{CommandStream, Recording, ReplayCounters, Replayer, Timed};
 use crate::config::Config;
-use crate::skin::SkinMode;
 use crate::model::{DOF, forward_kinematics};
 use crate::pipeline::RobotInput;
 use crate::sim::skinsim::{Outbox, Scenario, SimError, SimOptions, SkinSim};
 use crate::sim::ursim::Arm;
+use crate::skin::SkinMode;
 
 /// The simulated arm: speedj with this acceleration [rad/s^2], stepped every `period_ns`.
 #[derive(Debug, Clone, Copy, PartialEq)]

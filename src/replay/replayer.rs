@@ -12,10 +12,10 @@ use skin_protocol::Record;
 
 use super::{CommandSample, Timed};
 use crate::pipeline::PipelineParams;
-use crate::skin::SkinMode;
 use crate::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
 use crate::runtime::frame_accept::FrameAcceptor;
 use crate::runtime::stats::BoxCounters;
+use crate::skin::SkinMode;
 
 /// What the replay's ingress did (the daemon's box counters, summed over boxes).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

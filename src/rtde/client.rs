@@ -17,12 +17,12 @@ use tokio::net::TcpStream;
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 
 use super::error::RtdeError;
+use super::params::RtdeParams;
 use super::state::{COMMAND_LEN, RegisterLayout, RobotState, VelocityCommand, decode_state, encode_command};
 use super::types::VarType;
 use super::wire::{
     ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype,
 };
-use super::params::RtdeParams;
 
 /// Everything the client needs; [`SessionConfig::from_section`] maps the daemon's `[rtde]`.
 #[derive(Clone, Debug, PartialEq)]

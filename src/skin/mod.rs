@@ -13,7 +13,7 @@ mod sample;
 pub use fusion::Fusion;
 pub use index::{CellIndex, CellIndexError, MAX_CELLS};
 pub use params::{
-    Cell, Gains, InterfaceBox, MAX_EVENT_DELTA_FORCE, MAX_EVENT_DELTA_PROXIMITY, SkinMode, SkinParams, Thresholds, Transport,
-    pose_from,
+    Cell, Gains, InterfaceBox, MAX_EVENT_DELTA_FORCE, MAX_EVENT_DELTA_PROXIMITY, SkinMode, SkinParams, Thresholds,
+    Transport, pose_from,
 };
 pub use sample::{Calibration, FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE, RawSample};

@@ -7,11 +7,12 @@ use std::time::{Duration, Instant};
 
 use skin_protocol::{Ack, AckStatus, Command, FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
 
-use skind::config::{Config, SkinMode, load};
+use skind::config::{Config, load};
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::{Daemon, Options};
 use skind::sim::demo::loopback_config;
 use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+use skind::skin::SkinMode;
 
 /// ur-sim (e-Series) on loopback and config/tomm-right-arm.toml, changed by `edit` and then
 /// pointed at it (`loopback_config` gives every box and robot port a free one of its own).
@@ -48,7 +49,11 @@ pub async fn arm_with_hand_driven_box() -> (UdpSocket, UrSim, Config) {
     socket.set_nonblocking(true).expect("non-blocking");
     let (ur, mut config) = example_arm_on_ursim(|_| {}).await;
     // After the loopback rewrite (it picks its own ports): the daemon commands this socket.
-    config.skin.boxes[0].command = Some(socket.local_addr().expect("address").to_string());
+    config = config
+        .with_edits(|f| {
+            f.skin.boxes[0].command = Some(socket.local_addr().expect("address").to_string());
+        })
+        .expect("a valid edit");
     (socket, ur, config)
 }
 

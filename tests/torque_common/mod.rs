@@ -3,8 +3,8 @@
 #![allow(dead_code)]
 
 use nalgebra::{Matrix4, UnitQuaternion, Vector3};
-use skind::config::{Cell, Gains, Thresholds};
 use skind::model::DOF;
+use skind::skin::{Cell, Gains, Thresholds};
 
 /// SplitMix64: small, seeded, good enough for test stimuli.
 pub struct Rng(pub u64);

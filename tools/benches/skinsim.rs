@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use skind::config::{Cell, Config, SkinMode};
+use skind::config::Config;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 
 fn repo(p: &str) -> PathBuf {
@@ -12,19 +12,11 @@ fn repo(p: &str) -> PathBuf {
 }
 
 fn config_with(n: usize) -> Config {
-    let mut config = skind::config::load(repo("config/tomm-right-arm.toml")).expect("config");
-    if n != config.skin.cells.len() {
-        config.skin.cells = skind_tools::layout::dense_arm(n)
-            .iter()
-            .map(|c| {
-                let [w, x, y, z] = c.rotation;
-                let mut pose = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).to_homogeneous();
-                pose.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::from(c.translation));
-                Cell { id: c.id, link: c.link as usize, box_id: 1, pose, baseline: c.baseline, scale: c.scale }
-            })
-            .collect();
+    let config = skind::config::load(repo("config/tomm-right-arm.toml")).expect("config");
+    if n == config.skin().cells.len() {
+        return config;
     }
-    config
+    config.with_cells(skind_tools::layout::dense_arm(n)).expect("a dense layout is a valid cell table")
 }
 
 fn bench(c: &mut Criterion) {

@@ -99,7 +99,7 @@ fn dense_layout_loads_as_a_cell_table() {
         .replace("tomm-right-arm.cells.toml", "dense.cells.toml");
     let cfg = skind::config::parse(&main, dir.join("dense.toml"));
     std::fs::remove_dir_all(&dir).ok();
-    assert_eq!(cfg.expect("dense layout is a valid cell table").skin.cells.len(), 1260);
+    assert_eq!(cfg.expect("dense layout is a valid cell table").skin().cells.len(), 1260);
 }
 
 /// Five errors of different kinds (a typo'd key and the key it misses, a wrong type, a value out

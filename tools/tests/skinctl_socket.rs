@@ -6,9 +6,9 @@ use std::process::{Command, Output};
 use std::sync::Arc;
 
 use skind::calibration::NoiseCollector;
-use skind::config::{Gains, SkinMode, Thresholds};
 use skind::runtime::control_socket::mock::{Feeder, MockHandler};
 use skind::runtime::control_socket::{Behaviour, Limits, MAX_CONNECTIONS, Params, bind, serve_with};
+use skind::skin::{Gains, SkinMode, Thresholds};
 
 fn params() -> Params {
     Params {
@@ -478,16 +478,16 @@ fn tune_apply_write_config_updates_the_files_of_the_tomm_example() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let f_c_th = v["proposal"]["f_c_th"].as_f64().unwrap();
     let loaded = skind::config::load(&cfg).unwrap();
-    assert!((loaded.thresholds.f_c_th - f_c_th).abs() < 1e-12);
+    assert!((loaded.thresholds().f_c_th - f_c_th).abs() < 1e-12);
     let deltas = (v["proposal"]["event_delta_force"].as_u64(), v["proposal"]["event_delta_proximity"].as_u64());
-    let written = (u64::from(loaded.skin.event_delta_force), u64::from(loaded.skin.event_delta_proximity));
+    let written = (u64::from(loaded.skin().event_delta_force), u64::from(loaded.skin().event_delta_proximity));
     assert_eq!((deltas.0.unwrap(), deltas.1.unwrap()), written, "the event thresholds written to [skin]");
-    assert_eq!(loaded.thresholds.f_z_th, 0.2, "untouched");
+    assert_eq!(loaded.thresholds().f_z_th, 0.2, "untouched");
     let after = std::fs::read_to_string(&cells).unwrap();
     assert_eq!(before.lines().take(5).collect::<Vec<_>>(), after.lines().take(5).collect::<Vec<_>>(), "header kept");
-    let stuck = loaded.skin.cells.iter().find(|c| c.id == 100).unwrap();
+    let stuck = loaded.skin().cells.iter().find(|c| c.id == 100).unwrap();
     assert_eq!(stuck.baseline, [0.004, 0.004, 0.004, 0.01], "the stuck cell keeps its baseline");
-    let healthy = loaded.skin.cells.iter().find(|c| c.id == 1).unwrap();
+    let healthy = loaded.skin().cells.iter().find(|c| c.id == 1).unwrap();
     for k in 0..4 {
         let expected = v["proposal"]["cells"][0]["baseline"][k].as_f64().unwrap();
         assert!((healthy.baseline[k] - expected).abs() < 1e-6, "channel {k}: {} vs {expected}", healthy.baseline[k]);

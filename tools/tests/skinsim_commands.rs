@@ -5,7 +5,7 @@ mod skinsim_common;
 use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, AckStatus, Command, EventMask, Flags, FrameHeader, Modality, Mode, Record, encode_frame,
 };
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::{CommandError, Outbox, Scenario};
 use skinsim_common::*;
 
@@ -184,13 +184,18 @@ fn bad_command_frames_are_rejected_without_acks() {
 
 #[test]
 fn two_boxes_keep_their_own_sequences_and_commands() {
-    let mut config = minimal();
-    let mut second = config.skin.boxes[0].clone();
-    second.id = 2;
-    config.skin.boxes.push(second);
-    for c in config.skin.cells.iter_mut().filter(|c| c.id >= 3) {
-        c.box_id = 2;
+    let config = minimal()
+        .with_edits(|f| {
+            let mut second = f.skin.boxes[0].clone();
+            second.id = 2;
+            f.skin.boxes.push(second);
+        })
+        .expect("a valid edit");
+    let mut rows = config.cell_rows().to_vec();
+    for c in rows.iter_mut().filter(|c| c.id >= 3) {
+        c.box_id = Some(2);
     }
+    let config = config.with_cells(rows).expect("a valid cell table");
     let mut sim = sim(&config, Scenario::idle(), SkinMode::Data, 1);
     let mut out = Outbox::new();
     let mut seqs: [Vec<u32>; 3] = Default::default();

@@ -3,7 +3,7 @@
 mod skinsim_common;
 
 use skin_protocol::{SeqStep, sequence_step};
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::{LinkFaults, Outbox, Scenario, SimOptions, SkinSim};
 use skinsim_common::*;
 

@@ -6,7 +6,7 @@ mod skinsim_common;
 use std::collections::BTreeSet;
 
 use skin_protocol::Record;
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::Outbox;
 use skind_tools::skinsim::zoh::ZohDecoder;
 use skinsim_common::*;
@@ -100,7 +100,7 @@ fn a_stimulus_produces_events_on_the_touched_cells_only() {
     for k in 0..=650u64 {
         out.clear();
         s.step_scripted(k * 20_000_000, &mut out);
-        for c in &config.skin.cells {
+        for c in &config.skin().cells {
             let t = s.truth(c.id).unwrap();
             if t.proximity > 0.0 || t.force_n > 0.0 {
                 stimulated.insert(c.id);

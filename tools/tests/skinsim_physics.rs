@@ -5,7 +5,7 @@ mod skinsim_common;
 
 use core::f64::consts::FRAC_PI_2;
 
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::{Outbox, Scenario};
 use skinsim_common::*;
 
@@ -56,7 +56,7 @@ fn a_pressed_cell_reports_force_and_a_far_cell_does_not() {
     assert!((truth.force_n - 12.0).abs() < 1e-6, "force {}", truth.force_n);
     // The three channels sum to F / 40 N of full scale above the baseline (noise <= 1.5 counts,
     // drift <= 0.5 counts, per-cell baseline offset <= 1 count, rounding 0.5 per channel).
-    let base: f64 = config.skin.cells[0].baseline[..3].iter().sum::<f64>() * 1024.0;
+    let base: f64 = config.skin().cells[0].baseline[..3].iter().sum::<f64>() * 1024.0;
     let sum: f64 = pressed.force.iter().map(|&f| f64::from(f)).sum();
     let expected = 12.0 / 40.0 * 1024.0 + base;
     assert!((sum - expected).abs() <= 3.0 * (1.5 + 0.5 + 1.05 + 0.5), "force sum {sum} vs {expected}");
@@ -104,8 +104,8 @@ fn accelerometer_reads_gravity_in_the_cell_frame() {
     for id in 1..=4u16 {
         let s = sim.last_sample(id).unwrap();
         let t = sim.truth(id).unwrap();
-        let cell = config.skin.cells.iter().find(|c| c.id == id).unwrap();
-        let frames = skind::model::forward_kinematics(&config.robot, &[0.0; 6]);
+        let cell = config.skin().cells.iter().find(|c| c.id == id).unwrap();
+        let frames = skind::model::forward_kinematics(&config.robot(), &[0.0; 6]);
         let r = frames.t[cell.link] * cell.pose;
         let up_in_cell = r.fixed_view::<3, 3>(0, 0).transpose() * nalgebra::Vector3::z() * 256.0;
         for j in 0..3 {

@@ -5,7 +5,7 @@ mod skinsim_common;
 use std::collections::BTreeSet;
 
 use skin_protocol::Record;
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skinsim_common::*;
 
 #[derive(Debug, Default, Clone)]
@@ -91,7 +91,7 @@ fn paper_push_touches_only_the_forearm() {
     });
     assert!(!touched.is_empty());
     for id in &touched {
-        let cell = config.skin.cells.iter().find(|c| c.id == *id).unwrap();
+        let cell = config.skin().cells.iter().find(|c| c.id == *id).unwrap();
         assert_eq!(cell.link, 3, "cell {id} is not on the forearm");
     }
 }
@@ -110,7 +110,7 @@ fn multi_contact_touches_two_links_at_once() {
                 if let Record::Data(d) = r
                     && f_z(&config, &d) > 0.0
                 {
-                    links_at_3s.insert(config.skin.cells.iter().find(|c| c.id == d.cell).unwrap().link);
+                    links_at_3s.insert(config.skin().cells.iter().find(|c| c.id == d.cell).unwrap().link);
                 }
             }
         }

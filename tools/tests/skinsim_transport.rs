@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use skin_protocol::{AckStatus, Command, EventMask, Flags, FrameHeader, Mode, Record, encode_frame};
-use skind::config::{BoxEntry, SkinMode};
+use skind::skin::{InterfaceBox, SkinMode};
 use skind_tools::skinsim::runner::{RunOptions, run_realtime};
 use skind_tools::skinsim::transport::{Peer, Transport};
 use skind_tools::skinsim::zoh::ZohDecoder;
@@ -24,9 +24,13 @@ fn udp_frames_arrive_and_commands_are_acknowledged() {
     let box_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let box_addr = box_sock.local_addr().unwrap();
     drop(box_sock);
-    config.skin.boxes[0].listen = Some(pc.local_addr().unwrap().to_string());
-    config.skin.boxes[0].command = Some(box_addr.to_string());
-    let mut transport = Transport::udp(&config.skin.boxes, None).unwrap();
+    config = config
+        .with_edits(|f| {
+            f.skin.boxes[0].listen = Some(pc.local_addr().unwrap().to_string());
+            f.skin.boxes[0].command = Some(box_addr.to_string());
+        })
+        .expect("a valid edit");
+    let mut transport = Transport::udp(&config.skin().boxes, None).unwrap();
     let mut sim = SkinSim::new(
         &config,
         Scenario::idle(),
@@ -84,9 +88,9 @@ fn udp_frames_arrive_and_commands_are_acknowledged() {
 
 #[test]
 fn raw_ethernet_on_loopback() {
-    let boxes = vec![BoxEntry {
+    let boxes = vec![InterfaceBox {
         id: 1,
-        transport: skind::config::Transport::Ethernet,
+        transport: skind::skin::Transport::Ethernet,
         listen: None,
         source: "02:00:00:00:00:07".into(),
         command: None,
@@ -103,7 +107,7 @@ fn raw_ethernet_on_loopback() {
         Err(e) => panic!("{e}"),
     };
     // A second socket on lo plays the PC and sends box 1 a COMMAND frame.
-    let pc = vec![BoxEntry { id: 2, source: "02:00:00:00:00:08".into(), ..boxes[0].clone() }];
+    let pc = vec![InterfaceBox { id: 2, source: "02:00:00:00:00:08".into(), ..boxes[0].clone() }];
     let mut pc = Transport::ethernet("lo", &pc, [0x02, 0, 0, 0, 0, 0x07]).unwrap();
     let frame = encode_frame(
         &FrameHeader { flags: Flags::COMMAND, box_id: 1, sequence: 9, ..Default::default() },

@@ -19,12 +19,16 @@ fn status_of_a_daemon_whose_robot_is_off() {
     let mut config = skind::config::load(root("config/minimal.toml")).unwrap();
     // A robot port nobody listens on; the box on any free port, its commands to the discard port.
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    config.rtde.port = port;
-    config.rtde.script_port = port;
-    config.rtde.dashboard_port = port;
-    config.skin.boxes[0].listen = Some("127.0.0.1:0".into());
-    config.skin.boxes[0].command = Some("127.0.0.1:9".into());
-    config.runtime.control_socket = Some(socket.to_string_lossy().into_owned());
+    config = config
+        .with_edits(|f| {
+            f.rtde.port = port;
+            f.rtde.script_port = port;
+            f.rtde.dashboard_port = port;
+            f.skin.boxes[0].listen = Some("127.0.0.1:0".into());
+            f.skin.boxes[0].command = Some("127.0.0.1:9".into());
+            f.runtime.control_socket = Some(socket.to_string_lossy().into_owned());
+        })
+        .expect("a valid edit");
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let opts = Options { control_socket: true, ..Options::default() };
     let daemon = rt.block_on(Daemon::start(&config, &opts)).expect("the daemon starts without its robot");

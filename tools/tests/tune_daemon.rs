@@ -8,11 +8,11 @@ use std::process::Command;
 use std::time::Duration;
 
 use skind::calibration::{FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE, Proposal};
-use skind::config::SkinMode;
 use skind::runtime::daemon::{Daemon, Options};
 use skind::sim::demo::{SkinThread, loopback_config};
 use skind::sim::skinsim::{CellFault, FaultKind, Scenario, SimOptions};
 use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind::skin::SkinMode;
 
 fn root(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
@@ -23,7 +23,7 @@ fn tune_proposes_thresholds_above_the_noise_and_flags_the_stuck_cells() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let config = skind::config::load(root("config/tomm-right-arm.toml")).unwrap();
     let scenario = Scenario::load(root("config/scenarios/idle.toml")).unwrap();
-    let ids: Vec<u16> = config.skin.cells.iter().map(|c| c.id).collect();
+    let ids: Vec<u16> = config.skin().cells.iter().map(|c| c.id).collect();
     let (stuck, frozen) = (ids[10], ids[ids.len() / 2]);
 
     let ursim = rt.block_on(UrSim::start(SimConfig::loopback(Flavour::ESeries))).unwrap();
@@ -31,12 +31,20 @@ fn tune_proposes_thresholds_above_the_noise_and_flags_the_stuck_cells() {
     std::fs::create_dir_all(&dir).unwrap();
     let socket = dir.join("skind.sock");
     let mut cfg = loopback_config(&config, &ursim).unwrap();
-    cfg.runtime.control_socket = Some(socket.to_string_lossy().into_owned());
+    cfg = cfg
+        .with_edits(|f| {
+            f.runtime.control_socket = Some(socket.to_string_lossy().into_owned());
+        })
+        .expect("a valid edit");
     let opts = Options { mode: Some(SkinMode::Data), control_socket: true, ..Options::default() };
     let daemon = rt.block_on(async { Daemon::start(&cfg, &opts).await }).unwrap();
-    for (b, a) in cfg.skin.boxes.iter_mut().zip(&daemon.listen) {
-        b.listen = Some(a.unwrap().to_string());
-    }
+    let cfg = cfg
+        .with_edits(|f| {
+            for (b, a) in f.skin.boxes.iter_mut().zip(&daemon.listen) {
+                b.listen = Some(a.unwrap().to_string());
+            }
+        })
+        .expect("a valid edit");
     let faults = vec![
         CellFault { cell: stuck, kind: FaultKind::StuckMax, start: 0.0 },
         CellFault { cell: frozen, kind: FaultKind::Frozen, start: 0.0 },

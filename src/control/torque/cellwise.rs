@@ -3,9 +3,9 @@
 use nalgebra::{Matrix4, Vector4, Vector6};
 
 use super::{Tau, contact_force};
-use crate::skin::Cell;
 use crate::model::jacobian::{point_jacobian, point_pose};
 use crate::model::{DOF, Frames};
+use crate::skin::Cell;
 
 /// tau_i of one cell on link `k` with calibration `pose_k` = ^iT_k (Alg. 2, l. 8-16).
 #[inline]

@@ -8,8 +8,8 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::{Tau, contact_force};
-use crate::skin::Cell;
 use crate::model::{DOF, Frames};
+use crate::skin::Cell;
 
 /// Static per-cell parts, computed once from the calibration ^iT_k.
 #[derive(Debug, Clone, Copy, PartialEq)]

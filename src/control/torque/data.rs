@@ -9,10 +9,10 @@ use super::component::JointTerms;
 use super::stats::TorqueStats;
 use super::table::CellTable;
 use super::{Algorithm, Tau};
-use crate::skin::{Cell, Gains, Thresholds};
 use crate::model::kinematics::forward_kinematics_into;
 use crate::model::{DOF, Frames, RobotModel};
 use crate::skin::Fusion;
+use crate::skin::{Cell, Gains, Thresholds};
 
 /// Data-mode controller.
 #[derive(Debug, Clone)]

@@ -22,10 +22,10 @@ use super::stats::TorqueStats;
 use super::sum::TorqueSum;
 use super::table::CellTable;
 use super::{Algorithm, Tau};
-use crate::skin::{Cell, Gains, Thresholds};
 use crate::model::kinematics::forward_kinematics_into;
 use crate::model::{DOF, Frames, RobotModel};
 use crate::skin::Fusion;
+use crate::skin::{Cell, Gains, Thresholds};
 
 /// A skin cell event carrying a new normalised value (Alg. 5 l. 6-11). Other event types
 /// (acceleration, temperature) never reach the torque controller (Alg. 5 l. 1-3).

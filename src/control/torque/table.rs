@@ -5,8 +5,8 @@ use nalgebra::Matrix4;
 use super::cellwise::cell_torque_cellwise;
 use super::component::{CellTerms, JointTerms, cell_torque_componentwise};
 use super::{Algorithm, Tau};
-use crate::skin::Cell;
 use crate::model::Frames;
+use crate::skin::Cell;
 
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct CellTable {

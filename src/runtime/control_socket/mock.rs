@@ -14,8 +14,8 @@ use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
 use crate::config::FusionReach;
-use crate::skin::SkinMode;
 use crate::runtime::stats::RecordKinds;
+use crate::skin::SkinMode;
 
 /// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.
 /// Returns the seconds of samples it added.

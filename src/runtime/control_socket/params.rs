@@ -13,8 +13,8 @@ use std::sync::atomic::{AtomicU64, Ordering, fence};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ranges::{self, Range};
 use crate::config::FusionReach;
+use crate::config::ranges::{self, Range};
 use crate::config::schema::{GainsDef, ThresholdsDef};
 use crate::skin::{Gains, Thresholds};
 

@@ -26,10 +26,10 @@ use super::proto::{
     StatusReport,
 };
 use crate::calibration::NoiseReport;
-use crate::runtime::params::RuntimeParams;
-use crate::skin::SkinMode;
 use crate::runtime::log_limit::{LOG_WINDOW_NS, LogLimiter};
+use crate::runtime::params::RuntimeParams;
 use crate::runtime::rt::monotonic_ns;
+use crate::skin::SkinMode;
 
 /// How every refused request that would change something begins (`set_params`, `set_mode`,
 /// `recover`, ...): nothing of it was applied.

@@ -6,8 +6,8 @@
 //! logged at once. [`CommandLog::flush`] reports what was folded once the window has passed,
 //! with the newest request of the kind, so the log ends with the mode the box last took.
 
-use crate::skin::SkinMode;
 use crate::runtime::log_limit::{LOG_WINDOW_NS, LogLimiter};
+use crate::skin::SkinMode;
 
 /// An acknowledged request to a box.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -18,8 +18,8 @@ use skin_protocol::{ALL_CELLS, ALL_CHANNELS, Command, Flags, FrameHeader, MAX_FR
 use socket2::Socket;
 
 use super::command_log::{CommandLog, FireAndForget, Outcome, Request};
-use crate::skin::{InterfaceBox, SkinMode, SkinParams, Transport};
 use crate::pipeline::EVENT_MODALITIES;
+use crate::skin::{InterfaceBox, SkinMode, SkinParams, Transport};
 
 use crate::runtime::net::{MacAddr, SKIN_ETHERTYPE, interface_index, parse_mac, send_ethernet};
 use crate::runtime::rt::monotonic_ns;

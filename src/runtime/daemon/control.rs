@@ -16,7 +16,6 @@ use crossbeam_channel::Receiver;
 
 use super::phase::PhaseLock;
 use super::robot_link::{LinkFlags, OutputCommand};
-use crate::skin::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::supervisor::SupervisorState;
 use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput};
@@ -26,6 +25,7 @@ use crate::runtime::doorbell::{Doorbell, TaskBell};
 use crate::runtime::queue::{RecordConsumer, RecordProducer};
 use crate::runtime::rt::{LoopControl, LoopStats, TickContext};
 use crate::runtime::slot::{ReadError, SlotReader, SlotWriter, Stamped};
+use crate::skin::SkinMode;
 
 /// Requests from the control socket and the shutdown path, applied at a tick boundary.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -335,7 +335,7 @@ mod tests {
         let link = Arc::new(LinkFlags::default());
         link.connected.store(true, Ordering::Relaxed);
         let lp = ControlLoop::new(
-            Pipeline::new(&cfg, SkinMode::Data, false),
+            Pipeline::new(&cfg.pipeline(), SkinMode::Data, false),
             vec![consumer],
             robot_r,
             command_w,

@@ -12,7 +12,6 @@ use super::control::ControlRequest;
 use super::{Shared, cpu};
 use crate::calibration::NoiseReport;
 use crate::config::FusionReach;
-use crate::skin::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::PipelineStatus;
 use crate::runtime::control_socket::{
@@ -23,6 +22,7 @@ use crate::runtime::control_socket::{
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::slot::SlotReader;
+use crate::skin::SkinMode;
 
 pub struct DaemonHandler {
     pub shared: Arc<Shared>,

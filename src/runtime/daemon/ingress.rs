@@ -23,7 +23,6 @@ use std::sync::atomic::Ordering;
 use skin_protocol::{AckStatus, Health, Record, RecordType};
 
 use super::commands::{AckLog, BoxCommander};
-use crate::skin::SkinMode;
 use crate::pipeline::{SkinInput, SkinState};
 use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
@@ -34,6 +33,7 @@ use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::stats::BoxCounters;
 use crate::skin::CellIndex;
+use crate::skin::SkinMode;
 
 /// At most one keyframe request per this long: a snapshot of 253 cells is 4 frames, and one
 /// request answers every loss before it [ns].
@@ -677,9 +677,10 @@ mod tests {
             Record::Status(Status::default()),
         ];
         h.on_frame(&frame(0, Flags::NONE, &records), 1_000 * MS);
-        let mut cfg = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
-        cfg.skin().cells.retain(|c| c.id == 1 || c.id == 2);
-        let mut skin = SkinState::new(&cfg, SkinMode::Data);
+        let cfg = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
+        let mut skin_params = cfg.skin().clone();
+        skin_params.cells.retain(|c| c.id == 1 || c.id == 2);
+        let mut skin = SkinState::new(cfg.robot(), &skin_params, &cfg.thresholds(), &cfg.gains(), SkinMode::Data);
         queue.drain(usize::MAX, |i| {
             if let SkinInput::Record(r) = i {
                 skin.on_record(&r, &crate::pipeline::FrameStamp { box_id: 1, arrival_ns: 1, order: 1 });

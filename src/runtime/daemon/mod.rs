@@ -26,12 +26,12 @@ pub mod recorder;
 pub mod robot_link;
 pub mod supervisor_log;
 
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use crate::config::Config;
-use crate::skin::SkinMode;
 use crate::control::behaviour::Preset;
 use crate::pipeline::supervisor::SupervisorState;
 use crate::pipeline::{Pipeline, PipelineStatus, SkinInput};
@@ -40,11 +40,13 @@ use crate::runtime::control_socket::{BaselineReader, BaselineSlot, Params, Param
 use crate::runtime::doorbell::{Doorbell, TaskBell};
 use crate::runtime::net::{AsyncIngress, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM, IngressSocket, SocketConfig};
 use crate::runtime::notify::Notifier;
+use crate::runtime::params::RuntimeParams;
 use crate::runtime::queue::{RecordConsumer, record_queue};
 use crate::runtime::rt::{self, LoopSnapshot, LoopStats, RtConfig, monotonic_ns};
 use crate::runtime::slot::{SlotReader, slot};
 use crate::runtime::stats::{BoxCounters, BoxCountersSnapshot};
 use crate::skin::CellIndex;
+use crate::skin::SkinMode;
 
 pub use commands::{BoxCommander, BoxSetup};
 pub use control::{ControlLoop, ControlRequest, TraceSample};
@@ -241,13 +243,14 @@ impl std::error::Error for DaemonError {}
 /// value is the runtime directory skind creates itself, in the last case only: systemd creates
 /// `$RUNTIME_DIRECTORY`, and a configured path's directory must exist.
 fn control_socket_place(
-    config: &Config,
+    runtime: &RuntimeParams,
+    config_path: &Path,
     runtime_dir: Option<&str>,
 ) -> (std::path::PathBuf, Option<std::path::PathBuf>) {
-    match crate::runtime::control_socket::socket_path(&config.runtime(), runtime_dir) {
+    match crate::runtime::control_socket::socket_path(runtime, runtime_dir) {
         Ok(path) => (path, None),
         Err(_) => {
-            let stem = config.path().file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let stem = config_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
             let dir = std::path::PathBuf::from(format!("/run/skind-{stem}"));
             (dir.join("skind.sock"), Some(dir))
         }
@@ -257,11 +260,11 @@ fn control_socket_place(
 /// Binds the control socket at [`control_socket_place`]. The only directory it creates is its
 /// own runtime directory under `/run` (one level, mode 0755); any other missing directory is an
 /// error.
-fn bind_control_socket(config: &Config) -> Result<tokio::net::UnixListener, DaemonError> {
+fn bind_control_socket(runtime: &RuntimeParams, config_path: &Path) -> Result<tokio::net::UnixListener, DaemonError> {
     use crate::runtime::control_socket::bind;
     use std::os::unix::fs::DirBuilderExt;
     let runtime_dir = std::env::var("RUNTIME_DIRECTORY").ok();
-    let (path, own_dir) = control_socket_place(config, runtime_dir.as_deref());
+    let (path, own_dir) = control_socket_place(runtime, config_path, runtime_dir.as_deref());
     let hint = |e: &std::io::Error| {
         if e.kind() == std::io::ErrorKind::PermissionDenied {
             "; run skind as root (as its systemd unit does), or set [runtime] control_socket to a path you may \
@@ -310,7 +313,8 @@ impl Daemon {
 
         // Then the control socket: a path that cannot be bound stops the start before any thread
         // runs or any connection to the robot is made.
-        let control_listener = if opts.control_socket { Some(bind_control_socket(config)?) } else { None };
+        let control_listener =
+            if opts.control_socket { Some(bind_control_socket(config.runtime(), config.path())?) } else { None };
         let control_socket_file = control_listener.as_ref().and_then(|l| {
             use std::os::unix::fs::MetadataExt;
             let path = l.local_addr().ok()?.as_pathname()?.to_path_buf();
@@ -736,22 +740,23 @@ mod tests {
     /// the only directory skind makes itself is `/run/skind-<stem>`, without systemd.
     #[test]
     fn the_control_socket_directory_is_never_created_but_the_runtime_directory() {
-        let mut config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
+        let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml")).unwrap();
+        let mut runtime = config.runtime().clone();
         let top = std::env::temp_dir().join(format!("skind-no-such-dir-{}", std::process::id()));
         let path = top.join("a/skind.sock");
-        config.runtime().control_socket = Some(path.to_string_lossy().into_owned());
-        let e = bind_control_socket(&config).unwrap_err().to_string();
+        runtime.control_socket = Some(path.to_string_lossy().into_owned());
+        let e = bind_control_socket(&runtime, config.path()).unwrap_err().to_string();
         assert!(e.contains(&format!("the directory {} does not exist", top.join("a").display())), "{e}");
         assert!(!top.exists(), "no directory was created");
-        assert_eq!(control_socket_place(&config, Some("/run/skind-x")), (path, None));
-        config.runtime().control_socket = None;
+        assert_eq!(control_socket_place(&runtime, config.path(), Some("/run/skind-x")), (path, None));
+        runtime.control_socket = None;
         assert_eq!(
-            control_socket_place(&config, Some("/run/skind-x")),
+            control_socket_place(&runtime, config.path(), Some("/run/skind-x")),
             ("/run/skind-x/skind.sock".into(), None),
             "systemd made $RUNTIME_DIRECTORY"
         );
         assert_eq!(
-            control_socket_place(&config, None),
+            control_socket_place(&runtime, config.path(), None),
             ("/run/skind-minimal/skind.sock".into(), Some("/run/skind-minimal".into()))
         );
     }

@@ -17,9 +17,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use super::control::TraceSample;
-use crate::skin::SkinMode;
 use crate::pipeline::supervisor::SupervisorState;
 use crate::runtime::queue::{QueueCounters, RecordConsumer};
+use crate::skin::SkinMode;
 
 /// How often the recorder drains the queue and flushes the file.
 pub const DRAIN_INTERVAL: Duration = Duration::from_millis(100);

@@ -6,9 +6,9 @@
 
 use std::path::Path;
 
-use crate::skin::SkinMode;
 use crate::sim::plot::{BLACK, BLUE, Canvas, DARK_GREY, GREY, JOINTS, RED, Rgb, WHITE};
 use crate::sim::skinsim::Scenario;
+use crate::skin::SkinMode;
 
 use super::session::{ModeRun, TracePoint};
 

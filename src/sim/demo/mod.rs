@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use crate::config::Config;
-use crate::skin::SkinMode;
 use crate::sim::skinsim::Scenario;
+use crate::skin::SkinMode;
 pub use config_file::write_config_file;
 pub use session::{Live, ModeRun, PhaseStats, TracePoint, free_udp_port, loopback_config, run_mode};
 pub use skin::SkinThread;

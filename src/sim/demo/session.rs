@@ -9,7 +9,6 @@ use std::time::{Duration, Instant};
 use nalgebra::{Vector3, Vector4};
 
 use crate::config::Config;
-use crate::skin::{SkinMode, Transport as BoxTransport};
 use crate::model::{DOF, forward_kinematics};
 use crate::pipeline::supervisor::SupervisorState;
 use crate::runtime::daemon::{Daemon, Options, TraceSample};
@@ -20,6 +19,7 @@ use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
 use crate::sim::skinsim::transport::Transport;
 use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};
 use crate::sim::ursim::{Flavour, SimConfig, UrSim};
+use crate::skin::{SkinMode, Transport as BoxTransport};
 
 use super::cpu;
 

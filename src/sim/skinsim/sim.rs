@@ -5,8 +5,8 @@
 //! frames.
 
 use crate::config::Config;
-use crate::skin::SkinMode;
 use crate::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
+use crate::skin::SkinMode;
 use nalgebra::{Matrix3, Vector3};
 use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, Ack, AckStatus, CellSample, Command, Event, EventMask, Flags, FrameHeader, Health,

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
-use skind::config::SkinMode;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::rtde_q;
 use skind_tools::skinsim::runner::{RunOptions, SharedQ, run_realtime, run_virtual};
 use skind_tools::skinsim::transport::{Transport, parse_mac, resolve};
@@ -201,11 +201,11 @@ fn run(args: Args) -> Result<(), String> {
     let mut transport = match &args.interface {
         Some(ifname) => {
             let mac = parse_mac(&args.dest_mac).ok_or_else(|| format!("--dest-mac {}: not a MAC", args.dest_mac))?;
-            Transport::ethernet(ifname, &config.skin.boxes, mac).map_err(|e| e.to_string())?
+            Transport::ethernet(ifname, &config.skin().boxes, mac).map_err(|e| e.to_string())?
         }
         None => {
             let dest = args.dest.as_deref().map(resolve).transpose().map_err(|e| e.to_string())?;
-            let mut t = Transport::udp(&config.skin.boxes, dest).map_err(|e| e.to_string())?;
+            let mut t = Transport::udp(&config.skin().boxes, dest).map_err(|e| e.to_string())?;
             if args.broadcast_until_command {
                 t.broadcast_until_command().map_err(|e| format!("--broadcast-until-command: {e}"))?;
             }
@@ -222,7 +222,7 @@ fn run(args: Args) -> Result<(), String> {
         let addr = rtde_q::rtde_addr(host).map_err(|e| format!("--rtde {host}: {e}"))?;
         let shared: SharedQ = Arc::new(Mutex::new(None));
         let stats = Arc::new(rtde_q::RtdeQStats::default());
-        rtde_q::spawn(addr, config.rtde.frequency, shared.clone(), stop.clone(), stats);
+        rtde_q::spawn(addr, config.rtde().frequency, shared.clone(), stop.clone(), stats);
         // Objects anchored to links are placed at the first q stepped: wait for the live one.
         let t0 = std::time::Instant::now();
         while shared.lock().map(|g| g.is_none()).unwrap_or(true) {
@@ -238,7 +238,7 @@ fn run(args: Args) -> Result<(), String> {
     eprintln!(
         "skin-sim: {} cells on {} box(es), scenario {name}, seed {}",
         sim.cell_count(),
-        config.skin.boxes.len(),
+        config.skin().boxes.len(),
         args.seed
     );
     let r = run_realtime(&mut sim, &mut transport, &opts, &stop);

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::config::SkinMode;
 use skind::runtime::control_socket::{Behaviour, Client, Reply, Request};
+use skind::skin::SkinMode;
 
 /// How to reach the daemon.
 #[derive(Debug, Clone, clap::Args)]

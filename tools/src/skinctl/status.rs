@@ -5,8 +5,8 @@ use std::io::Write as _;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::config::SkinMode;
 use skind::runtime::control_socket::{RecordingStatus, Request, RtdeStatus, StatusReport, ThreadCpu};
+use skind::skin::SkinMode;
 
 use super::ctl::{SocketArgs, finish, mode_name};
 

@@ -105,11 +105,23 @@ impl Runner {
             AlgorithmArg::Componentwise => Algorithm::ComponentWise,
         };
         let controller = match mode {
-            ModeArg::Data => Controller::Data(DataController::new(config, alg)),
-            ModeArg::Event => Controller::Event(EventController::new(config, alg)),
+            ModeArg::Data => Controller::Data(DataController::new(
+                config.robot(),
+                &config.skin().cells,
+                &config.thresholds(),
+                &config.gains(),
+                alg,
+            )),
+            ModeArg::Event => Controller::Event(EventController::new(
+                config.robot(),
+                &config.skin().cells,
+                &config.thresholds(),
+                &config.gains(),
+                alg,
+            )),
         };
-        let index = CellIndex::new(&config.skin.cells).map_err(|e| e.to_string())?;
-        let n = config.skin.cells.len();
+        let index = CellIndex::new(&config.skin().cells).map_err(|e| e.to_string())?;
+        let n = config.skin().cells.len();
         Ok(Self {
             controller,
             index,
@@ -255,7 +267,13 @@ mod tests {
         let cfg = config();
         let (taus, err, s) = run_text(&cfg, AlgorithmArg::Componentwise, ModeArg::Data, INPUT);
         assert_eq!((taus.len(), err.as_str(), s.lines, s.malformed), (4, "", 4, 0));
-        let mut d = DataController::new(&cfg, Algorithm::ComponentWise);
+        let mut d = DataController::new(
+            cfg.robot(),
+            &cfg.skin().cells,
+            &cfg.thresholds(),
+            &cfg.gains(),
+            Algorithm::ComponentWise,
+        );
         d.on_sample(0, 0.5, 0.0);
         d.on_sample(2, 0.2, 0.3);
         assert_eq!(taus[1], d.update(&[0.0, -1.0, 1.0, 0.0, 0.5, 0.0]));
@@ -277,8 +295,12 @@ mod tests {
     #[test]
     fn event_mode_sees_changes_and_matches_data_mode_without_event_thresholds() {
         let mut cfg = config();
-        cfg.thresholds.f_z_e_th = 0.0;
-        cfg.thresholds.q_e_th = 0.0;
+        cfg = cfg
+            .with_edits(|f| {
+                f.thresholds.f_z_e_th = 0.0;
+                f.thresholds.q_e_th = 0.0;
+            })
+            .expect("a valid edit");
         let (d, _, _) = run_text(&cfg, AlgorithmArg::Componentwise, ModeArg::Data, INPUT);
         let (e, _, s) = run_text(&cfg, AlgorithmArg::Componentwise, ModeArg::Event, INPUT);
         for (a, b) in d.iter().zip(&e) {

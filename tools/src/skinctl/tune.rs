@@ -10,9 +10,9 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use skind::calibration::{FC_SUM, NoiseReport, PROXIMITY, Proposal, Rule, propose};
-use skind::config::SkinMode;
 use skind::runtime::control_socket::writeback::{write_baselines, write_event_deltas, write_params};
 use skind::runtime::control_socket::{CellBaseline, Client, MAX_BASELINES_PER_REQUEST, Request};
+use skind::skin::SkinMode;
 
 use super::ctl::SocketArgs;
 use super::plot::{BLACK, BLUE, Canvas, GREY, RED, WHITE};
@@ -236,7 +236,7 @@ fn progress(n: &NoiseReport, seconds: f64) {
 fn scales(cfg: Option<&Path>) -> HashMap<u16, [f64; 4]> {
     let Some(path) = cfg else { return HashMap::new() };
     match skind::config::load(path) {
-        Ok(c) => c.skin.cells.iter().map(|c| (c.id, c.scale)).collect(),
+        Ok(c) => c.skin().cells.iter().map(|c| (c.id, c.scale)).collect(),
         Err(e) => {
             eprintln!("skinctl tune: {}: not loaded, scales taken as 1:\n{e}", path.display());
             HashMap::new()

@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 use skin_protocol::CellSample;
-use skind::config::{Config, SkinMode};
+use skind::config::Config;
+use skind::skin::SkinMode;
 use skind_tools::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 
 pub fn repo(path: &str) -> PathBuf {
@@ -54,9 +55,9 @@ pub fn run(sim: &mut SkinSim, until_s: f64, mut each: impl FnMut(u64, &Outbox)) 
 
 /// F_z of Alg. 1 of the first paper for one raw sample with the config's calibration.
 pub fn f_z(config: &Config, s: &CellSample) -> f64 {
-    let Some(cell) = config.skin.cells.iter().find(|c| c.id == s.cell) else { return 0.0 };
-    let th = &config.thresholds;
-    let g = &config.gains;
+    let Some(cell) = config.skin().cells.iter().find(|c| c.id == s.cell) else { return 0.0 };
+    let th = &config.thresholds();
+    let g = &config.gains();
     let mut f_c = 0.0;
     for j in 0..3 {
         f_c += (f64::from(s.force[j]) / 1024.0 - cell.baseline[j]) * cell.scale[j];
