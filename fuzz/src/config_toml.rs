@@ -16,7 +16,6 @@
 use std::path::{Path, PathBuf};
 
 use skind::config::{Config, ConfigErrors, FusionReach};
-use skind::skin::SkinMode;
 use skind::pipeline::{Pipeline, RobotInput, TickInput};
 use skind::rtde::{ProgramParams, SessionConfig, render_program};
 use skind::runtime::control_socket::writeback;
@@ -24,6 +23,7 @@ use skind::runtime::control_socket::{CellBaseline, PARAM_KEYS, Params};
 use skind::runtime::daemon::BoxSetup;
 use skind::runtime::net::SocketConfig;
 use skind::skin::CellIndex;
+use skind::skin::{Gains, SkinMode, SkinParams, Thresholds};
 
 use crate::input::Input;
 
@@ -81,11 +81,8 @@ pub fn config_toml(data: &[u8]) {
     if p.validate_within(reach.as_ref()).is_ok() {
         let written = writeback::params_into(&text, &p).expect("an accepted config takes its parameters back");
         let back = parse(&written, &cells).unwrap_or_else(|e| panic!("written parameters refused: {e}\n{written}"));
-        assert_eq!((back.thresholds, back.gains), (p.thresholds, p.gains), "the values written");
-        let mut want = cfg.clone();
-        want.thresholds = p.thresholds;
-        want.gains = p.gains;
-        same(&back, &want, "parameters");
+        assert_eq!((back.thresholds(), back.gains()), (p.thresholds, p.gains), "the values written");
+        same(&back, &cfg, (p.thresholds, p.gains), cfg.skin(), "parameters");
     }
 
     // The boxes' send-on-delta thresholds, as `set_event_deltas` takes them.
@@ -95,11 +92,11 @@ pub fn config_toml(data: &[u8]) {
     {
         let written = writeback::event_deltas_into(&text, force, proximity).expect("an accepted config has [skin]");
         let back = parse(&written, &cells).unwrap_or_else(|e| panic!("written event deltas refused: {e}\n{written}"));
-        assert_eq!((back.skin.event_delta_force, back.skin.event_delta_proximity), (force, proximity));
-        let mut want = cfg.clone();
-        want.skin.event_delta_force = force;
-        want.skin.event_delta_proximity = proximity;
-        same(&back, &want, "event deltas");
+        assert_eq!((back.skin().event_delta_force, back.skin().event_delta_proximity), (force, proximity));
+        let mut want = cfg.skin().clone();
+        want.event_delta_force = force;
+        want.event_delta_proximity = proximity;
+        same(&back, &cfg, (cfg.thresholds(), cfg.gains()), &want, "event deltas");
     }
 
     // Baselines of the first cell and an unknown one, as `skinctl tune --apply` writes them.
@@ -114,24 +111,24 @@ pub fn config_toml(data: &[u8]) {
     assert_eq!(missing, [unknown], "the unknown cell is reported");
     let back = if inline { parse(&written, &cells) } else { parse(&text, &written) };
     let back = back.unwrap_or_else(|e| panic!("written baselines refused: {e}\n{written}"));
-    let mut want = cfg.clone();
+    let mut want = cfg.skin().clone();
     // Every row of the id gets the baseline (ids are unique in an accepted table).
-    for c in want.skin.cells.iter_mut().filter(|c| c.id == first.id) {
+    for c in want.cells.iter_mut().filter(|c| c.id == first.id) {
         c.baseline = baseline.map(writeback::round);
     }
-    assert_eq!(back.skin.cells, want.skin.cells, "the baselines written");
-    same(&back, &want, "baselines");
+    assert_eq!(back.skin().cells, want.cells, "the baselines written");
+    same(&back, &cfg, (cfg.thresholds(), cfg.gains()), &want, "baselines");
 }
 
-/// Everything the daemon takes from the config the same, but the deserialised file it keeps for
-/// tools (its cell rows and values come from the other fields).
-fn same(back: &Config, want: &Config, what: &str) {
-    assert_eq!(back.robot, want.robot, "{what}: robot");
-    assert_eq!(back.skin, want.skin, "{what}: skin");
-    assert_eq!((back.thresholds, back.gains), (want.thresholds, want.gains), "{what}: parameters");
-    assert_eq!(back.rtde, want.rtde, "{what}: rtde");
-    assert_eq!(back.runtime, want.runtime, "{what}: runtime");
-    assert_eq!(back.control, want.control, "{what}: control");
+/// Everything the daemon takes from the config the same as `cfg`'s, but the thresholds and gains
+/// `(thresholds, gains)` and the skin `skin` that were written.
+fn same(back: &Config, cfg: &Config, parameters: (Thresholds, Gains), skin: &SkinParams, what: &str) {
+    assert_eq!(back.robot(), cfg.robot(), "{what}: robot");
+    assert_eq!(back.skin(), skin, "{what}: skin");
+    assert_eq!((back.thresholds(), back.gains()), parameters, "{what}: parameters");
+    assert_eq!(back.rtde(), cfg.rtde(), "{what}: rtde");
+    assert_eq!(back.runtime(), cfg.runtime(), "{what}: runtime");
+    assert_eq!(back.file().control, cfg.file().control, "{what}: control");
 }
 
 /// A refused text: errors, each saying what, inside the file it names.

@@ -16,13 +16,13 @@ use std::task::{Context, Poll, Waker};
 
 use skind::calibration::NoiseReport;
 use skind::config::FusionReach;
-use skind::skin::SkinMode;
 use skind::runtime::control_socket::mock::MockHandler;
 use skind::runtime::control_socket::server::{Line, read_line_bounded};
 use skind::runtime::control_socket::{
     BaselineSlot, Behaviour, CellBaseline, ControlHandler, Dispatcher, MAX_REQUEST_BYTES, Params, Reply, Request,
     StatusReport,
 };
+use skind::skin::SkinMode;
 
 /// Lines per input at most.
 const MAX_LINES: usize = 64;

@@ -28,7 +28,6 @@ use skin_protocol::{
     Status,
 };
 use skind::config::Config;
-use skind::skin::SkinMode;
 use skind::pipeline::{FrameStamp, Pipeline, RobotInput, SkinInput, SkinState, TickInput};
 use skind::runtime::control_socket::SharedNoise;
 use skind::runtime::daemon::commands::AckLog;
@@ -39,6 +38,7 @@ use skind::runtime::queue::{RecordConsumer, record_queue};
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::stats::{BoxCounters, BoxCountersSnapshot};
 use skind::skin::CellIndex;
+use skind::skin::SkinMode;
 
 /// Operations per input at most (bounds the work of one input).
 const MAX_OPS: usize = 256;
@@ -348,14 +348,15 @@ pub fn frame_path(data: &[u8]) {
     // The sans-IO path.
     let mut accept = FrameAcceptor::new();
     let counters = BoxCounters::new();
-    let mut skin = SkinState::new(cfg, mode);
+    let mut skin = SkinState::new(cfg.robot(), cfg.skin(), &cfg.thresholds(), &cfg.gains(), mode);
     let mut t = Tally::default();
 
     // The daemon's path.
     let mut entry = cfg.skin().boxes[0].clone();
     entry.command = Some(link.box_rx.local_addr().expect("bound").to_string());
     let Ok(tx) = link.tx.try_clone() else { return };
-    let commander = Arc::new(BoxCommander::new(&entry, BoxSetup::from_config(&cfg.skin()), tx).expect("a UDP commander"));
+    let commander =
+        Arc::new(BoxCommander::new(&entry, BoxSetup::from_config(&cfg.skin()), tx).expect("a UDP commander"));
     commander.mark_mode(mode);
     let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
     let noise = Arc::new(SharedNoise::new(&ids));

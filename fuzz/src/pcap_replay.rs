@@ -9,9 +9,9 @@
 //! of the same capture command the same bytes.
 
 use skind::config::Config;
-use skind::skin::SkinMode;
 use skind::replay::pcap;
 use skind::replay::{CommandStream, Replayer, Timed};
+use skind::skin::SkinMode;
 
 /// Frames and ticks replayed per input at most.
 const MAX_FRAMES: usize = 64;
@@ -45,7 +45,7 @@ pub fn pcap_replay(data: &[u8]) {
 
 /// Ticks at every frame's arrival and one period after the last.
 fn replay(cfg: &Config, mode: SkinMode, items: &[Timed]) -> CommandStream {
-    let mut r = Replayer::new(cfg, mode);
+    let mut r = Replayer::new(&cfg.pipeline(), mode);
     for i in items {
         r.push(i.clone());
     }
