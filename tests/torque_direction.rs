@@ -66,7 +66,7 @@ fn minimal_config_cell_moves_inward() {
     d.on_sample(0, 0.5, 0.0); // F_z = 40 * 0.5 = 20 N
     let q = [0.0, -1.0, 1.0, 0.0, 0.5, 0.0];
     let tau = d.update(&q);
-    let frames = forward_kinematics(&cfg.robot(), &q);
+    let frames = forward_kinematics(cfg.robot(), &q);
     let pose = point_pose(&frames, 3, &cfg.skin().cells[0].pose);
     let n: Vector3<f64> = pose.fixed_view::<3, 1>(0, 2).into_owned();
     let p: Vector3<f64> = pose.fixed_view::<3, 1>(0, 3).into_owned();

@@ -151,8 +151,8 @@ fn cells_name(text: &str) -> PathBuf {
 /// What the daemon derives from a config when it starts, short of sockets and threads.
 fn starts(cfg: &Config) {
     CellIndex::new(&cfg.skin().cells).expect("an accepted cell table indexes");
-    SessionConfig::from_section(&cfg.rtde()).expect("an accepted [rtde] sets up a session");
-    ProgramParams::from_section(&cfg.rtde())
+    SessionConfig::from_section(cfg.rtde()).expect("an accepted [rtde] sets up a session");
+    ProgramParams::from_section(cfg.rtde())
         .and_then(|p| render_program(&p))
         .expect("an accepted [rtde] renders the robot program");
     for b in &cfg.skin().boxes {
@@ -160,7 +160,7 @@ fn starts(cfg: &Config) {
             SocketConfig::from_box(b).expect("an accepted UDP box has its socket settings");
         }
     }
-    let _ = BoxSetup::from_config(&cfg.skin());
+    let _ = BoxSetup::from_config(cfg.skin());
     // Large tables are the benchmarks' business: a pipeline for at most 64 cells here.
     if cfg.skin().cells.len() <= 64 {
         for mode in [SkinMode::Data, SkinMode::Event] {

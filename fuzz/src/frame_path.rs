@@ -356,7 +356,7 @@ pub fn frame_path(data: &[u8]) {
     entry.command = Some(link.box_rx.local_addr().expect("bound").to_string());
     let Ok(tx) = link.tx.try_clone() else { return };
     let commander =
-        Arc::new(BoxCommander::new(&entry, BoxSetup::from_config(&cfg.skin()), tx).expect("a UDP commander"));
+        Arc::new(BoxCommander::new(&entry, BoxSetup::from_config(cfg.skin()), tx).expect("a UDP commander"));
     commander.mark_mode(mode);
     let ids: Vec<u16> = cfg.skin().cells.iter().map(|c| c.id).collect();
     let noise = Arc::new(SharedNoise::new(&ids));

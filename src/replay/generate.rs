@@ -174,7 +174,7 @@ impl ClosedLoop {
 /// Position and outward normal of cell `index` of the config's table in the base frame at `q`.
 pub fn cell_pose(config: &Config, index: usize, q: &[f64; DOF]) -> (Vector3<f64>, Vector3<f64>) {
     let c = &config.skin().cells[index];
-    let f = forward_kinematics(&config.robot(), q);
+    let f = forward_kinematics(config.robot(), q);
     let t = f.t[c.link] * c.pose;
     (t.fixed_view::<3, 1>(0, 3).into_owned(), t.fixed_view::<3, 1>(0, 2).into_owned())
 }

@@ -21,7 +21,7 @@ pub fn config() -> Config {
 
 pub fn behaviour(control: &ControlSection) -> Behaviour {
     let cfg = config();
-    Behaviour::new(&cfg.robot(), skind::config::behaviour_params(control, &cfg.robot(), DT))
+    Behaviour::new(cfg.robot(), skind::config::behaviour_params(control, cfg.robot(), DT))
 }
 
 pub fn section(name: &str) -> ControlSection {
@@ -65,7 +65,7 @@ impl CellPoint {
 
     /// Position and outward normal in the base frame at q.
     pub fn world(&self, cfg: &Config, q: &[f64; DOF]) -> (Vector3<f64>, Vector3<f64>) {
-        let f = forward_kinematics(&cfg.robot(), q);
+        let f = forward_kinematics(cfg.robot(), q);
         let t = f.t[self.link];
         let p = t * Vector4::new(self.t.x, self.t.y, self.t.z, 1.0);
         let n = t.fixed_view::<3, 3>(0, 0) * self.n;
@@ -74,7 +74,7 @@ impl CellPoint {
 
     /// tau = J^T f for a force `f` (base frame) at the cell (first paper eq. 2-4; moment 0).
     pub fn torque(&self, cfg: &Config, q: &[f64; DOF], f: &Vector3<f64>) -> [f64; DOF] {
-        let frames = forward_kinematics(&cfg.robot(), q);
+        let frames = forward_kinematics(cfg.robot(), q);
         let (p, _) = self.world(cfg, q);
         core::array::from_fn(|l| if l < self.link { frames.z(l).cross(&(p - frames.origin(l))).dot(f) } else { 0.0 })
     }

@@ -105,7 +105,7 @@ fn accelerometer_reads_gravity_in_the_cell_frame() {
         let s = sim.last_sample(id).unwrap();
         let t = sim.truth(id).unwrap();
         let cell = config.skin().cells.iter().find(|c| c.id == id).unwrap();
-        let frames = skind::model::forward_kinematics(&config.robot(), &[0.0; 6]);
+        let frames = skind::model::forward_kinematics(config.robot(), &[0.0; 6]);
         let r = frames.t[cell.link] * cell.pose;
         let up_in_cell = r.fixed_view::<3, 3>(0, 0).transpose() * nalgebra::Vector3::z() * 256.0;
         for j in 0..3 {

@@ -18,7 +18,7 @@
 //! let mut reader = ParamsReader::new(slot.clone());        // moved into the control thread
 //! // each tick, first thing: if let Some(p) = reader.poll() { core.set_params(p) }
 //! //                         if baseline_reader.poll() { core.set_baselines(baseline_reader.table()) }
-//! let path = socket_path(&cfg.runtime(), std::env::var("RUNTIME_DIRECTORY").ok().as_deref())?;
+//! let path = socket_path(cfg.runtime(), std::env::var("RUNTIME_DIRECTORY").ok().as_deref())?;
 //! tokio::spawn(serve(bind(&path)?, Arc::new(MyHandler { slot, .. })));
 //! ```
 

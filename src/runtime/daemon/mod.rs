@@ -329,7 +329,7 @@ impl Daemon {
         let mut consumers = Vec::new();
         let mut ingresses = Vec::new();
         let mut listen = Vec::new();
-        let setup = BoxSetup::from_config(&config.skin());
+        let setup = BoxSetup::from_config(config.skin());
         for b in &config.skin().boxes {
             let err = |what: String| DaemonError::Socket { box_id: b.id, what };
             let sc = SocketConfig::from_box(b).map_err(|e| err(e.to_string()))?;
@@ -463,8 +463,8 @@ impl Daemon {
         control.link_bell = Some(link_bell.clone());
         let status_bell = Arc::new(TaskBell::new().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?);
         control.status_bell = Some(status_bell.clone());
-        control.rest_periods = rest_periods(&config.runtime());
-        let rt_cfg = RtConfig::from_runtime(&config.runtime(), opts.require_rt);
+        control.rest_periods = rest_periods(config.runtime());
+        let rt_cfg = RtConfig::from_runtime(config.runtime(), opts.require_rt);
         let control_thread =
             rt::spawn_with_doorbell(rt_cfg, loop_stats.clone(), Some(doorbell.clone()), move |ctx| control.step(ctx))
                 .map_err(DaemonError::Control)?;

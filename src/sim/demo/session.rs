@@ -352,7 +352,7 @@ pub async fn run_mode(
 fn displacement(cfg: &Config, i: usize, q_start: &[f64; DOF], q_end: &[f64; DOF]) -> (f64, f64) {
     let cell = &cfg.skin().cells[i];
     let at = |q: &[f64; DOF]| {
-        let f = forward_kinematics(&cfg.robot(), q);
+        let f = forward_kinematics(cfg.robot(), q);
         let pose = f.t[cell.link.min(DOF)] * cell.pose;
         let p: Vector4<f64> = pose.column(3).into_owned();
         let n: Vector3<f64> = pose.fixed_view::<3, 1>(0, 2).into_owned();

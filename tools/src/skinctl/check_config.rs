@@ -94,13 +94,13 @@ pub fn summary(cfg: &Config) -> String {
         t.f_c_th, t.f_p_th, t.f_z_th, t.f_z_e_th, t.q_e_th
     );
     let _ = writeln!(s, "gains      alpha_c {}  alpha_p {}", cfg.gains().alpha_c, cfg.gains().alpha_p);
-    let r = &cfg.rtde();
+    let r = cfg.rtde();
     let _ = writeln!(
         s,
         "rtde       {}:{}  up to {} Hz  input registers from {}  script port {}",
         r.host, r.port, r.frequency, r.input_register_base, r.script_port
     );
-    let rt = &cfg.runtime();
+    let rt = cfg.runtime();
     let _ = writeln!(
         s,
         "runtime    period {} us  core {}  SCHED_FIFO {}  recovery {}",

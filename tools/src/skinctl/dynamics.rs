@@ -86,7 +86,7 @@ pub fn run(args: Args) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let dynamics = Dynamics::new(&config.robot());
+    let dynamics = Dynamics::new(config.robot());
     let stdin = std::io::stdin();
     match run_io(&dynamics, stdin.lock(), std::io::stdout().lock(), std::io::stderr().lock()) {
         Ok(0) => ExitCode::SUCCESS,
