@@ -58,6 +58,7 @@ fn a_second_box_is_waited_for_and_its_silence_is_a_fault_that_names_it() {
                 .with_edits(|f| {
                     let mut second = f.skin.boxes[0].clone();
                     second.id = 2;
+                    second.listen = Some("127.0.0.1:0".into()); // an address of its own
                     f.skin.boxes.push(second);
                 })
                 .expect("a valid edit");

@@ -108,6 +108,7 @@ fn every_box_must_be_heard_and_one_silent_box_faults() {
         .with_edits(|f| {
             let mut second = f.skin.boxes[0].clone();
             second.id = 2;
+            second.listen = Some("127.0.0.1:0".into()); // an address of its own
             f.skin.boxes.push(second);
         })
         .expect("a valid edit");

@@ -231,6 +231,7 @@ fn a_snapshot_of_one_box_leaves_the_cells_of_another_alone() {
         .with_edits(|f| {
             let mut second = f.skin.boxes[0].clone();
             second.id = 2;
+            second.listen = Some("127.0.0.1:0".into()); // an address of its own
             f.skin.boxes.push(second);
         })
         .expect("a valid edit");
@@ -346,6 +347,7 @@ fn records_of_a_frame_split_by_the_drain_stay_with_their_box() {
         .with_edits(|f| {
             let mut second = f.skin.boxes[0].clone();
             second.id = 2;
+            second.listen = Some("127.0.0.1:0".into()); // an address of its own
             f.skin.boxes.push(second);
         })
         .expect("a valid edit");
@@ -442,6 +444,7 @@ fn a_heartbeat_split_off_its_frame_by_the_drain_is_its_boxs() {
         .with_edits(|f| {
             let mut second = f.skin.boxes[0].clone();
             second.id = 2;
+            second.listen = Some("127.0.0.1:0".into()); // an address of its own
             f.skin.boxes.push(second);
         })
         .expect("a valid edit");

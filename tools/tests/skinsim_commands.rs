@@ -188,6 +188,7 @@ fn two_boxes_keep_their_own_sequences_and_commands() {
         .with_edits(|f| {
             let mut second = f.skin.boxes[0].clone();
             second.id = 2;
+            second.listen = Some("127.0.0.1:0".into()); // an address of its own
             f.skin.boxes.push(second);
         })
         .expect("a valid edit");
