@@ -150,8 +150,8 @@ fn run_with_faults(mode: SkinMode, scene: Scene, faults: &[CellFault]) -> (Confi
 fn response(config: &Config, trace: &[TraceSample]) -> (usize, f64, f64, f64) {
     let (cell, _) = trace.iter().fold((0, 0.0), |b, s| if s.fz_max > b.1 { (s.fz_cell, s.fz_max) } else { b });
     let valid: Vec<&TraceSample> = trace.iter().filter(|s| s.q.iter().all(|v| v.is_finite())).collect();
-    let (p0, n0) = cell_pose(config, cell, &valid.first().expect("robot state").q);
-    let (p1, _) = cell_pose(config, cell, &valid.last().unwrap().q);
+    let (p0, n0) = cell_pose(config.robot(), config.skin(), cell, &valid.first().expect("robot state").q);
+    let (p1, _) = cell_pose(config.robot(), config.skin(), cell, &valid.last().unwrap().q);
     let peak = trace.iter().flat_map(|s| s.qd_cmd.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
     (cell, peak, (p1 - p0).dot(&n0), travel(trace))
 }

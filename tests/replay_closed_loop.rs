@@ -19,15 +19,15 @@ fn scenario() -> Scenario {
 const SECONDS: f64 = 9.0;
 
 fn closed(config: &Config, mode: SkinMode, watch: Option<u16>) -> Generated {
-    let mut o = GenerateOptions::closed_loop(config, mode, SECONDS);
+    let mut o = GenerateOptions::closed_loop(config.rtde(), mode, SECONDS);
     o.watch_cell = watch;
-    ClosedLoop::run(config, scenario(), &o).expect("generation")
+    ClosedLoop::run(&config.pipeline(), scenario(), &o).expect("generation")
 }
 
 fn open(config: &Config, mode: SkinMode) -> Generated {
-    let mut o = GenerateOptions::closed_loop(config, mode, SECONDS);
+    let mut o = GenerateOptions::closed_loop(config.rtde(), mode, SECONDS);
     o.arm = None;
-    ClosedLoop::run(config, scenario(), &o).expect("generation")
+    ClosedLoop::run(&config.pipeline(), scenario(), &o).expect("generation")
 }
 
 /// Displacement of the watched cell along its initial outward normal [m] (negative: moved
@@ -37,7 +37,7 @@ fn normal_displacement(g: &Generated, cell: u16) -> (f64, f64) {
     let n = {
         let c = config();
         let i = c.skin().cells.iter().position(|c| c.id == cell).expect("cell");
-        skind::replay::cell_pose(&c, i, &g.q[0]).1
+        skind::replay::cell_pose(c.robot(), c.skin(), i, &g.q[0]).1
     };
     let last = g.cell_trace.last().expect("trace");
     let min = g.cell_trace.iter().map(|s| (s.position - first.position).dot(&n)).fold(f64::INFINITY, f64::min);

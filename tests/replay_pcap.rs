@@ -5,8 +5,9 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
+use skin_protocol::{Flags, FrameHeader, Record, Status};
 use skind::config::{Config, load};
-use skind::replay::{pcap, replay};
+use skind::replay::{Replayer, Timed, pcap, replay};
 use skind::runtime::daemon::{Daemon, Options};
 use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 use skind::skin::SkinMode;
@@ -121,4 +122,52 @@ fn a_capture_played_into_the_daemon_socket_arrives_whole() {
         assert_eq!(b.sequence_gaps, 0, "{b:?}");
         let _ = daemon.stop(Duration::from_millis(200)).await;
     });
+}
+
+/// A heartbeat frame (one STATUS record) of box 1 with `sequence` and `flags`.
+fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
+    let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
+    let mut buf = [0u8; 256];
+    let n = skin_protocol::emit_frame(&header, &[Record::Status(Status::default())], &mut buf).unwrap();
+    buf[..n].to_vec()
+}
+
+/// The ingress resets the box's sequence on a RESTART frame (SPEC.md 3.3), so must the
+/// replay: a box that reboots 10 frames after it started sends 0 (RESTART), 1..9 again, and
+/// none of them is a duplicate or a gap.
+#[test]
+fn replay_restarts_the_sequence_on_a_restart_frame_as_the_ingress_does() {
+    let config = config();
+    let mut r = Replayer::new(&config.pipeline(), SkinMode::Data);
+    let mut t = 1_000_000u64;
+    for seq in 0..10 {
+        r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
+        t += 1_000_000;
+    }
+    r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(0, Flags::RESTART) });
+    for seq in 1..10 {
+        t += 1_000_000;
+        r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
+    }
+    r.tick(t);
+    let c = r.counters();
+    assert_eq!((c.frames, c.duplicates, c.sequence_gaps, c.restarts), (20, 0, 0, 1));
+    assert_eq!(r.pipeline().skin().counters().heartbeats, 20, "every frame applied");
+}
+
+/// A capture holds skind's own COMMAND frames (the PC's sequence): they are counted as
+/// foreign in the replay's summary, and the box's sequence never sees them.
+#[test]
+fn a_pcs_command_frames_in_a_capture_count_as_foreign() {
+    let config = config();
+    let mut r = Replayer::new(&config.pipeline(), SkinMode::Data);
+    let mut t = 1_000_000u64;
+    for seq in 5000..5010 {
+        r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
+        r.push(Timed::Skin { arrival_ns: t + 1, bytes: heartbeat(seq - 4990, Flags::COMMAND) });
+        t += 1_000_000;
+    }
+    r.tick(t);
+    let c = r.counters();
+    assert_eq!((c.frames, c.foreign_sources, c.sequence_gaps, c.restarts), (10, 10, 0, 0));
 }

@@ -8,17 +8,17 @@
 //! Virtual time runs on a 1 ms grid (skin-sim's step). At each step t: the robot cycle (every
 //! `robot_period_ns`) moves the arm with the newest command and publishes a state arriving at t;
 //! the skin is sampled at the arm's q and its frames arrive at t + `skin_latency_ns`; a tick
-//! (every `config.runtime().period_us`) runs at t with everything that has arrived.
+//! (every control period, `period_us`) runs at t with everything that has arrived.
 
 use nalgebra::Vector3;
 
 use super::{CommandStream, Recording, ReplayCounters, Replayer, Timed};
-use crate::config::Config;
-use crate::model::{DOF, forward_kinematics};
-use crate::pipeline::RobotInput;
+use crate::model::{DOF, RobotModel, forward_kinematics};
+use crate::pipeline::{PipelineParams, RobotInput};
+use crate::rtde::RtdeParams;
 use crate::sim::skinsim::{Outbox, Scenario, SimError, SimOptions, SkinSim};
 use crate::sim::ursim::Arm;
-use crate::skin::SkinMode;
+use crate::skin::{SkinMode, SkinParams};
 
 /// The simulated arm: speedj with this acceleration [rad/s^2], stepped every `period_ns`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,16 +43,14 @@ pub struct GenerateOptions {
 }
 
 impl GenerateOptions {
-    /// The UR's RTDE rate (500 Hz) and the config's speedj acceleration, skin-sim's defaults.
-    pub fn closed_loop(config: &Config, mode: SkinMode, duration_s: f64) -> Self {
+    /// The UR's RTDE rate (500 Hz) and the config's speedj acceleration (`rtde`), skin-sim's
+    /// defaults.
+    pub fn closed_loop(rtde: &RtdeParams, mode: SkinMode, duration_s: f64) -> Self {
         Self {
             mode,
             duration_s,
             sim: SimOptions { mode: Some(mode), ..SimOptions::default() },
-            arm: Some(ArmModel {
-                acceleration: config.rtde().acceleration,
-                period_ns: (1e9 / config.rtde().frequency).round() as u64,
-            }),
+            arm: Some(ArmModel { acceleration: rtde.acceleration, period_ns: (1e9 / rtde.frequency).round() as u64 }),
             skin_latency_ns: 100_000,
             watch_cell: None,
         }
@@ -90,19 +88,19 @@ pub struct ClosedLoop;
 
 impl ClosedLoop {
     /// Runs `scenario` for `opts.duration_s` virtual seconds. See the module documentation.
-    pub fn run(config: &Config, scenario: Scenario, opts: &GenerateOptions) -> Result<Generated, SimError> {
+    pub fn run(params: &PipelineParams, scenario: Scenario, opts: &GenerateOptions) -> Result<Generated, SimError> {
         let q0 = scenario.q_at(0.0);
-        let mut sim = SkinSim::new(config, scenario, opts.sim.clone())?;
-        let mut replayer = Replayer::new(&config.pipeline(), opts.mode);
+        let mut sim = SkinSim::from_params(&params.robot, &params.skin, scenario, opts.sim.clone())?;
+        let mut replayer = Replayer::new(params, opts.mode);
         let mut recording = Recording::default();
         let mut commands = CommandStream::default();
         let mut arm = Arm { q: q0, qd: [0.0; DOF] };
         let mut last_cmd = [0.0; DOF];
         let mut out = Outbox::new();
         let step_ns = 1_000_000u64;
-        let period_ns = config.runtime().period_us * 1000;
+        let period_ns = params.period_us * 1000;
         let steps = (opts.duration_s * 1e9 / step_ns as f64).round() as u64;
-        let ids: Vec<u16> = config.skin().cells.iter().map(|c| c.id).collect();
+        let ids: Vec<u16> = params.skin.cells.iter().map(|c| c.id).collect();
         let mut q_trace = Vec::new();
         let mut active = Vec::new();
         let watch = opts.watch_cell;
@@ -171,10 +169,11 @@ impl ClosedLoop {
     }
 }
 
-/// Position and outward normal of cell `index` of the config's table in the base frame at `q`.
-pub fn cell_pose(config: &Config, index: usize, q: &[f64; DOF]) -> (Vector3<f64>, Vector3<f64>) {
-    let c = &config.skin().cells[index];
-    let f = forward_kinematics(config.robot(), q);
+/// Position and outward normal of cell `index` of `skin`'s table on `robot` in the base frame at
+/// `q`.
+pub fn cell_pose(robot: &RobotModel, skin: &SkinParams, index: usize, q: &[f64; DOF]) -> (Vector3<f64>, Vector3<f64>) {
+    let c = &skin.cells[index];
+    let f = forward_kinematics(robot, q);
     let t = f.t[c.link] * c.pose;
     (t.fixed_view::<3, 1>(0, 3).into_owned(), t.fixed_view::<3, 1>(0, 2).into_owned())
 }

@@ -6,7 +6,7 @@
 
 use crate::config::Config;
 use crate::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
-use crate::skin::SkinMode;
+use crate::skin::{SkinMode, SkinParams};
 use nalgebra::{Matrix3, Vector3};
 use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, Ack, AckStatus, CellSample, Command, Event, EventMask, Flags, FrameHeader, Health,
@@ -243,14 +243,23 @@ impl SkinSim {
     /// One box per `[[skin.box]]` of `config` (boxes without cells included), every cell of the
     /// cell table simulated.
     pub fn new(config: &Config, scenario: Scenario, options: SimOptions) -> Result<SkinSim, SimError> {
+        Self::from_params(config.robot(), config.skin(), scenario, options)
+    }
+
+    /// [`SkinSim::new`] for the boxes and cells of `skin` on `robot`.
+    pub fn from_params(
+        robot: &RobotModel,
+        skin: &SkinParams,
+        scenario: Scenario,
+        options: SimOptions,
+    ) -> Result<SkinSim, SimError> {
         let model = options.sensor.with(&scenario.sensor);
-        let rate = options.sample_rate_hz.unwrap_or(config.skin().sample_rate_hz);
+        let rate = options.sample_rate_hz.unwrap_or(skin.sample_rate_hz);
         if !(rate >= f64::from(MIN_RATE_HZ) && rate <= f64::from(MAX_RATE_HZ)) {
             return Err(SimError(format!("sample rate {rate} Hz is outside {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz")));
         }
-        let mode = mode_of(options.mode.unwrap_or(config.skin().mode));
-        let mut boxes: Vec<BoxRt> = config
-            .skin()
+        let mode = mode_of(options.mode.unwrap_or(skin.mode));
+        let mut boxes: Vec<BoxRt> = skin
             .boxes
             .iter()
             .map(|b| BoxRt {
@@ -269,13 +278,13 @@ impl SkinSim {
         let mut faults: Vec<CellFault> = scenario.faults.clone();
         faults.extend(options.cell_faults.iter().copied());
         for f in &faults {
-            if !config.skin().cells.iter().any(|c| c.id == f.cell) {
+            if !skin.cells.iter().any(|c| c.id == f.cell) {
                 return Err(SimError(format!("fault on cell {}, which is not in the cell table", f.cell)));
             }
         }
         let th = model.thresholds;
-        let mut cells = Vec::with_capacity(config.skin().cells.len());
-        for (index, c) in config.skin().cells.iter().enumerate() {
+        let mut cells = Vec::with_capacity(skin.cells.len());
+        for (index, c) in skin.cells.iter().enumerate() {
             let box_slot = match boxes.iter().position(|b| b.id == c.box_id) {
                 Some(s) => s,
                 None => return Err(SimError(format!("cell {} names box {}, which is not configured", c.id, c.box_id))),
@@ -334,7 +343,7 @@ impl SkinSim {
         let shapes = Vec::with_capacity(scenario.objects.len());
         let scenario_origin_ns = (!options.scenario_clock.on_first_command).then_some(0);
         Ok(SkinSim {
-            robot: config.robot().clone(),
+            robot: robot.clone(),
             fault_rng: Rng::stream(options.seed, 0, 3),
             scenario,
             model,
