@@ -15,7 +15,7 @@
 
 use std::path::{Path, PathBuf};
 
-use skind::config::{Config, ConfigErrors, FusionReach, SkinMode};
+use skind::config::{Config, ConfigErrors, FusionReach};
 use skind::pipeline::{Pipeline, RobotInput, TickInput};
 use skind::rtde::{ProgramParams, SessionConfig, render_program};
 use skind::runtime::control_socket::writeback;
@@ -23,6 +23,7 @@ use skind::runtime::control_socket::{CellBaseline, PARAM_KEYS, Params};
 use skind::runtime::daemon::BoxSetup;
 use skind::runtime::net::SocketConfig;
 use skind::skin::CellIndex;
+use skind::skin::{Gains, SkinMode, SkinParams, Thresholds};
 
 use crate::input::Input;
 
@@ -71,20 +72,17 @@ pub fn config_toml(data: &[u8]) {
 
     // Thresholds and gains, as `set_params` takes them: each key checked, the set against what
     // the cells can report.
-    let mut p = Params { thresholds: cfg.thresholds, gains: cfg.gains };
+    let mut p = Params { thresholds: cfg.thresholds(), gains: cfg.gains() };
     for (k, key) in PARAM_KEYS.iter().enumerate() {
         let old = p.get(key).unwrap_or_default();
         let _ = p.set(key, value(words[k], old));
     }
-    let reach = FusionReach::of_scales(cfg.skin.cells.iter().map(|c| c.scale));
+    let reach = FusionReach::of_scales(cfg.skin().cells.iter().map(|c| c.scale));
     if p.validate_within(reach.as_ref()).is_ok() {
         let written = writeback::params_into(&text, &p).expect("an accepted config takes its parameters back");
         let back = parse(&written, &cells).unwrap_or_else(|e| panic!("written parameters refused: {e}\n{written}"));
-        assert_eq!((back.thresholds, back.gains), (p.thresholds, p.gains), "the values written");
-        let mut want = cfg.clone();
-        want.thresholds = p.thresholds;
-        want.gains = p.gains;
-        same(&back, &want, "parameters");
+        assert_eq!((back.thresholds(), back.gains()), (p.thresholds, p.gains), "the values written");
+        same(&back, &cfg, (p.thresholds, p.gains), cfg.skin(), "parameters");
     }
 
     // The boxes' send-on-delta thresholds, as `set_event_deltas` takes them.
@@ -94,18 +92,18 @@ pub fn config_toml(data: &[u8]) {
     {
         let written = writeback::event_deltas_into(&text, force, proximity).expect("an accepted config has [skin]");
         let back = parse(&written, &cells).unwrap_or_else(|e| panic!("written event deltas refused: {e}\n{written}"));
-        assert_eq!((back.skin.event_delta_force, back.skin.event_delta_proximity), (force, proximity));
-        let mut want = cfg.clone();
-        want.skin.event_delta_force = force;
-        want.skin.event_delta_proximity = proximity;
-        same(&back, &want, "event deltas");
+        assert_eq!((back.skin().event_delta_force, back.skin().event_delta_proximity), (force, proximity));
+        let mut want = cfg.skin().clone();
+        want.event_delta_force = force;
+        want.event_delta_proximity = proximity;
+        same(&back, &cfg, (cfg.thresholds(), cfg.gains()), &want, "event deltas");
     }
 
     // Baselines of the first cell and an unknown one, as `skinctl tune --apply` writes them.
-    let Some(first) = cfg.skin.cells.first() else { return };
+    let Some(first) = cfg.skin().cells.first() else { return };
     let b = |w: u16| f64::from(w) / f64::from(u16::MAX);
     let baseline = [b(words[9]), b(words[10]), b(words[9] ^ words[10]), 0.5];
-    let unknown = (1..=u16::MAX).find(|id| cfg.skin.cells.iter().all(|c| c.id != *id)).unwrap_or(0);
+    let unknown = (1..=u16::MAX).find(|id| cfg.skin().cells.iter().all(|c| c.id != *id)).unwrap_or(0);
     let rows = [CellBaseline { id: first.id, baseline }, CellBaseline { id: unknown, baseline }];
     let inline = writeback::cells_file_in(&text).expect("an accepted config is TOML").is_none();
     let target = if inline { &text } else { &cells };
@@ -113,24 +111,24 @@ pub fn config_toml(data: &[u8]) {
     assert_eq!(missing, [unknown], "the unknown cell is reported");
     let back = if inline { parse(&written, &cells) } else { parse(&text, &written) };
     let back = back.unwrap_or_else(|e| panic!("written baselines refused: {e}\n{written}"));
-    let mut want = cfg.clone();
+    let mut want = cfg.skin().clone();
     // Every row of the id gets the baseline (ids are unique in an accepted table).
-    for c in want.skin.cells.iter_mut().filter(|c| c.id == first.id) {
+    for c in want.cells.iter_mut().filter(|c| c.id == first.id) {
         c.baseline = baseline.map(writeback::round);
     }
-    assert_eq!(back.skin.cells, want.skin.cells, "the baselines written");
-    same(&back, &want, "baselines");
+    assert_eq!(back.skin().cells, want.cells, "the baselines written");
+    same(&back, &cfg, (cfg.thresholds(), cfg.gains()), &want, "baselines");
 }
 
-/// Everything the daemon takes from the config the same, but the deserialised file it keeps for
-/// tools (its cell rows and values come from the other fields).
-fn same(back: &Config, want: &Config, what: &str) {
-    assert_eq!(back.robot, want.robot, "{what}: robot");
-    assert_eq!(back.skin, want.skin, "{what}: skin");
-    assert_eq!((back.thresholds, back.gains), (want.thresholds, want.gains), "{what}: parameters");
-    assert_eq!(back.rtde, want.rtde, "{what}: rtde");
-    assert_eq!(back.runtime, want.runtime, "{what}: runtime");
-    assert_eq!(back.control, want.control, "{what}: control");
+/// Everything the daemon takes from the config the same as `cfg`'s, but the thresholds and gains
+/// `(thresholds, gains)` and the skin `skin` that were written.
+fn same(back: &Config, cfg: &Config, parameters: (Thresholds, Gains), skin: &SkinParams, what: &str) {
+    assert_eq!(back.robot(), cfg.robot(), "{what}: robot");
+    assert_eq!(back.skin(), skin, "{what}: skin");
+    assert_eq!((back.thresholds(), back.gains()), parameters, "{what}: parameters");
+    assert_eq!(back.rtde(), cfg.rtde(), "{what}: rtde");
+    assert_eq!(back.runtime(), cfg.runtime(), "{what}: runtime");
+    assert_eq!(back.file().control, cfg.file().control, "{what}: control");
 }
 
 /// A refused text: errors, each saying what, inside the file it names.
@@ -152,21 +150,21 @@ fn cells_name(text: &str) -> PathBuf {
 
 /// What the daemon derives from a config when it starts, short of sockets and threads.
 fn starts(cfg: &Config) {
-    CellIndex::new(&cfg.skin.cells).expect("an accepted cell table indexes");
-    SessionConfig::from_section(&cfg.rtde).expect("an accepted [rtde] sets up a session");
-    ProgramParams::from_section(&cfg.rtde)
+    CellIndex::new(&cfg.skin().cells).expect("an accepted cell table indexes");
+    SessionConfig::from_section(cfg.rtde()).expect("an accepted [rtde] sets up a session");
+    ProgramParams::from_section(cfg.rtde())
         .and_then(|p| render_program(&p))
         .expect("an accepted [rtde] renders the robot program");
-    for b in &cfg.skin.boxes {
-        if b.transport == skind::config::Transport::Udp {
+    for b in &cfg.skin().boxes {
+        if b.transport == skind::skin::Transport::Udp {
             SocketConfig::from_box(b).expect("an accepted UDP box has its socket settings");
         }
     }
-    let _ = BoxSetup::from_config(&cfg.skin);
+    let _ = BoxSetup::from_config(cfg.skin());
     // Large tables are the benchmarks' business: a pipeline for at most 64 cells here.
-    if cfg.skin.cells.len() <= 64 {
+    if cfg.skin().cells.len() <= 64 {
         for mode in [SkinMode::Data, SkinMode::Event] {
-            let mut p = Pipeline::new(cfg, mode, false);
+            let mut p = Pipeline::new(&cfg.pipeline(), mode, false);
             let q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0];
             let robot = RobotInput { stamp_ns: 1_000_000, q, qd: [0.0; 6], safety_normal: true, program_playing: true };
             let out = p.tick(&TickInput { now_ns: 1_000_000, robot: Some(robot), rtde_connected: true, overruns: 0 });

@@ -17,10 +17,11 @@
 
 use skin_protocol::{CellSample, Event, EventMask, KeyframeEntry, Modality, Record};
 
-use crate::config::{Config, Gains, SkinMode, Thresholds};
 use crate::control::torque::{Algorithm, CellEvent, DataController, EventController, Tau, TorqueStats};
 use crate::model::DOF;
+use crate::model::RobotModel;
 use crate::skin::{Calibration, CellIndex, Fusion};
+use crate::skin::{Gains, SkinMode, SkinParams, Thresholds};
 
 /// The event modalities the skin state uses: force and proximity, the two that Alg. 1 fuses
 /// into a cell's force. In event mode the boxes are commanded to send only these (SET_MODE's event
@@ -127,8 +128,9 @@ pub struct SkinState {
 }
 
 impl SkinState {
-    pub fn new(config: &Config, mode: SkinMode) -> Self {
-        let cells = &config.skin.cells;
+    /// The skin state of `skin`'s cells on `robot`, with Alg. 1's thresholds and gains, in `mode`.
+    pub fn new(robot: &RobotModel, skin: &SkinParams, thresholds: &Thresholds, gains: &Gains, mode: SkinMode) -> Self {
+        let cells = &skin.cells;
         // Config validation guarantees unique ids in range, so the index cannot fail.
         let index = CellIndex::new(cells).unwrap_or_else(|_| CellIndex::from_ids([]).expect("empty index"));
         Self {
@@ -144,15 +146,12 @@ impl SkinState {
             silent_pressed: None,
             ids: cells.iter().map(|c| c.id).collect(),
             pressed_silent_pending: false,
-            cell_box: cells
-                .iter()
-                .map(|c| config.skin.boxes.iter().position(|b| b.id == c.box_id).unwrap_or(0))
-                .collect(),
-            boxes: config.skin.boxes.iter().map(|b| BoxWatch { box_id: b.id, ..Default::default() }).collect(),
+            cell_box: cells.iter().map(|c| skin.boxes.iter().position(|b| b.id == c.box_id).unwrap_or(0)).collect(),
+            boxes: skin.boxes.iter().map(|b| BoxWatch { box_id: b.id, ..Default::default() }).collect(),
             snapshot_mark: vec![0; cells.len()],
-            data: DataController::new(config, Algorithm::ComponentWise),
-            event: EventController::new(config, Algorithm::ComponentWise),
-            fusion: Fusion::new(&config.thresholds, &config.gains),
+            data: DataController::new(robot, cells, thresholds, gains, Algorithm::ComponentWise),
+            event: EventController::new(robot, cells, thresholds, gains, Algorithm::ComponentWise),
+            fusion: Fusion::new(thresholds, gains),
             counters: SkinCounters::default(),
         }
     }

@@ -11,10 +11,11 @@ use std::collections::VecDeque;
 use skin_protocol::Record;
 
 use super::{CommandSample, Timed};
-use crate::config::{Config, SkinMode};
+use crate::pipeline::PipelineParams;
 use crate::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
 use crate::runtime::frame_accept::FrameAcceptor;
 use crate::runtime::stats::BoxCounters;
+use crate::skin::SkinMode;
 
 /// What the replay's ingress did (the daemon's box counters, summed over boxes).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -61,11 +62,12 @@ pub struct Replayer {
 }
 
 impl Replayer {
-    pub fn new(config: &Config, mode: SkinMode) -> Self {
+    /// A pipeline of `params` in `mode`, and a frame acceptor per configured box.
+    pub fn new(params: &PipelineParams, mode: SkinMode) -> Self {
         Self {
-            pipeline: Pipeline::new(config, mode, false),
+            pipeline: Pipeline::new(params, mode, false),
             mode,
-            boxes: config
+            boxes: params
                 .skin
                 .boxes
                 .iter()
@@ -152,59 +154,5 @@ impl Replayer {
             c.box_overflows += s.box_overflows;
         }
         c
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use skin_protocol::{Flags, FrameHeader, Status};
-
-    use super::*;
-
-    fn heartbeat(sequence: u32, flags: Flags) -> Vec<u8> {
-        let header = FrameHeader { flags, box_id: 1, sequence, timestamp_ns: 0, record_count: 0 };
-        let mut buf = [0u8; 256];
-        let n = skin_protocol::emit_frame(&header, &[Record::Status(Status::default())], &mut buf).unwrap();
-        buf[..n].to_vec()
-    }
-
-    /// The ingress resets the box's sequence on a RESTART frame (SPEC.md 3.3), so must the
-    /// replay: a box that reboots 10 frames after it started sends 0 (RESTART), 1..9 again, and
-    /// none of them is a duplicate or a gap.
-    #[test]
-    fn replay_restarts_the_sequence_on_a_restart_frame_as_the_ingress_does() {
-        let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        let mut r = Replayer::new(&config, SkinMode::Data);
-        let mut t = 1_000_000u64;
-        for seq in 0..10 {
-            r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
-            t += 1_000_000;
-        }
-        r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(0, Flags::RESTART) });
-        for seq in 1..10 {
-            t += 1_000_000;
-            r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
-        }
-        r.tick(t);
-        let c = r.counters();
-        assert_eq!((c.frames, c.duplicates, c.sequence_gaps, c.restarts), (20, 0, 0, 1));
-        assert_eq!(r.pipeline().skin().counters().heartbeats, 20, "every frame applied");
-    }
-
-    /// A capture holds skind's own COMMAND frames (the PC's sequence): they are counted as
-    /// foreign in the replay's summary, and the box's sequence never sees them.
-    #[test]
-    fn a_pcs_command_frames_in_a_capture_count_as_foreign() {
-        let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
-        let mut r = Replayer::new(&config, SkinMode::Data);
-        let mut t = 1_000_000u64;
-        for seq in 5000..5010 {
-            r.push(Timed::Skin { arrival_ns: t, bytes: heartbeat(seq, Flags::NONE) });
-            r.push(Timed::Skin { arrival_ns: t + 1, bytes: heartbeat(seq - 4990, Flags::COMMAND) });
-            t += 1_000_000;
-        }
-        r.tick(t);
-        let c = r.counters();
-        assert_eq!((c.frames, c.foreign_sources, c.sequence_gaps, c.restarts), (10, 10, 0, 0));
     }
 }

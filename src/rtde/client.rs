@@ -17,12 +17,12 @@ use tokio::net::TcpStream;
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 
 use super::error::RtdeError;
+use super::params::RtdeParams;
 use super::state::{COMMAND_LEN, RegisterLayout, RobotState, VelocityCommand, decode_state, encode_command};
 use super::types::VarType;
 use super::wire::{
     ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype,
 };
-use crate::config::RtdeSection;
 
 /// Everything the client needs; [`SessionConfig::from_section`] maps the daemon's `[rtde]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,7 +39,7 @@ pub struct SessionConfig {
 }
 
 impl SessionConfig {
-    pub fn from_section(s: &RtdeSection) -> Result<Self, String> {
+    pub fn from_section(s: &RtdeParams) -> Result<Self, String> {
         Ok(Self {
             host: s.host.clone(),
             port: s.port,

@@ -32,8 +32,8 @@ use std::time::Duration;
 use super::client::{Backoff, SessionInfo};
 use super::error::RtdeError;
 use super::ownership::{ProgramOwner, ProgramOwnership};
+use super::params::RtdeParams;
 use super::state::{CommandMode, RobotState, VelocityCommand, program_status, robot_mode, runtime_state};
-use crate::config::RtdeSection;
 
 /// At most one program upload per this long (across sessions too): the ended program's status
 /// stays in its register, and the runtime state says "not playing", until the new one runs.
@@ -126,7 +126,7 @@ pub struct LinkPolicyConfig {
     /// No robot state for this long ends a session (`stale_after_ms`); also the age past which a
     /// command goes out as zero.
     pub stale_after: Duration,
-    /// Exchange period while the control loop rests ([`RtdeSection::hold_exchange_period`]).
+    /// Exchange period while the control loop rests ([`RtdeParams::hold_exchange_period`]).
     pub rest_period: Duration,
     /// speedj / stopj acceleration of every command [rad/s^2].
     pub acceleration: f64,
@@ -139,7 +139,7 @@ pub struct LinkPolicyConfig {
 }
 
 impl LinkPolicyConfig {
-    pub fn new(rtde: &RtdeSection, rest_period: Duration) -> Self {
+    pub fn new(rtde: &RtdeParams, rest_period: Duration) -> Self {
         // A peer that takes the handshake but sends no robot state (a stalled controller) ends
         // each session after stale_after_ms; the next connect waits a backoff that only a robot
         // state resets (a handshake alone resets the connect backoff): 50 ms doubling up to 200
@@ -955,7 +955,7 @@ mod tests {
     /// watchdog: at most half of it less `stale_after_ms`, 200 ms at most.
     #[test]
     fn the_stateless_wait_is_bounded_by_the_hold_watchdog() {
-        let section = |hold, stale| RtdeSection { hold_watchdog_ms: hold, stale_after_ms: stale, ..Default::default() };
+        let section = |hold, stale| RtdeParams { hold_watchdog_ms: hold, stale_after_ms: stale, ..Default::default() };
         let max = |hold, stale| LinkPolicyConfig::new(&section(hold, stale), Duration::from_millis(100)).stateless_max;
         assert_eq!(max(500, 50), Duration::from_millis(200));
         assert_eq!(max(300, 50), Duration::from_millis(100));

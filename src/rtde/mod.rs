@@ -20,6 +20,7 @@ pub mod client;
 pub mod error;
 pub mod link_policy;
 pub mod ownership;
+pub mod params;
 pub mod program;
 pub mod recipe;
 pub mod secondary;
@@ -33,6 +34,7 @@ pub use client::{
 pub use error::{CodecError, RtdeError};
 pub use link_policy::{Action, LinkEvent, LinkPolicy, LinkPolicyConfig, LinkState, Newest, OutputCommand, UploadEnd};
 pub use ownership::{ProgramOwner, ProgramOwnership};
+pub use params::{E_SERIES_CONTROLLER_HZ, RtdeParams, SLOWEST_CONTROLLER_HZ};
 pub use program::{ProgramParams, render_program, upload_program};
 pub use state::{CommandMode, RegisterLayout, RobotState, VelocityCommand};
 pub use wire::{ClientMsg, ControllerVersion, FrameBuffer, ProtocolVersion, ServerMsg};

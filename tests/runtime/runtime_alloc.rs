@@ -5,7 +5,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use skind::config::{Recovery, SkinMode};
+use skind::pipeline::Recovery;
 use skind::pipeline::supervisor::{Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
 use skind::runtime::histogram::Histogram;
 use skind::runtime::queue::record_queue;
@@ -13,6 +13,7 @@ use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig};
 use skind::runtime::sequence::SeqTracker;
 use skind::runtime::slot::slot;
 use skind::runtime::stats::BoxCounters;
+use skind::skin::SkinMode;
 
 use crate::support::alloc_guard::{self, AllocCounts};
 

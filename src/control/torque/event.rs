@@ -22,10 +22,10 @@ use super::stats::TorqueStats;
 use super::sum::TorqueSum;
 use super::table::CellTable;
 use super::{Algorithm, Tau};
-use crate::config::{Cell, Config, Gains, Thresholds};
 use crate::model::kinematics::forward_kinematics_into;
 use crate::model::{DOF, Frames, RobotModel};
 use crate::skin::Fusion;
+use crate::skin::{Cell, Gains, Thresholds};
 
 /// A skin cell event carrying a new normalised value (Alg. 5 l. 6-11). Other event types
 /// (acceleration, temperature) never reach the torque controller (Alg. 5 l. 1-3).
@@ -63,13 +63,9 @@ pub struct EventController {
 }
 
 impl EventController {
-    /// From a loaded configuration: robot, cells (index i = row i), thresholds (including
-    /// F_z,e,th and q_e,th) and gains.
-    pub fn new(config: &Config, algorithm: Algorithm) -> Self {
-        Self::from_parts(&config.robot, &config.skin.cells, &config.thresholds, &config.gains, algorithm)
-    }
-
-    pub fn from_parts(
+    /// From the robot, the cells (index i = row i), thresholds (including F_z,e,th and q_e,th)
+    /// and gains.
+    pub fn new(
         robot: &RobotModel,
         cells: &[Cell],
         thresholds: &Thresholds,

@@ -13,8 +13,9 @@ use super::proto::{
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
-use crate::config::{FusionReach, SkinMode};
+use crate::config::FusionReach;
 use crate::runtime::stats::RecordKinds;
+use crate::skin::SkinMode;
 
 /// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.
 /// Returns the seconds of samples it added.
