@@ -11,5 +11,4 @@ pub mod pipeline;
 pub mod replay;
 pub mod rtde;
 pub mod runtime;
-pub mod sim;
 pub mod skin;

@@ -1,10 +1,10 @@
-//! skind: the daemon. `skind --config FILE` runs it against the arm in the file; `skind demo`
-//! runs it against the built-in simulators.
+//! skind: the daemon. `skind --config FILE` runs it against the arm in the file (the demo
+//! against the simulators is skind-tools' `demo` binary).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, ValueEnum};
 use skind::config::SkinMode;
 use skind::runtime::daemon::{self, Options};
 
@@ -14,19 +14,16 @@ use skind::runtime::daemon::{self, Options};
     version,
     about = "Real-time tactile skin controller for a UR arm",
     after_help = "Examples:
-  skind demo                                    the paper-push experiment against built-in simulators
   skind --config config/tomm-right-arm.toml     run the arm of that file (as root, as the systemd unit)
   skind --config arm.toml --dry-run             first bring-up: everything runs, zero velocity commanded
   skind --config arm.toml --mode event --record run.csv   event mode, every tick into a CSV file"
 )]
 struct Cli {
-    #[command(subcommand)]
-    command: Option<Command>,
     /// The arm's configuration file.
-    #[arg(long, global = true)]
+    #[arg(long)]
     config: Option<PathBuf>,
     /// Skin mode; overrides the config. The daemon commands the boxes into it at start.
-    #[arg(long, global = true)]
+    #[arg(long)]
     mode: Option<Mode>,
     /// Run everything but command zero velocity (first bring-up on a real arm).
     #[arg(long)]
@@ -44,12 +41,6 @@ struct Cli {
     /// Log format.
     #[arg(long, default_value = "text")]
     log_format: LogFormat,
-}
-
-#[derive(Subcommand)]
-enum Command {
-    /// The paper-push experiment against in-process simulators, in data and event mode.
-    Demo(skind::sim::demo::Args),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -70,15 +61,12 @@ fn main() -> ExitCode {
         Mode::Data => SkinMode::Data,
         Mode::Event => SkinMode::Event,
     });
-    if let Some(Command::Demo(args)) = cli.command {
-        return skind::sim::demo::run(args, cli.config);
-    }
     skind::runtime::logging::init(match cli.log_format {
         LogFormat::Text => skind::runtime::logging::LogFormat::Text,
         LogFormat::Json => skind::runtime::logging::LogFormat::Json,
     });
     let Some(path) = cli.config else {
-        eprintln!("skind: --config FILE is required (try config/tomm-right-arm.toml, or `skind demo`)");
+        eprintln!("skind: --config FILE is required (try config/tomm-right-arm.toml; the demo against the simulators is `cargo run --release -p skind-tools --bin demo`)");
         return ExitCode::from(2);
     };
     let config = match skind::config::load(&path) {

@@ -12,11 +12,9 @@
 //!
 //! See docs/replay.md.
 
-pub mod generate;
 pub mod pcap;
 mod replayer;
 
-pub use generate::{ArmModel, ClosedLoop, GenerateOptions, Generated, cell_pose};
 pub use replayer::{ReplayCounters, Replayer};
 
 use crate::model::DOF;

@@ -1,6 +1,7 @@
 //! An in-process [`ControlHandler`] for tests of the socket and of skinctl: it keeps its state in
 //! memory, publishes parameter sets to a real [`ParamsSlot`] and serves noise statistics from a
-//! real [`NoiseCollector`] fed by a caller-supplied sample source. It is not the daemon.
+//! real [`NoiseCollector`] fed by a caller-supplied sample source. It is not the daemon. Built for
+//! skind's own tests and with the `test-support` feature (the tools' tests, the fuzzers).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};

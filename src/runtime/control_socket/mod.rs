@@ -26,6 +26,7 @@ pub mod baselines;
 pub mod client;
 pub mod finite;
 pub mod limits;
+#[cfg(any(test, feature = "test-support"))]
 pub mod mock;
 pub mod noise;
 pub mod params;

@@ -85,9 +85,11 @@ impl Drop for LinkDown {
     }
 }
 
-/// Tests: the next link thread panics once its link is connected (daemon::tests).
-#[cfg(test)]
-pub(crate) static PANIC_WHEN_CONNECTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+/// Fault injection for the end-to-end tests (`test-support`): the next link thread whose robot
+/// is at this RTDE port panics once its link is connected (0: none). Keyed by the port, so that a
+/// daemon of another test in the same process (its own ur-sim, its own port) runs untouched.
+#[cfg(any(test, feature = "test-support"))]
+pub static PANIC_WHEN_CONNECTED_TO_PORT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
 
 /// Starts the link thread.
 pub fn spawn(
@@ -131,12 +133,12 @@ pub fn spawn(
             }
             let _ = setup_tx.send(Ok(applied));
             drop(setup_tx);
-            #[cfg(test)]
-            let flags = link.flags.clone();
+            #[cfg(any(test, feature = "test-support"))]
+            let (flags, port) = (link.flags.clone(), u32::from(link.rtde.port));
             let run = link.run(shutdown);
-            #[cfg(test)]
+            #[cfg(any(test, feature = "test-support"))]
             let run = async move {
-                if PANIC_WHEN_CONNECTED.load(Ordering::Relaxed) {
+                if port != 0 && PANIC_WHEN_CONNECTED_TO_PORT.load(Ordering::Relaxed) == port {
                     tokio::select! {
                         _ = run => {}
                         _ = async {
@@ -144,7 +146,7 @@ pub fn spawn(
                                 tokio::time::sleep(std::time::Duration::from_millis(1)).await;
                             }
                         } => {
-                            PANIC_WHEN_CONNECTED.store(false, Ordering::Relaxed);
+                            PANIC_WHEN_CONNECTED_TO_PORT.store(0, Ordering::Relaxed);
                             panic!("test: the RTDE link thread panics");
                         }
                     }

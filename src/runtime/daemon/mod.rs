@@ -541,6 +541,13 @@ impl Daemon {
         self.shared.loop_stats.is_healthy(monotonic_ns(), max_age_ms * 1_000_000)
     }
 
+    /// Fault injection for the end-to-end tests (`test-support`): ends box `index`'s ingress
+    /// task as a panic in it would.
+    #[cfg(any(test, feature = "test-support"))]
+    pub fn abort_ingress(&self, index: usize) {
+        self.tasks[index].abort();
+    }
+
     /// Takes the trace so far (the demo drains it while running).
     pub fn drain_trace(&mut self, out: &mut Vec<TraceSample>) {
         if let Some(t) = self.trace.as_mut() {
@@ -646,7 +653,7 @@ pub async fn run(
 }
 
 /// [`run`] on a started daemon.
-async fn serve(daemon: Daemon, shutdown: impl std::future::Future<Output = ()>) -> Result<RunSummary, DaemonError> {
+pub async fn serve(daemon: Daemon, shutdown: impl std::future::Future<Output = ()>) -> Result<RunSummary, DaemonError> {
     let notifier = match Notifier::from_env() {
         Some(Ok(n)) => Some(n),
         Some(Err(e)) => {
@@ -783,52 +790,5 @@ mod tests {
         assert!(exit_failure(None, false).unwrap().contains("did not finish"));
         assert!(exit_failure(Some(Ended::LinkThread), true).unwrap().contains("RTDE link thread ended"));
         assert!(exit_failure(Some(Ended::Ingress(2)), true).unwrap().contains("skin ingress task for box 2 ended"));
-    }
-
-    /// An ingress task or the RTDE link thread that ends on its own (a panic) ends the run with
-    /// a failure that names it, and the link's flags no longer say connected and playing. Before,
-    /// only the control thread was watched: the daemon ran on faulted, its systemd watchdog fed,
-    /// and exited 0 on its stop.
-    #[test]
-    fn a_dead_link_thread_or_ingress_task_ends_the_run_with_a_failure() {
-        use crate::sim::ursim::{Flavour, SimConfig, UrSim};
-        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
-        rt.block_on(async {
-            let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
-            let config = crate::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml"))
-                .expect("config");
-            let config = crate::sim::demo::loopback_config(&config, &ur).expect("loopback config");
-            let opts = Options { mode: Some(SkinMode::Data), ..Options::default() };
-            let serve_until_it_ends = |daemon: Daemon| async {
-                tokio::time::timeout(Duration::from_secs(10), serve(daemon, std::future::pending()))
-                    .await
-                    .expect("the run did not end within 10 s")
-                    .expect("run")
-            };
-
-            // An ingress task ends (aborted here; a panic ends it the same way).
-            let daemon = Daemon::start(&config, &opts).await.expect("daemon");
-            let last = daemon.shared.boxes.len() - 1;
-            let id = daemon.shared.boxes[last].id;
-            daemon.tasks[last].abort();
-            let summary = serve_until_it_ends(daemon).await;
-            assert_eq!(summary.ended, Some(Ended::Ingress(id)));
-            let why = summary.failure().expect("a failure");
-            assert!(why.contains(&format!("skin ingress task for box {id} ended")), "{why}");
-
-            // The link thread panics once its link is connected.
-            link_thread::PANIC_WHEN_CONNECTED.store(true, Ordering::Relaxed);
-            let daemon = Daemon::start(&config, &opts).await.expect("daemon");
-            let flags = daemon.shared.link.clone();
-            let summary = serve_until_it_ends(daemon).await;
-            assert!(!link_thread::PANIC_WHEN_CONNECTED.load(Ordering::Relaxed), "the link connected and panicked");
-            assert_eq!(summary.ended, Some(Ended::LinkThread));
-            assert!(!summary.control_thread_ended);
-            let why = summary.failure().expect("a failure");
-            assert!(why.contains("RTDE link thread ended"), "{why}");
-            assert!(!flags.connected.load(Ordering::Relaxed), "a dead link is not connected");
-            assert!(!flags.playing.load(Ordering::Relaxed));
-            drop(ur);
-        });
     }
 }

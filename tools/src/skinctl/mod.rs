@@ -4,7 +4,6 @@ pub mod check_config;
 pub mod ctl;
 pub mod dynamics;
 pub mod layout;
-pub mod plot;
 pub mod replay;
 pub mod status;
 pub mod thresholds;

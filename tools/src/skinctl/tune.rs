@@ -15,7 +15,7 @@ use skind::runtime::control_socket::writeback::{write_baselines, write_event_del
 use skind::runtime::control_socket::{CellBaseline, Client, MAX_BASELINES_PER_REQUEST, Request};
 
 use super::ctl::SocketArgs;
-use super::plot::{BLACK, BLUE, Canvas, GREY, RED, WHITE};
+use crate::sim::plot::{BLACK, BLUE, Canvas, GREY, RED, WHITE};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

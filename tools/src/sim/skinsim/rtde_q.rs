@@ -1,6 +1,6 @@
 //! Live joint positions for the simulator: a read-only RTDE observer (outputs `actual_q` only, no
 //! input recipe, so it never competes with skind for the input registers) on its own thread, built
-//! on skind's RTDE codec (`crate::rtde::wire`). It reconnects after errors and writes every
+//! on skind's RTDE codec (`skind::rtde::wire`). It reconnects after errors and writes every
 //! received q into a [`SharedQ`].
 
 use std::io::{self, Read, Write};
@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::rtde::wire::{ClientMsg, FrameBuffer, ProtocolVersion, ServerMsg, ptype};
+use skind::rtde::wire::{ClientMsg, FrameBuffer, ProtocolVersion, ServerMsg, ptype};
 
 use super::runner::SharedQ;
 

@@ -164,8 +164,8 @@ mod tests {
 
     #[test]
     fn parses_the_rendered_program() {
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
-        let s = crate::rtde::render_program(&p).unwrap();
+        let p = skind::rtde::ProgramParams::from_section(&skind::config::RtdeSection::default()).unwrap();
+        let s = skind::rtde::render_program(&p).unwrap();
         let sp = SkindProgram::parse(&s).unwrap();
         assert_eq!(sp.in_base, 24);
         assert_eq!(sp.out_base, 24);

@@ -5,9 +5,9 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use crate::rtde::state::{CommandMode, program_status, robot_mode, runtime_state, safety_bits, safety_mode};
-use crate::rtde::types::{Register, RegisterKind, Value, VarType};
-use crate::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
+use skind::rtde::state::{CommandMode, program_status, robot_mode, runtime_state, safety_bits, safety_mode};
+use skind::rtde::types::{Register, RegisterKind, Value, VarType};
+use skind::rtde::wire::{ControllerVersion, ProtocolVersion, ServerMsg};
 
 use super::arm::{Arm, Measurement, SkindProgram};
 use super::io::{Io, IoField};
@@ -140,7 +140,7 @@ pub enum OutSource {
 
 impl OutSource {
     pub fn resolve(name: &str) -> Option<OutSource> {
-        let t = crate::rtde::types::output_type(name)?;
+        let t = skind::rtde::types::output_type(name)?;
         Some(match name {
             "timestamp" => OutSource::Timestamp,
             "actual_q" => OutSource::ActualQ,
@@ -186,7 +186,7 @@ pub enum InSink {
 impl InSink {
     /// `None` = not an input (the controller answers NOT_FOUND).
     pub fn resolve(name: &str) -> Option<InSink> {
-        crate::rtde::types::input_type(name)?;
+        skind::rtde::types::input_type(name)?;
         match name {
             "input_bit_registers0_to_31" => Some(InSink::Bits { high: false }),
             "input_bit_registers32_to_63" => Some(InSink::Bits { high: true }),
@@ -478,7 +478,7 @@ impl Controller {
             let ib = p.in_base as usize;
             let mut qd = [0.0; 6];
             qd.copy_from_slice(&self.inputs.double[ib..ib + 6]);
-            self.received_log.push((crate::runtime::rt::monotonic_ns(), qd));
+            self.received_log.push((skind::runtime::rt::monotonic_ns(), qd));
         }
     }
 
@@ -869,9 +869,9 @@ mod tests {
     fn a_killed_program_leaves_its_status_register_as_it_was() {
         let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
         let _rx = connect(&mut c, 1, 8);
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
+        let p = skind::rtde::ProgramParams::from_section(&skind::config::RtdeSection::default()).unwrap();
         for (kill, status) in [(true, program_status::RUNNING), (false, program_status::STOPPED)] {
-            c.load_script(&crate::rtde::render_program(&p).unwrap()).unwrap();
+            c.load_script(&skind::rtde::render_program(&p).unwrap()).unwrap();
             c.inputs.int[24] += 1;
             c.inputs.int[25] = CommandMode::Run.register();
             c.tick();
@@ -902,8 +902,8 @@ mod tests {
         c.drop_connection(1);
         assert_eq!((c.inputs.int[ib], c.inputs.int[ib + 1], c.inputs.double[ib]), (7, 1, 0.5));
 
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
-        c.load_script(&crate::rtde::render_program(&p).unwrap()).unwrap();
+        let p = skind::rtde::ProgramParams::from_section(&skind::config::RtdeSection::default()).unwrap();
+        c.load_script(&skind::rtde::render_program(&p).unwrap()).unwrap();
         for _ in 0..20 {
             c.tick();
             // Writes of the same counter feed the hold watchdog but are no new command.
@@ -927,8 +927,8 @@ mod tests {
     #[test]
     fn a_replaced_program_brings_the_arm_to_rest_while_the_new_one_waits() {
         let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), [0.0; 6]);
-        let p = crate::rtde::ProgramParams::from_section(&crate::config::RtdeSection::default()).unwrap();
-        let script = crate::rtde::render_program(&p).unwrap();
+        let p = skind::rtde::ProgramParams::from_section(&skind::config::RtdeSection::default()).unwrap();
+        let script = skind::rtde::render_program(&p).unwrap();
         c.load_script(&script).unwrap();
         c.inputs.double[24] = 0.5;
         c.inputs.double[30] = 40.0;
@@ -956,7 +956,7 @@ mod tests {
     /// rest that is powered on with no program (the guide's codes), the unmodelled ones zero.
     #[test]
     fn every_output_has_its_type_and_a_ur5_at_rest_reads_as_one() {
-        use crate::rtde::types::{all_output_names, output_type};
+        use skind::rtde::types::{all_output_names, output_type};
         let q0 = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0];
         let mut c = Controller::new(Flavour::ESeries, Flavour::ESeries.default_version(), q0);
         for n in all_output_names() {

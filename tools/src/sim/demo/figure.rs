@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use crate::config::SkinMode;
+use skind::config::SkinMode;
 use crate::sim::plot::{BLACK, BLUE, Canvas, DARK_GREY, GREY, JOINTS, RED, Rgb, WHITE};
 use crate::sim::skinsim::Scenario;
 

@@ -8,13 +8,13 @@ use std::time::{Duration, Instant};
 
 use nalgebra::{Vector3, Vector4};
 
-use crate::config::{Config, SkinMode, Transport as BoxTransport};
-use crate::model::{DOF, forward_kinematics};
-use crate::pipeline::supervisor::SupervisorState;
-use crate::runtime::daemon::{Daemon, Options, TraceSample};
-use crate::runtime::histogram::LatencySummary;
-use crate::runtime::rt::monotonic_ns;
-use crate::runtime::stats::BoxCountersSnapshot;
+use skind::config::{Config, SkinMode, Transport as BoxTransport};
+use skind::model::{DOF, forward_kinematics};
+use skind::pipeline::supervisor::SupervisorState;
+use skind::runtime::daemon::{Daemon, Options, TraceSample};
+use skind::runtime::histogram::LatencySummary;
+use skind::runtime::rt::monotonic_ns;
+use skind::runtime::stats::BoxCountersSnapshot;
 use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
 use crate::sim::skinsim::transport::Transport;
 use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};

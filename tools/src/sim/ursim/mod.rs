@@ -29,7 +29,7 @@ use std::time::Duration;
 use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 
-use crate::rtde::wire::ControllerVersion;
+use skind::rtde::wire::ControllerVersion;
 pub use arm::{Arm, SkindProgram};
 pub use controller::{Controller, Flavour, ProgramPhase, ScriptException, SimEvent};
 use server::Shared;
@@ -218,7 +218,7 @@ impl UrSim {
         self.shared.lock().clear_safety();
     }
     pub fn power_on(&self) {
-        self.shared.lock().robot_mode = crate::rtde::state::robot_mode::RUNNING;
+        self.shared.lock().robot_mode = skind::rtde::state::robot_mode::RUNNING;
     }
     /// Closes every client connection (RTDE, secondary, dashboard); input ownership is released.
     pub fn disconnect_all(&self) {

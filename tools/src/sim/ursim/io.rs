@@ -6,7 +6,7 @@
 //! fields are written ([`Io::apply`]): a mask selects which outputs that package changes, so a
 //! mask and its values sent together act together, whatever their order in the recipe.
 
-use crate::rtde::types::Value;
+use skind::rtde::types::Value;
 
 /// One field of the guide's input table that is not a register.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -12,10 +12,10 @@
 
 use nalgebra::Vector3;
 
-use super::{CommandStream, Recording, ReplayCounters, Replayer, Timed};
-use crate::config::{Config, SkinMode};
-use crate::model::{DOF, forward_kinematics};
-use crate::pipeline::RobotInput;
+use skind::replay::{CommandStream, Recording, ReplayCounters, Replayer, Timed};
+use skind::config::{Config, SkinMode};
+use skind::model::{DOF, forward_kinematics};
+use skind::pipeline::RobotInput;
 use crate::sim::skinsim::{Outbox, Scenario, SimError, SimOptions, SkinSim};
 use crate::sim::ursim::Arm;
 

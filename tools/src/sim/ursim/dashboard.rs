@@ -1,6 +1,6 @@
 //! Dashboard server commands (TCP 29999), with UR's answer formats.
 
-use crate::rtde::state::{robot_mode, runtime_state, safety_mode};
+use skind::rtde::state::{robot_mode, runtime_state, safety_mode};
 
 use super::controller::{Controller, ProgramPhase};
 

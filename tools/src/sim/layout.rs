@@ -10,7 +10,7 @@
 //! Nothing here is random: the same patches give the same table, cell for cell, so layouts for
 //! other arms or densities (1260 or 10,000 cells) come from the same routine.
 
-use crate::config::CellEntry;
+use skind::config::CellEntry;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// A cylindrical skin patch on one link.
@@ -174,7 +174,7 @@ pub fn dense_arm(n: usize) -> Vec<CellEntry> {
 
 /// A cells file (`[[cell]]` rows) for `cells`, with a header comment.
 pub fn to_cells_toml(cells: &[CellEntry], header: &str) -> String {
-    let file = crate::config::schema::CellsFile { cells: cells.to_vec() };
+    let file = skind::config::schema::CellsFile { cells: cells.to_vec() };
     let body = toml::to_string(&file).unwrap_or_default();
     let mut out = String::new();
     for line in header.lines() {

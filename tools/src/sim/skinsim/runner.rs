@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::model::DOF;
+use skind::model::DOF;
 
 use super::outbox::Outbox;
 use super::sim::SkinSim;

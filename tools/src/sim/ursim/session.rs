@@ -1,9 +1,9 @@
 //! One RTDE connection on the controller side, sans-IO: packets in, replies out, registers
 //! written through the shared [`Controller`].
 
-use crate::rtde::error::CodecError;
-use crate::rtde::types::{Register, Value, VarType, input_type};
-use crate::rtde::wire::{self, ClientMsg, Frame, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype};
+use skind::rtde::error::CodecError;
+use skind::rtde::types::{Register, Value, VarType, input_type};
+use skind::rtde::wire::{self, ClientMsg, Frame, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype};
 
 use super::controller::{Controller, InSink, OutSource, OutputStream};
 
@@ -49,11 +49,11 @@ fn missing_on(ctl: &Controller, name: &str) -> bool {
     let v = ctl.version;
     let has_client_registers = (v.major == 3 && v.minor >= 9) || (v.major == 5 && v.minor >= 3) || v.major > 5;
     !has_client_registers
-        && matches!(Register::parse(name), Some(r) if r.index >= 24 && r.kind != crate::rtde::types::RegisterKind::Bit)
+        && matches!(Register::parse(name), Some(r) if r.index >= 24 && r.kind != skind::rtde::types::RegisterKind::Bit)
 }
 
 fn is_fieldbus_register(name: &str) -> bool {
-    matches!(Register::parse(name), Some(r) if r.input && r.index < 24 && r.kind != crate::rtde::types::RegisterKind::Bit)
+    matches!(Register::parse(name), Some(r) if r.input && r.index < 24 && r.kind != skind::rtde::types::RegisterKind::Bit)
 }
 
 impl ServerSession {
@@ -134,7 +134,7 @@ impl ServerSession {
                     .zip(&names)
                     .map(|(s, n)| match s {
                         Some(_) if missing_on(ctl, n) => "NOT_FOUND",
-                        Some(_) => crate::rtde::types::output_type(n).map(|t| t.name()).unwrap_or("NOT_FOUND"),
+                        Some(_) => skind::rtde::types::output_type(n).map(|t| t.name()).unwrap_or("NOT_FOUND"),
                         None => "NOT_FOUND",
                     })
                     .collect();

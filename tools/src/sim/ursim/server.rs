@@ -11,8 +11,8 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 use tokio::task::AbortHandle;
 
-use crate::rtde::secondary;
-use crate::rtde::wire::FrameBuffer;
+use skind::rtde::secondary;
+use skind::rtde::wire::FrameBuffer;
 
 use super::controller::{ConnStream, Controller, Outbound};
 use super::dashboard;
@@ -63,7 +63,7 @@ pub fn spawn_cycle_thread(
     period: Duration,
     stop: Arc<std::sync::atomic::AtomicBool>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
-    use crate::runtime::rt::{monotonic_ns, sleep_until_ns};
+    use skind::runtime::rt::{monotonic_ns, sleep_until_ns};
     let period_ns = period.as_nanos().max(1) as u64;
     std::thread::Builder::new().name("ur-sim-cycle".into()).spawn(move || {
         let mut next = monotonic_ns() + period_ns;

@@ -5,7 +5,7 @@
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
-use crate::config::BoxEntry;
+use skind::config::BoxEntry;
 use skin_protocol::ethernet::{self, EthernetHeader};
 
 /// Where and how frames go.

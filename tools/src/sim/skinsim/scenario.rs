@@ -23,7 +23,7 @@
 
 use std::path::Path;
 
-use crate::model::DOF;
+use skind::model::DOF;
 use nalgebra::Vector3;
 use serde::Deserialize;
 

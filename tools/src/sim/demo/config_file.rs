@@ -7,7 +7,7 @@ use std::path::Path;
 
 use toml_edit::{DocumentMut, value};
 
-use crate::config::Config;
+use skind::config::Config;
 
 /// Writes `original` to `dst` with `cfg`'s loopback addresses and `control_socket`.
 pub fn write_config_file(
@@ -16,7 +16,7 @@ pub fn write_config_file(
     control_socket: Option<&Path>,
     dst: &Path,
 ) -> Result<(), String> {
-    let text = crate::config::read_text(original, crate::config::FileKind::Config)
+    let text = skind::config::read_text(original, skind::config::FileKind::Config)
         .map_err(|e| format!("{}: {e}", original.display()))?;
     let mut doc: DocumentMut = text.parse().map_err(|e| format!("{}: {e}", original.display()))?;
     let rtde = &mut doc["rtde"];

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::config::Config;
+use skind::config::Config;
 use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
 use crate::sim::skinsim::transport::Transport;
 use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};

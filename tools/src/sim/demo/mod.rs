@@ -1,7 +1,7 @@
-//! `skind demo`: the first paper's paper-push experiment (Sec. III-A, Fig. 7, Table I) against
-//! in-process simulators. ur-sim (RTDE, secondary, dashboard on ephemeral loopback ports) and
-//! skin-sim (real-time runner over UDP, joint positions live from ur-sim over RTDE) run inside
-//! this process; the real daemon ([`Daemon::start`](crate::runtime::daemon::Daemon::start),
+//! The demo (skind-tools' `demo` binary): the first paper's paper-push experiment (Sec. III-A,
+//! Fig. 7, Table I) against in-process simulators. ur-sim (RTDE, secondary, dashboard on
+//! ephemeral loopback ports) and skin-sim (real-time runner over UDP, joint positions live from
+//! ur-sim over RTDE) run inside this process; the real daemon ([`Daemon::start`](skind::runtime::daemon::Daemon::start),
 //! trace on) runs between them, first in data mode and then in event mode, each against a fresh
 //! ur-sim. A status line is shown while it runs; a summary and a Fig. 7-like PNG come at the end
 //! (docs/demo.md).
@@ -17,7 +17,7 @@ use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use crate::config::{Config, SkinMode};
+use skind::config::{Config, SkinMode};
 use crate::sim::skinsim::Scenario;
 pub use config_file::write_config_file;
 pub use session::{Live, ModeRun, PhaseStats, TracePoint, free_udp_port, loopback_config, run_mode};
@@ -165,7 +165,7 @@ pub fn summary_text(demo: &Demo) -> String {
     s
 }
 
-/// `skind demo [--config FILE] [--scenario FILE] [--out PNG]`.
+/// `demo [--config FILE] [--scenario FILE] [--out PNG]`.
 pub fn run(args: Args, config: Option<PathBuf>) -> ExitCode {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("error"));
@@ -182,7 +182,7 @@ pub fn run(args: Args, config: Option<PathBuf>) -> ExitCode {
 fn demo_main(args: Args, config: Option<PathBuf>) -> Result<(), String> {
     let config_path = config.unwrap_or_else(|| PathBuf::from(DEFAULT_CONFIG));
     let scenario_path = args.scenario.unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
-    let config = crate::config::load(&config_path).map_err(|e| format!("{}: {e}", config_path.display()))?;
+    let config = skind::config::load(&config_path).map_err(|e| format!("{}: {e}", config_path.display()))?;
     let scenario = Scenario::load(&scenario_path).map_err(|e| format!("{}: {e}", scenario_path.display()))?;
     let modes = match args.only.as_deref() {
         Some("data") => vec![SkinMode::Data],
