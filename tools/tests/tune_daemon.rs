@@ -10,9 +10,9 @@ use std::time::Duration;
 use skind::calibration::{FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE, Proposal};
 use skind::config::SkinMode;
 use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::demo::{SkinThread, loopback_config};
-use skind::sim::skinsim::{CellFault, FaultKind, Scenario, SimOptions};
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind_tools::sim::demo::{SkinThread, loopback_config};
+use skind_tools::sim::skinsim::{CellFault, FaultKind, Scenario, SimOptions};
+use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};
 
 fn root(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)

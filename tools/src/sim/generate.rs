@@ -12,12 +12,12 @@
 
 use nalgebra::Vector3;
 
-use skind::replay::{CommandStream, Recording, ReplayCounters, Replayer, Timed};
+use crate::sim::skinsim::{Outbox, Scenario, SimError, SimOptions, SkinSim};
+use crate::sim::ursim::Arm;
 use skind::config::{Config, SkinMode};
 use skind::model::{DOF, forward_kinematics};
 use skind::pipeline::RobotInput;
-use crate::sim::skinsim::{Outbox, Scenario, SimError, SimOptions, SkinSim};
-use crate::sim::ursim::Arm;
+use skind::replay::{CommandStream, Recording, ReplayCounters, Replayer, Timed};
 
 /// The simulated arm: speedj with this acceleration [rad/s^2], stepped every `period_ns`.
 #[derive(Debug, Clone, Copy, PartialEq)]

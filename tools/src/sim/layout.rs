@@ -10,8 +10,8 @@
 //! Nothing here is random: the same patches give the same table, cell for cell, so layouts for
 //! other arms or densities (1260 or 10,000 cells) come from the same routine.
 
-use skind::config::CellEntry;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use skind::config::CellEntry;
 
 /// A cylindrical skin patch on one link.
 #[derive(Debug, Clone, Copy, PartialEq)]

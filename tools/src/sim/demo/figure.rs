@@ -6,9 +6,9 @@
 
 use std::path::Path;
 
-use skind::config::SkinMode;
 use crate::sim::plot::{BLACK, BLUE, Canvas, DARK_GREY, GREY, JOINTS, RED, Rgb, WHITE};
 use crate::sim::skinsim::Scenario;
+use skind::config::SkinMode;
 
 use super::session::{ModeRun, TracePoint};
 

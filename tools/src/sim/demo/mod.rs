@@ -17,11 +17,11 @@ use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use skind::config::{Config, SkinMode};
 use crate::sim::skinsim::Scenario;
 pub use config_file::write_config_file;
 pub use session::{Live, ModeRun, PhaseStats, TracePoint, free_udp_port, loopback_config, run_mode};
 pub use skin::SkinThread;
+use skind::config::{Config, SkinMode};
 
 /// The default arm configuration and scenario (relative to the repository root).
 pub const DEFAULT_CONFIG: &str = "config/tomm-right-arm.toml";

@@ -8,6 +8,10 @@ use std::time::{Duration, Instant};
 
 use nalgebra::{Vector3, Vector4};
 
+use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
+use crate::sim::skinsim::transport::Transport;
+use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};
+use crate::sim::ursim::{Flavour, SimConfig, UrSim};
 use skind::config::{Config, SkinMode, Transport as BoxTransport};
 use skind::model::{DOF, forward_kinematics};
 use skind::pipeline::supervisor::SupervisorState;
@@ -15,10 +19,6 @@ use skind::runtime::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::histogram::LatencySummary;
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::stats::BoxCountersSnapshot;
-use crate::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
-use crate::sim::skinsim::transport::Transport;
-use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};
-use crate::sim::ursim::{Flavour, SimConfig, UrSim};
 
 use super::cpu;
 

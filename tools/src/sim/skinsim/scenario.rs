@@ -23,9 +23,9 @@
 
 use std::path::Path;
 
-use skind::model::DOF;
 use nalgebra::Vector3;
 use serde::Deserialize;
+use skind::model::DOF;
 
 use super::sensor::SensorOverrides;
 

@@ -4,13 +4,13 @@
 //! clock or touches a socket, so the same seed, scenario and call sequence give byte-identical
 //! frames.
 
-use skind::config::{Config, SkinMode};
-use skind::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
 use nalgebra::{Matrix3, Vector3};
 use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, Ack, AckStatus, CellSample, Command, Event, EventMask, Flags, FrameHeader, Health,
     KeyframeEntry, MAX_FRAME, Modality, Mode, Record, Status,
 };
+use skind::config::{Config, SkinMode};
+use skind::model::{DOF, Frames, RobotModel, kinematics::forward_kinematics_into};
 
 use super::geometry::Shape;
 use super::outbox::{Outbox, first_flags};

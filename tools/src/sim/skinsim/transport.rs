@@ -5,8 +5,8 @@
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
-use skind::config::BoxEntry;
 use skin_protocol::ethernet::{self, EthernetHeader};
+use skind::config::BoxEntry;
 
 /// Where and how frames go.
 pub enum Transport {

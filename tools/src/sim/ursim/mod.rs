@@ -29,10 +29,10 @@ use std::time::Duration;
 use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 
-use skind::rtde::wire::ControllerVersion;
 pub use arm::{Arm, SkindProgram};
 pub use controller::{Controller, Flavour, ProgramPhase, ScriptException, SimEvent};
 use server::Shared;
+use skind::rtde::wire::ControllerVersion;
 
 /// How to stand up the simulator.
 #[derive(Clone, Debug)]

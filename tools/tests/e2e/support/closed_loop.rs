@@ -1,6 +1,5 @@
 //! Shared harness for the closed-loop behaviour tests: a simulated UR velocity interface and a
 //! one-point skin contact computed with J^T f from forward kinematics.
-#![allow(dead_code)]
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use nalgebra::{Vector3, Vector4};
@@ -16,7 +15,7 @@ pub fn q0() -> [f64; DOF] {
 }
 
 pub fn config() -> Config {
-    skind::config::load("config/minimal.toml").expect("minimal.toml loads")
+    skind::config::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/minimal.toml")).expect("minimal.toml loads")
 }
 
 pub fn behaviour(control: &ControlSection) -> Behaviour {

@@ -16,8 +16,7 @@ use skind::config::SkinMode;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 
-mod daemon_common;
-use daemon_common::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
+use crate::support::daemon::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
 
 /// A box that streams in its current mode and obeys SET_MODE.
 struct ModalBox {
@@ -110,6 +109,7 @@ async fn until(
 
 #[test]
 fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (socket, ur, mut config) = arm_with_hand_driven_box().await;

@@ -11,13 +11,13 @@ use std::time::Duration;
 
 use skind::config::{Config, SkinMode, load};
 use skind::pipeline::supervisor::FaultReason;
-use skind::replay::cell_pose;
 use skind::runtime::daemon::{Daemon, Options, RunSummary, TraceSample};
-use skind::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
-use skind::sim::skinsim::scenario::{CellFault, FaultKind};
-use skind::sim::skinsim::transport::Transport;
-use skind::sim::skinsim::{Scenario, SimOptions, SimStats, SkinSim, rtde_q};
-use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+use skind_tools::sim::generate::cell_pose;
+use skind_tools::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};
+use skind_tools::sim::skinsim::scenario::{CellFault, FaultKind};
+use skind_tools::sim::skinsim::transport::Transport;
+use skind_tools::sim::skinsim::{Scenario, SimOptions, SimStats, SkinSim, rtde_q};
+use skind_tools::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
 /// A scenario and how much of it to run.
 #[derive(Clone, Copy)]
@@ -53,9 +53,9 @@ fn run(mode: SkinMode, scene: Scene) -> (Config, Run) {
 
 /// [`run`] with skin-sim's cell faults added to the scenario.
 fn run_with_faults(mode: SkinMode, scene: Scene, faults: &[CellFault]) -> (Config, Run) {
-    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     let mut scenario =
-        Scenario::load(format!("{}/config/scenarios/{}", env!("CARGO_MANIFEST_DIR"), scene.file)).expect("scenario");
+        Scenario::load(format!("{}/../config/scenarios/{}", env!("CARGO_MANIFEST_DIR"), scene.file)).expect("scenario");
     scenario.faults.extend_from_slice(faults);
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let out = rt.block_on(async {
@@ -195,10 +195,10 @@ fn faults(r: &Run) -> Vec<(String, u64)> {
 /// A run whose contact was undisturbed, at the third try at the latest (then whatever it was:
 /// the comparisons below fail and say why). Each disturbed try is reported with its faults.
 fn comparable_run(mode: SkinMode, scene: Scene) -> (Config, Run) {
-    // One run at a time: two daemons with their control threads on the same core (the config's
-    // `runtime.core`, SCHED_FIFO where permitted) would disturb each other's response.
-    static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    // One run at a time, and no other real-time test meanwhile: two daemons with their control
+    // threads on the same core (the config's `runtime.core`, SCHED_FIFO where permitted) would
+    // disturb each other's response.
+    let _turn = crate::support::whole_machine();
     let mut attempt = 1;
     loop {
         let (config, r) = run(mode, scene);
@@ -350,8 +350,9 @@ fn multi_contact_with_force_events_in_data_and_event_mode_over_loopback() {
 /// a contact it cannot measure.
 #[test]
 fn a_pressed_cell_that_dies_during_the_push_is_zeroed_in_both_modes() {
+    let _turn = crate::support::shared_machine();
     // The cell the push presses most (index 141 of the table: `response` above).
-    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     let pressed = config.skin.cells[141].id;
     let dead = CellFault { cell: pressed, kind: FaultKind::Dead, start: 4.7 };
     for mode in [SkinMode::Data, SkinMode::Event] {

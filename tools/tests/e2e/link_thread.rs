@@ -8,8 +8,7 @@ use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::link_thread::LINK_THREAD_NAME;
 
-mod daemon_common;
-use daemon_common::{example_arm_on_ursim, poll_until, start_daemon};
+use crate::support::daemon::{example_arm_on_ursim, poll_until, start_daemon};
 
 /// The ids of this process's threads named `name`.
 fn threads_named(name: &str) -> Vec<String> {
@@ -42,6 +41,7 @@ fn voluntary_switches(tid: &str) -> u64 {
 
 #[test]
 fn the_rtde_link_runs_on_its_own_real_time_thread() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (ur, config) = example_arm_on_ursim(|_| {}).await;

@@ -15,12 +15,12 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use skind::sim::demo::{SkinThread, free_udp_port, loopback_config, write_config_file};
-use skind::sim::skinsim::{Scenario, SimOptions};
-use skind::sim::ursim::{Flavour, ProgramPhase, SimConfig, UrSim};
+use skind_tools::sim::demo::{SkinThread, free_udp_port, loopback_config, write_config_file};
+use skind_tools::sim::skinsim::{Scenario, SimOptions};
+use skind_tools::sim::ursim::{Flavour, ProgramPhase, SimConfig, UrSim};
 
 fn root(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
 }
 
 /// The speedj target ur-sim's program runs now (None while no skind program runs).
@@ -52,10 +52,6 @@ impl Drop for KillOnDrop {
 fn norm(v: &[f64; 6]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
-
-/// The daemons of this file's tests one at a time: the SIGTERM test's 100 ms bound is measured on
-/// a machine that runs no second daemon meanwhile.
-static ONE_DAEMON: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// `skind --mode event` under a notify socket (WATCHDOG_USEC 1 s) against ur-sim (at the
 /// paper-push scenario's start pose) and skin-sim playing paper-push.
@@ -114,7 +110,7 @@ fn start_with(name: &str, nohup: bool) -> Run {
         }
     });
 
-    let mut command = Command::new(env!("CARGO_BIN_EXE_skind"));
+    let mut command = Command::new(crate::support::skind_binary());
     if nohup {
         use std::os::unix::process::CommandExt;
         // SAFETY: signal() is async-signal-safe; nothing else runs between fork and exec.
@@ -169,7 +165,9 @@ fn exit_status(child: &mut KillOnDrop, signal: &str) -> std::process::ExitStatus
 
 #[test]
 fn notify_sequence_and_sigterm_during_motion() {
-    let _one = ONE_DAEMON.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    // The daemons of these tests one at a time, and no other real-time test meanwhile: the
+    // SIGTERM test's 100 ms bound is measured on a machine that runs no second daemon.
+    let _turn = crate::support::whole_machine();
     let Run { ursim, mut child, rx, listener, skin, dir, _rt } = start("notify-daemon");
 
     let mut msgs: Vec<(Instant, String)> = Vec::new();
@@ -234,7 +232,7 @@ fn notify_sequence_and_sigterm_during_motion() {
     assert!(kinds.iter().any(|m| m.starts_with("STATUS=active")), "{kinds:?}");
     // The robot program was stopped after the ramp.
     let events = ursim.events();
-    assert!(events.iter().any(|e| matches!(e, skind::sim::ursim::SimEvent::ProgramStopj { .. })), "{events:?}");
+    assert!(events.iter().any(|e| matches!(e, skind_tools::sim::ursim::SimEvent::ProgramStopj { .. })), "{events:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -243,7 +241,9 @@ fn notify_sequence_and_sigterm_during_motion() {
 /// exit status 0. (Their default actions ended the process at once, by the signal.)
 #[test]
 fn sighup_and_sigquit_make_the_controlled_stop() {
-    let _one = ONE_DAEMON.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    // The daemons of these tests one at a time, and no other real-time test meanwhile: the
+    // SIGTERM test's 100 ms bound is measured on a machine that runs no second daemon.
+    let _turn = crate::support::whole_machine();
     for (signal, name) in [(libc::SIGHUP, "SIGHUP"), (libc::SIGQUIT, "SIGQUIT")] {
         let Run { ursim, mut child, rx, listener, skin, dir, _rt } = start(&format!("notify-{name}"));
         let mut msgs: Vec<(Instant, String)> = Vec::new();
@@ -260,7 +260,7 @@ fn sighup_and_sigquit_make_the_controlled_stop() {
         assert_eq!(kinds.last(), Some(&"STOPPING=1"), "{name}: {kinds:?}");
         let events = ursim.events();
         assert!(
-            events.iter().any(|e| matches!(e, skind::sim::ursim::SimEvent::ProgramStopj { .. })),
+            events.iter().any(|e| matches!(e, skind_tools::sim::ursim::SimEvent::ProgramStopj { .. })),
             "{name}: the robot program was not stopped: {events:?}"
         );
         std::fs::remove_dir_all(&dir).ok();
@@ -271,7 +271,9 @@ fn sighup_and_sigquit_make_the_controlled_stop() {
 /// started it: SIGHUP stays ignored, and SIGTERM still makes the controlled stop.
 #[test]
 fn under_nohup_a_hang_up_does_not_stop_the_daemon() {
-    let _one = ONE_DAEMON.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    // The daemons of these tests one at a time, and no other real-time test meanwhile: the
+    // SIGTERM test's 100 ms bound is measured on a machine that runs no second daemon.
+    let _turn = crate::support::whole_machine();
     let Run { ursim, mut child, rx, listener, skin, dir, _rt } = start_with("notify-nohup", true);
     let mut msgs: Vec<(Instant, String)> = Vec::new();
     wait_for(&rx, &mut msgs, "READY=1", Duration::from_secs(20));

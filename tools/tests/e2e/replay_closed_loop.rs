@@ -3,15 +3,16 @@
 //! (the first paper's Fig. 7 claim). docs/replay.md has the tolerances and why.
 
 use skind::config::{Config, SkinMode, load};
-use skind::replay::{ClosedLoop, GenerateOptions, Generated, replay};
-use skind::sim::skinsim::Scenario;
+use skind::replay::replay;
+use skind_tools::sim::generate::{ClosedLoop, GenerateOptions, Generated};
+use skind_tools::sim::skinsim::Scenario;
 
 fn config() -> Config {
-    load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("example config")
+    load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("example config")
 }
 
 fn scenario() -> Scenario {
-    Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios/paper-push.toml")).expect("paper-push")
+    Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/scenarios/paper-push.toml")).expect("paper-push")
 }
 
 /// Paper-push up to the end of phase IV (the contact is over by then).
@@ -36,7 +37,7 @@ fn normal_displacement(g: &Generated, cell: u16) -> (f64, f64) {
     let n = {
         let c = config();
         let i = c.skin.cells.iter().position(|c| c.id == cell).expect("cell");
-        skind::replay::cell_pose(&c, i, &g.q[0]).1
+        skind_tools::sim::generate::cell_pose(&c, i, &g.q[0]).1
     };
     let last = g.cell_trace.last().expect("trace");
     let min = g.cell_trace.iter().map(|s| (s.position - first.position).dot(&n)).fold(f64::INFINITY, f64::min);

@@ -1,6 +1,5 @@
 //! Shared by the daemon tests over real sockets: ur-sim on loopback, the example arm's config
 //! pointed at it, a daemon on that config, and waiting for its status to reach a state.
-#![allow(dead_code)]
 
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
@@ -10,14 +9,14 @@ use skin_protocol::{Ack, AckStatus, Command, FrameHeader, FrameWriter, MAX_FRAME
 use skind::config::{Config, SkinMode, load};
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+use skind_tools::sim::demo::loopback_config;
+use skind_tools::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
 /// ur-sim (e-Series) on loopback and config/tomm-right-arm.toml, changed by `edit` and then
 /// pointed at it (`loopback_config` gives every box and robot port a free one of its own).
 pub async fn example_arm_on_ursim(edit: impl FnOnce(&mut Config)) -> (UrSim, Config) {
     let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");
-    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     edit(&mut config);
     let config = loopback_config(&config, &ur).expect("loopback config");
     (ur, config)

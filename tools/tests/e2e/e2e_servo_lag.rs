@@ -13,11 +13,10 @@ use skin_protocol::{Event, Modality, Record};
 use skind::config::{Config, SkinMode, load};
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind_tools::sim::demo::loopback_config;
+use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};
 
-mod daemon_common;
-use daemon_common::{HandBox, poll_until, start_daemon};
+use crate::support::daemon::{HandBox, poll_until, start_daemon};
 
 fn force(cell: u16, value: u16) -> Vec<Record> {
     (0..3)
@@ -57,7 +56,7 @@ async fn arm(behaviour: &str, lag_cycles: usize, qd_noise: f64) -> (std::net::Ud
     sim.lag_cycles = lag_cycles;
     sim.qd_noise = qd_noise;
     let ur = UrSim::start(sim).await.expect("ur-sim");
-    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     config.control.behaviour = behaviour.into();
     let mut config = loopback_config(&config, &ur).expect("loopback config");
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("box socket");
@@ -68,6 +67,7 @@ async fn arm(behaviour: &str, lag_cycles: usize, qd_noise: f64) -> (std::net::Ud
 
 #[test]
 fn every_behaviour_stays_stable_on_a_lagging_noisy_arm() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         for behaviour in ["reactive", "joint-compliant", "kinesthetic"] {

@@ -13,15 +13,15 @@ use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::slot::{SlotReader, SlotWriter, slot};
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+use skind_tools::sim::demo::loopback_config;
+use skind_tools::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
 /// A link against `ur` with the example config's rest settings, and the control loop's ends of
 /// its hand-overs: (link, state reader, command writer, flags, bell, config).
 fn link_for(
     ur: &UrSim,
 ) -> (RobotLink, SlotReader<RobotState>, SlotWriter<OutputCommand>, Arc<LinkFlags>, Arc<TaskBell>, Config) {
-    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).unwrap();
     let config = loopback_config(&config, ur).unwrap();
     let (state_w, state_r) = slot::<RobotState>();
     let (cmd_w, cmd_r) = slot::<OutputCommand>();
@@ -40,6 +40,7 @@ fn link_for(
 
 #[test]
 fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -123,6 +124,7 @@ fn a_resting_link_exchanges_at_the_rest_period_and_a_ring_sends_at_once() {
 /// soak run). Here the rest flag is set right after a send, many times over.
 #[test]
 fn entering_a_rest_right_after_a_send_holds_the_program_at_once() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
     let ur = rt.block_on(UrSim::start(SimConfig::loopback(Flavour::ESeries))).unwrap();
     let (link, _state_r, mut cmd_w, flags, bell, _config) = link_for(&ur);

@@ -22,8 +22,8 @@ use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::slot::{SlotWriter, slot};
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, ProgramPhase, SimConfig, SimEvent, UrSim};
+use skind_tools::sim::demo::loopback_config;
+use skind_tools::sim::ursim::{Flavour, ProgramPhase, SimConfig, SimEvent, UrSim};
 
 /// The control loop's part: a fresh zero command every 2 ms until `done` (at most 10 s).
 async fn feed_until(cmd: &mut SlotWriter<OutputCommand>, what: &str, done: impl Fn() -> bool) {
@@ -59,7 +59,7 @@ fn start_link(ur: &UrSim) -> Link {
 
 /// [`start_link`], with the program uploaded to `script_port` instead of ur-sim's secondary port.
 fn start_link_via(ur: &UrSim, script_port: Option<u16>) -> Link {
-    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+    let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).unwrap();
     let mut config = loopback_config(&config, ur).unwrap();
     if let Some(port) = script_port {
         config.rtde.script_port = port;
@@ -82,6 +82,7 @@ fn start_link_via(ur: &UrSim, script_port: Option<u16>) -> Link {
 
 #[test]
 fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -134,6 +135,7 @@ fn a_program_ended_by_its_run_watchdog_is_restarted_an_operators_stop_is_not() {
 /// the link leaves the program ended.
 #[test]
 fn an_operators_stop_during_the_programs_own_stop_is_not_overridden() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -159,6 +161,7 @@ fn an_operators_stop_during_the_programs_own_stop_is_not_overridden() {
 
 #[test]
 fn a_lost_stream_and_failed_connects_are_counted_with_the_newest_error() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -195,6 +198,7 @@ fn skind_starts(ur: &UrSim) -> usize {
 /// registers' old velocity.
 #[test]
 fn a_stalled_stream_does_not_restart_motion_from_stale_registers() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -238,6 +242,7 @@ fn a_stalled_stream_does_not_restart_motion_from_stale_registers() {
 /// uploaded again, not playing.
 #[test]
 fn an_operators_stop_survives_a_reconnect() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -265,6 +270,7 @@ fn an_operators_stop_survives_a_reconnect() {
 /// counters: the link must not take it for skind's (nor upload over it), and must say so.
 #[test]
 fn a_pendant_program_played_during_a_blip_is_not_taken_for_skinds() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -318,6 +324,7 @@ async fn forward_scripts(listener: TcpListener, to: SocketAddr, count: Option<us
 /// sets [`LinkFlags::rearm`]) uploads it, and it plays.
 #[test]
 fn an_operators_rearm_uploads_the_program_after_an_estop_and_a_reconnect() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -354,6 +361,7 @@ fn an_operators_rearm_uploads_the_program_after_an_estop_and_a_reconnect() {
 /// uploaded and plays, on the same connection.
 #[test]
 fn an_arm_powered_on_after_skind_started_gets_the_program() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -382,6 +390,7 @@ fn an_arm_powered_on_after_skind_started_gets_the_program() {
 /// once the port takes scripts again, the next try goes through and the program plays.
 #[test]
 fn a_refused_restart_upload_is_retried() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
@@ -432,11 +441,12 @@ fn a_refused_restart_upload_is_retried() {
 /// newest error (`skinctl status`) and tries again; the next upload plays.
 #[test]
 fn a_program_the_controller_does_not_compile_is_a_failed_upload_with_its_reason() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
         ur.with_controller(|c| {
-            c.reject_next_script = Some(skind::sim::ursim::ScriptException {
+            c.reject_next_script = Some(skind_tools::sim::ursim::ScriptException {
                 line: 31,
                 column: 3,
                 text: "compile_error_name_not_found:speedj".into(),
@@ -462,13 +472,14 @@ fn a_program_the_controller_does_not_compile_is_a_failed_upload_with_its_reason(
 /// still replaces the pendant program, instead of taking it for foreign and leaving it.
 #[test]
 fn a_rejected_first_upload_still_replaces_the_program_that_plays() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.unwrap();
         ur.with_controller(|c| {
             c.play_pendant("pick.urp").unwrap();
             c.reject_next_script =
-                Some(skind::sim::ursim::ScriptException { line: 1, column: 1, text: "compile_error".into() });
+                Some(skind_tools::sim::ursim::ScriptException { line: 1, column: 1, text: "compile_error".into() });
         });
         let Link { flags, cmd: mut cmd_w, task, shutdown: _shutdown } = start_link(&ur);
         feed_until(&mut cmd_w, "the rejection was not counted", || flags.upload_failures.load(Ordering::Relaxed) >= 1)

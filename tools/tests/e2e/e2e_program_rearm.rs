@@ -7,15 +7,15 @@ use std::time::Duration;
 
 use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
-use skind::sim::ursim::SimEvent;
+use skind_tools::sim::ursim::SimEvent;
 
-mod daemon_common;
-use daemon_common::{
+use crate::support::daemon::{
     active_with_hand_driven_box, arm_with_hand_driven_box, poll_until, skind_starts, start_daemon, until_beating,
 };
 
 #[test]
 fn recover_re_arms_a_program_an_operator_stopped() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|_| {}).await;
@@ -49,6 +49,7 @@ fn recover_re_arms_a_program_an_operator_stopped() {
 /// and only a restart brought the program back).
 #[test]
 fn recover_re_arms_while_still_connecting() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (_socket, ur, config) = arm_with_hand_driven_box().await;
@@ -88,6 +89,7 @@ fn recover_re_arms_while_still_connecting() {
 /// later, and the arm is back under control within a second.
 #[test]
 fn recover_after_a_protective_stop_plays_without_waiting_out_the_upload_interval() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|_| {}).await;

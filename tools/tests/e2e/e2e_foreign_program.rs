@@ -7,13 +7,13 @@
 use std::time::Duration;
 
 use skind::runtime::control_socket::ControlHandler;
-use skind::sim::ursim::{ProgramPhase, dashboard};
+use skind_tools::sim::ursim::{ProgramPhase, dashboard};
 
-mod daemon_common;
-use daemon_common::{active_with_hand_driven_box, skind_starts, until_beating};
+use crate::support::daemon::{active_with_hand_driven_box, skind_starts, until_beating};
 
 #[test]
 fn a_pendant_program_is_not_taken_for_skinds_and_recover_replaces_it() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|_| {}).await;

@@ -2,9 +2,7 @@
 //! first-order lag with an acceleration limit), deterministically at 500 Hz.
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
-mod common;
-
-use common::*;
+use crate::support::closed_loop::*;
 use skind::control::behaviour::{Flags, Preset};
 
 #[test]
@@ -210,7 +208,7 @@ fn kinesthetic_holds_with_a_slower_robot() {
 /// keeps `position_margin` from it, so the arm's lag cannot carry it across.
 #[test]
 fn a_push_into_a_joint_limit_stops_short_of_the_robots_limit() {
-    use skind::sim::ursim::arm::{Arm, JOINT_LIMIT};
+    use skind_tools::sim::ursim::arm::{Arm, JOINT_LIMIT};
     let cfg = config();
     let mut b = behaviour(&section("kinesthetic"));
     let mut q = q0();

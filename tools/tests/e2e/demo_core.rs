@@ -1,19 +1,20 @@
-//! The demo's core (`skind::sim::demo::run_demo`) on the first 6.4 s of paper-push (phases I-III:
+//! The demo's core (`skind_tools::sim::demo::run_demo`) on the first 6.4 s of paper-push (phases I-III:
 //! idle, approach, push) in data and event mode: the summary's numbers make sense and the plot is
 //! a valid PNG.
 
 use std::path::PathBuf;
 
 use skind::config::SkinMode;
-use skind::sim::demo::{DemoOptions, png_size, run_demo, summary_text};
-use skind::sim::skinsim::Scenario;
+use skind_tools::sim::demo::{DemoOptions, png_size, run_demo, summary_text};
+use skind_tools::sim::skinsim::Scenario;
 
 fn root(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
 }
 
 #[test]
 fn paper_push_phases_one_to_three_in_both_modes() {
+    let _turn = crate::support::shared_machine();
     let config = skind::config::load(root("config/tomm-right-arm.toml")).unwrap();
     let scenario = Scenario::load(root("config/scenarios/paper-push.toml")).unwrap();
     let out = std::env::temp_dir().join(format!("skind-demo-test-{}.png", std::process::id()));

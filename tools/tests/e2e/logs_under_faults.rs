@@ -17,11 +17,10 @@ use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::slot::slot;
-use skind::sim::demo::loopback_config;
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind_tools::sim::demo::loopback_config;
+use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};
 
-mod daemon_common;
-use daemon_common::{arm_with_hand_driven_box, poll_until, start_daemon};
+use crate::support::daemon::{arm_with_hand_driven_box, poll_until, start_daemon};
 
 /// The log lines written on this thread (at the daemon's default level, INFO).
 #[derive(Clone, Default)]
@@ -72,6 +71,7 @@ fn folded(line: &str) -> u64 {
 
 #[test]
 fn two_hundred_mode_switches_in_a_second_to_a_box_that_never_acks_give_one_warning_per_window() {
+    let _turn = crate::support::shared_machine();
     let (log, _guard) = Captured::start();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
@@ -124,11 +124,12 @@ fn two_hundred_mode_switches_in_a_second_to_a_box_that_never_acks_give_one_warni
 /// streams again: the recovery is logged at once, with the losses not logged one by one.
 #[test]
 fn a_peer_that_stalls_every_session_gives_one_error_per_window_and_the_recovery_at_once() {
+    let _turn = crate::support::shared_machine();
     let (log, _guard) = Captured::start();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig { stalled: true, ..SimConfig::loopback(Flavour::ESeries) }).await.unwrap();
-        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).unwrap();
+        let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).unwrap();
         let config = loopback_config(&config, &ur).unwrap();
         let (state, _state_r) = slot::<RobotState>();
         let (_cmd, command) = slot::<OutputCommand>();

@@ -2,12 +2,10 @@
 //! (NaN and Inf included), and the whole tick stays finite and bounded on garbage input.
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
-mod common;
-
-use common::*;
+use crate::support::closed_loop::*;
 use proptest::prelude::*;
 use skind::control::behaviour::{BehaviourParams, Conditioner, Flags, InFlight, Limits, limit_positions, stop_speed};
-use skind::sim::ursim::arm::{Arm, Measurement};
+use skind_tools::sim::ursim::arm::{Arm, Measurement};
 
 fn limits() -> Limits {
     Limits {

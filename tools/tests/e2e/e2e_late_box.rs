@@ -8,14 +8,14 @@ use std::time::Duration;
 
 use skind::config::{SkinMode, load};
 use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::skinsim::runner::{RunOptions, run_realtime};
-use skind::sim::skinsim::transport::Transport;
-use skind::sim::skinsim::{Scenario, SimOptions, SkinSim};
+use skind_tools::sim::skinsim::runner::{RunOptions, run_realtime};
+use skind_tools::sim::skinsim::transport::Transport;
+use skind_tools::sim::skinsim::{Scenario, SimOptions, SkinSim};
 
 /// The example arm with its box on free loopback ports (listen, command) and no robot (the mode
 /// hand-shake needs none); the listen address.
 fn box_on_free_ports() -> (skind::config::Config, String) {
-    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     let free = || UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let listen = format!("127.0.0.1:{}", free());
     config.skin.boxes[0].listen = Some(listen.clone());
@@ -26,6 +26,7 @@ fn box_on_free_ports() -> (skind::config::Config, String) {
 
 #[test]
 fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
+    let _turn = crate::support::shared_machine();
     let (config, listen) = box_on_free_ports();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
@@ -57,7 +58,11 @@ fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
 
 /// One run of a box at SPEC 2.1's default addressing (a fresh start: RESTART on its first frame,
 /// broadcast until its first command) for `ms`: its statistics, and whether it still broadcasts.
-fn run_broadcasting_box(cfg: &skind::config::Config, listen: &str, ms: u64) -> (skind::sim::skinsim::SimStats, bool) {
+fn run_broadcasting_box(
+    cfg: &skind::config::Config,
+    listen: &str,
+    ms: u64,
+) -> (skind_tools::sim::skinsim::SimStats, bool) {
     let mut t = Transport::udp(&cfg.skin.boxes, Some(listen.parse().unwrap())).unwrap();
     t.broadcast_until_command().unwrap();
     let mut sim = SkinSim::new(cfg, Scenario::idle(), SimOptions::default()).unwrap();
@@ -78,6 +83,7 @@ fn run_broadcasting_box(cfg: &skind::config::Config, listen: &str, ms: u64) -> (
 /// listen port, the daemon hears the restart, commands the box, and it sends to the daemon again.
 #[test]
 fn a_box_that_reboots_and_broadcasts_is_heard_and_commanded_again() {
+    let _turn = crate::support::shared_machine();
     let (config, listen) = box_on_free_ports();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {

@@ -8,17 +8,17 @@ use std::time::Duration;
 use skind::config::{Config, SkinMode, load};
 use skind::replay::{pcap, replay};
 use skind::runtime::daemon::{Daemon, Options};
-use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
+use skind_tools::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 
 fn config() -> Config {
-    load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("example config")
+    load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("example config")
 }
 
 /// Frames of `seconds` of paper-push from `from_s` on the 1 ms grid: (capture time, bytes) and
 /// the records they carry.
 fn frames(config: &Config, from_s: f64, seconds: f64) -> (Vec<(Duration, Vec<u8>)>, u64) {
     let scenario =
-        Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios/paper-push.toml")).expect("scenario");
+        Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/scenarios/paper-push.toml")).expect("scenario");
     let mut sim = SkinSim::new(config, scenario, SimOptions::default()).expect("sim");
     let mut out = Outbox::new();
     let epoch = Duration::from_secs(1_765_000_000); // absolute timestamps, as tcpdump writes
@@ -81,6 +81,7 @@ fn a_written_capture_reads_back_and_replays_on_the_virtual_clock() {
 
 #[test]
 fn a_capture_played_into_the_daemon_socket_arrives_whole() {
+    let _turn = crate::support::shared_machine();
     let mut c = config();
     let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
     let listen = probe.local_addr().unwrap();

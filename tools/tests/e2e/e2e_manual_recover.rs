@@ -10,8 +10,7 @@ use skind::config::Recovery;
 use skind::runtime::control_socket::{ControlHandler, StatusReport};
 use skind::runtime::daemon::Daemon;
 
-mod daemon_common;
-use daemon_common::{HandBox, active_with_hand_driven_box, poll_until};
+use crate::support::daemon::{HandBox, active_with_hand_driven_box, poll_until};
 
 /// Every 20 ms (a heartbeat first when `beat`) until `done` holds; returns the status.
 async fn until(
@@ -33,6 +32,7 @@ async fn until(
 
 #[test]
 fn a_recover_while_the_cause_is_present_is_refused_and_the_cleared_fault_says_what_it_waits_for() {
+    let _turn = crate::support::shared_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|c| c.runtime.recovery = Recovery::Manual).await;

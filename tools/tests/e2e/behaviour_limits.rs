@@ -3,9 +3,7 @@
 //! away from the start pose. Deterministic, 500 Hz, on the simulated speedj arm of tests/common.
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
-mod common;
-
-use common::*;
+use crate::support::closed_loop::*;
 use skind::control::behaviour::{Flags, JointControl, JointReference};
 use skind::model::RobotModel;
 use skind::model::dynamics::Dynamics;
@@ -184,7 +182,7 @@ struct LimitRun {
 /// towards it by a constant `raw` rad/s for 3 s.
 fn condition_into_limits(d0: f64, raw: f64, delay: usize, lag: usize, speedj_a: f64) -> LimitRun {
     use skind::control::behaviour::{BehaviourParams, Conditioner};
-    use skind::sim::ursim::arm::{Arm, Measurement};
+    use skind_tools::sim::ursim::arm::{Arm, Measurement};
     let cfg = config();
     let mut l = BehaviourParams::from_config(&cfg).limits;
     l.lag_periods = lag;

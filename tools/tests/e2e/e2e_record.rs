@@ -9,15 +9,15 @@ use std::time::Duration;
 use skind::config::SkinMode;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::{Daemon, Options, RecordOptions};
-use skind::sim::skinsim::runner::{RunOptions, run_realtime};
-use skind::sim::skinsim::transport::Transport;
-use skind::sim::skinsim::{Scenario, SimOptions, SkinSim};
+use skind_tools::sim::skinsim::runner::{RunOptions, run_realtime};
+use skind_tools::sim::skinsim::transport::Transport;
+use skind_tools::sim::skinsim::{Scenario, SimOptions, SkinSim};
 
-mod daemon_common;
-use daemon_common::example_arm_on_ursim;
+use crate::support::daemon::example_arm_on_ursim;
 
 #[test]
 fn a_recording_has_a_row_per_tick_with_the_arm_state_and_the_pressed_cell() {
+    let _turn = crate::support::shared_machine();
     let path = std::env::temp_dir().join(format!("skind-e2e-record-{}.csv", std::process::id()));
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let (config, summary, status) = rt.block_on(async {
@@ -35,7 +35,7 @@ fn a_recording_has_a_row_per_tick_with_the_arm_state_and_the_pressed_cell() {
         tokio::task::spawn_blocking(move || {
             let mut t = Transport::udp(&cfg.skin.boxes, Some(to)).expect("skin-sim sockets");
             let scenario =
-                Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios/paper-push.toml")).unwrap();
+                Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/scenarios/paper-push.toml")).unwrap();
             let mut sim = SkinSim::new(&cfg, scenario, SimOptions::default()).expect("skin-sim");
             // Through the first second of contact (phase III starts at 4.1 s).
             let ro = RunOptions { duration: Some(Duration::from_millis(5200)), ..RunOptions::default() };

@@ -1,0 +1,46 @@
+//! Shared by the end-to-end tests: [`closed_loop`] (a simulated speedj arm and a one-point skin
+//! contact, for the behaviour tests), [`daemon`] (ur-sim on loopback, the example arm pointed at
+//! it, a daemon on it, hand-driven boxes), and the machine's turns.
+//!
+//! Every test of this binary runs in one process, side by side. The tests that run real time
+//! against the simulators (a daemon, ur-sim, skin-sim, the skind binary) take a turn of the
+//! machine: most share it ([`shared_machine`]), as the tests of one file always did; those whose
+//! figures a second daemon would disturb (a response compared between modes, a 100 ms stop
+//! bound) take it whole ([`whole_machine`]), so that no other real-time test runs meanwhile.
+//! Offline tests (virtual time) take none. Nothing here changes process-wide state: each test's
+//! simulators and daemon have ports of their own (ephemeral ones), the fault injection of the
+//! link thread is keyed by its robot's port, and log capture is per thread.
+
+#![allow(dead_code)]
+
+pub mod closed_loop;
+pub mod daemon;
+
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+static MACHINE: RwLock<()> = RwLock::new(());
+
+/// A turn beside other real-time tests; held for the test's length.
+pub struct SharedTurn(RwLockReadGuard<'static, ()>);
+
+/// A turn with no other real-time test running; held for the test's length.
+pub struct WholeTurn(RwLockWriteGuard<'static, ()>);
+
+pub fn shared_machine() -> SharedTurn {
+    SharedTurn(MACHINE.read().unwrap_or_else(PoisonError::into_inner))
+}
+
+pub fn whole_machine() -> WholeTurn {
+    WholeTurn(MACHINE.write().unwrap_or_else(PoisonError::into_inner))
+}
+
+/// The `skind` binary of this build (the target directory's profile folder, beside the one this
+/// test binary is in). skind-tools cannot name another package's binary, so the daemon's package
+/// must have been built first: `cargo build -p skind` (`cargo test --workspace` builds it).
+pub fn skind_binary() -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("the test binary's path");
+    let profile = exe.parent().and_then(|deps| deps.parent()).expect("target/<profile>/deps/");
+    let skind = profile.join("skind");
+    assert!(skind.exists(), "{} missing: build the daemon first (cargo build -p skind)", skind.display());
+    skind
+}
