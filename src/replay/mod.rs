@@ -6,8 +6,9 @@
 //!
 //! - [`Recording`], [`Timed`]: the input stream;
 //! - [`Replayer`]: decodes frames as the daemon's ingress does and ticks the pipeline;
-//! - [`generate`]: a closed-loop run on virtual time (skin-sim's core + a simulated arm that
-//!   follows speedj as the UR does), recording its input stream and its command stream;
+//! - closed-loop runs on virtual time (skin-sim's core + a simulated arm that follows speedj as
+//!   the UR does), recording their input and command streams, are skind-tools' `sim::generate`,
+//!   beside the simulators;
 //! - [`pcap`]: tcpdump captures of skin traffic (read, write, paced replay into a socket).
 //!
 //! See docs/replay.md.

@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
 # Regenerates the run shown in docs/demo.md ("A run") from a release demo run: the summary
-# `skind demo` prints, with the machine and the date, between the page's demo-run markers.
+# the demo (skind-tools' `demo` binary) prints, with the machine and the date, between the page's demo-run markers.
 #
-#   tools/measure/demo.sh            # builds skind (release), runs the demo, rewrites the block
+#   tools/measure/demo.sh            # builds the demo (release), runs it, rewrites the block
 #
 # The figure goes to a temporary file; the page keeps no PNG.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
-cargo build --release -p skind >&2
+cargo build --release -p skind-tools --bin demo >&2
 OUT=$(mktemp -d /tmp/skind-demo.XXXXXX)
 trap 'rm -rf "$OUT"' EXIT
-target/release/skind demo --out "$OUT/demo.png" > "$OUT/summary.txt" 2> "$OUT/progress.txt"
+target/release/demo --out "$OUT/demo.png" > "$OUT/summary.txt" 2> "$OUT/progress.txt"
 MACHINE="$(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), kernel $(uname -r)"
 python3 - "$ROOT/docs/demo.md" "$OUT/summary.txt" "$MACHINE" "$(date -u +%Y-%m-%d)" <<'PY'
 import sys
@@ -20,7 +20,7 @@ text = open(page).read()
 begin, end = "<!-- demo-run:begin -->\n", "<!-- demo-run:end -->\n"
 a, b = text.index(begin) + len(begin), text.index(end)
 run = open(summary).read().replace("plot (Fig. 7): " , "plot (Fig. 7): ")
-block = (f"`tools/measure/demo.sh` on {day}: `skind demo` (release build, as root) on {machine}.\n\n"
+block = (f"`tools/measure/demo.sh` on {day}: `demo` (release build, as root) on {machine}.\n\n"
          "```text\n" + run + "```\n")
 open(page, "w").write(text[:a] + block + text[b:])
 PY

@@ -5,7 +5,7 @@
 #
 #   tools/measure/faults.sh [REPS] [IDS]     # REPS default 3; IDS e.g. 1,4,10b (default: all)
 #
-# Builds the release skind and examples/fault_matrix.rs (fat LTO: minutes the first time), runs
+# Builds the release skind and tools/examples/fault_matrix.rs (fat LTO: minutes the first time), runs
 # it (ur-sim and the daemon in one process over loopback; target/release/skind as a child for
 # SIGKILL / SIGSTOP), prints the table and writes it, with one JSON line per trial, to
 # $RESULTS (default target/measure/): faults-<UTC time>.md and .jsonl. Run as root, as the
@@ -15,7 +15,8 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 REPS=${1:-3}
 IDS=${2:-}
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$ROOT/target}
-cargo build --release --manifest-path "$ROOT/Cargo.toml" --bin skind --example fault_matrix
+cargo build --release --manifest-path "$ROOT/Cargo.toml" -p skind --bin skind
+cargo build --release --manifest-path "$ROOT/Cargo.toml" -p skind-tools --example fault_matrix
 RESULTS=${RESULTS:-$CARGO_TARGET_DIR/measure}
 mkdir -p "$RESULTS"
 STAMP=$(date -u +%Y%m%dT%H%M%SZ)

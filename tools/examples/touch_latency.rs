@@ -1,7 +1,7 @@
 //! Touch-to-command latency, in-process over loopback: skin frame sent -> the RTDE package that
 //! carries the reaction. Release build (docs/bench/daemon.md):
 //!
-//!   cargo run --release --example touch_latency -- [data|event] [TOUCHES] [SECONDS_BETWEEN]
+//!   cargo run --release -p skind-tools --example touch_latency -- [data|event] [TOUCHES] [SECONDS_BETWEEN]
 //!
 //! ur-sim (port 0) and the daemon run in this process; a skin sender steps skin-sim's core on a
 //! 1 ms real-time grid with the arm fixed at paper-push's q and a sphere that touches the forearm
@@ -33,9 +33,9 @@ use std::time::{Duration, Instant};
 use skind::config::{SkinMode, load};
 use skind::runtime::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::rt::monotonic_ns;
-use skind::sim::skinsim::transport::Transport;
-use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
-use skind::sim::ursim::{Flavour, SimConfig, UrSim};
+use skind_tools::sim::skinsim::transport::Transport;
+use skind_tools::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
+use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};
 
 fn scenario(touches: usize, period_s: f64) -> String {
     let mut s = String::from(
@@ -63,7 +63,7 @@ fn main() {
     let touches: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(50);
     // Seconds between touches: 0.4 keeps the arm moving; 2.0 lets it come to rest in between.
     let period_s: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.4);
-    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config");
+    let mut config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     let scenario = Scenario::parse(&scenario(touches, period_s)).expect("scenario");
     let free = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();

@@ -18,7 +18,7 @@ pub struct Ports {
 
 /// Writes `dir/arm.toml`: config/tomm-right-arm.toml on `ports`, its control socket in `dir`.
 pub fn write_config(dir: &Path, ports: &Ports) -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
     let text = std::fs::read_to_string(root.join("config/tomm-right-arm.toml")).expect("the example config");
     let mut doc: toml_edit::DocumentMut = text.parse().expect("the example config is TOML");
     let cells = root.join("config/tomm-right-arm.cells.toml");

@@ -1,7 +1,8 @@
 //! The fault matrix: one row per fault, measured on the whole daemon over loopback. Release build
 //! (docs/BENCHMARKS.md, "Fault matrix"; tools/measure/faults.sh builds and runs it):
 //!
-//!   cargo build --release --bin skind --example fault_matrix
+//!   cargo build --release -p skind --bin skind
+//!   cargo build --release -p skind-tools --example fault_matrix
 //!   target/release/examples/fault_matrix [--reps N] [--only 1,4,10b] [--trials FILE]
 //!
 //! Each trial starts afresh: ur-sim (e-Series, in this process), the daemon (in this process, as

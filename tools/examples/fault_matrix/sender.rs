@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 use skin_protocol::{Frame, Record};
 use skind::config::{Config, SkinMode};
 use skind::runtime::rt::monotonic_ns;
-use skind::sim::skinsim::transport::{Peer, Transport};
-use skind::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
+use skind_tools::sim::skinsim::transport::{Peer, Transport};
+use skind_tools::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 
 /// Link faults the sender applies.
 pub const NORMAL: u8 = 0;

@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use skind::rtde::state::runtime_state;
 use skind::runtime::rt::monotonic_ns;
-use skind::sim::ursim::controller::START_TIMESTAMP;
-use skind::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
+use skind_tools::sim::ursim::controller::START_TIMESTAMP;
+use skind_tools::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};
 
 /// The arm as one poll saw it.
 #[derive(Debug, Clone, Copy)]

@@ -13,7 +13,7 @@ use skind::pipeline::supervisor::SupervisorConfig;
 use skind::runtime::control_socket::ControlHandler;
 use skind::runtime::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::rt::monotonic_ns;
-use skind::sim::ursim::SimEvent;
+use skind_tools::sim::ursim::SimEvent;
 
 use crate::child::{self, Ports, Skind};
 use crate::robot::{Robot, RobotLog, event_name, program_state_name};
@@ -223,7 +223,7 @@ pub async fn run(spec: &Spec, rep: usize) -> Trial {
 }
 
 fn example_config() -> Config {
-    load(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tomm-right-arm.toml")).expect("config")
+    load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config")
 }
 
 fn free_udp_port() -> u16 {
@@ -712,7 +712,7 @@ pub fn limits() -> Limits {
     let c = example_config();
     Limits {
         stale_after_ms: c.rtde.stale_after_ms as f64,
-        cycle_ms: 1e3 / skind::sim::ursim::Flavour::ESeries.base_frequency(),
+        cycle_ms: 1e3 / skind_tools::sim::ursim::Flavour::ESeries.base_frequency(),
         program_accel: c.rtde.acceleration,
     }
 }
