@@ -3,10 +3,11 @@
 //! - UDP ([`IngressSocket::udp`]): a socket2 socket with the configured receive buffer (forced
 //!   beyond `net.core.rmem_max` with SO_RCVBUFFORCE when the process may), bind address and optional
 //!   SO_BINDTODEVICE, non-blocking.
-//! - Raw Ethernet ([`IngressSocket::ethernet`]): an AF_PACKET/SOCK_RAW socket for one EtherType
-//!   (0x88B5, the IEEE "local experimental" type the skin boxes use) bound to a named interface.
-//!   Needs CAP_NET_RAW. Frames the host itself sends (PACKET_OUTGOING) are ignored; the handed-over
-//!   bytes are the payload after the 14-byte Ethernet header; the source is the frame's source MAC.
+//! - Raw Ethernet ([`IngressSocket::ethernet`]): a [`PacketSocket`], AF_PACKET/SOCK_RAW for one
+//!   EtherType (0x88B5, the IEEE "local experimental" type the skin boxes use) bound to a named
+//!   interface. Needs CAP_NET_RAW. Frames the host itself sends (PACKET_OUTGOING) are ignored; the
+//!   handed-over bytes are the payload after the 14-byte Ethernet header; the source is the
+//!   frame's source MAC. [`PacketSocket`] is also the skin simulator's boxes' socket.
 //!
 //! Both receive in batches with `recvmmsg(2)` into buffers preallocated by [`IngressSocket`]'s
 //! constructor: one system call for up to `batch` datagrams, no allocation per datagram. Every
@@ -25,7 +26,7 @@ use std::ffi::CString;
 use std::io;
 use std::mem::{size_of, zeroed};
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6};
-use std::os::fd::{AsRawFd, FromRawFd, RawFd};
+use std::os::fd::{AsRawFd, RawFd};
 
 use socket2::{Domain, Protocol, Socket, Type};
 
@@ -520,7 +521,7 @@ impl IngressSocket {
         })
     }
 
-    /// A non-blocking AF_PACKET socket for `ethertype` frames on `interface`.
+    /// A non-blocking AF_PACKET socket for `ethertype` frames on `interface` ([`PacketSocket`]).
     pub fn ethernet(
         interface: &str,
         ethertype: u16,
@@ -529,31 +530,9 @@ impl IngressSocket {
         batch: usize,
         max_frame: usize,
     ) -> io::Result<Self> {
-        let ifindex = interface_index(interface)?;
-        let proto = ethertype.to_be();
-        // SAFETY: plain syscall; the fd is owned by the Socket right after.
-        let fd = unsafe {
-            libc::socket(libc::AF_PACKET, libc::SOCK_RAW | libc::SOCK_NONBLOCK | libc::SOCK_CLOEXEC, i32::from(proto))
-        };
-        if fd < 0 {
-            return Err(io::Error::last_os_error());
-        }
-        // SAFETY: fd is a fresh, valid socket we own.
-        let socket = unsafe { Socket::from_raw_fd(fd) };
+        let PacketSocket { socket, ifindex, ethertype } = PacketSocket::open(interface, ethertype)?;
         set_recv_buffer(&socket, recv_buffer)?;
         enable_drop_count(&socket)?;
-        // SAFETY: sockaddr_ll is plain data.
-        let mut sll: libc::sockaddr_ll = unsafe { zeroed() };
-        sll.sll_family = libc::AF_PACKET as u16;
-        sll.sll_protocol = proto;
-        sll.sll_ifindex = ifindex;
-        // SAFETY: valid sockaddr_ll of the given length.
-        let r = unsafe {
-            libc::bind(fd, (&sll as *const libc::sockaddr_ll).cast(), size_of::<libc::sockaddr_ll>() as libc::socklen_t)
-        };
-        if r < 0 {
-            return Err(io::Error::last_os_error());
-        }
         Ok(Self {
             socket,
             kind: Kind::Ethernet { ifindex, ethertype },
@@ -665,13 +644,100 @@ impl IngressSocket {
         let Kind::Ethernet { ifindex, ethertype } = self.kind else {
             return Err(io::Error::new(io::ErrorKind::Unsupported, "send_frame on a UDP socket"));
         };
-        send_ethernet(self.socket.as_raw_fd(), ifindex, dst, src, ethertype, payload)
+        send_ethernet(&self.socket, ifindex, dst, src, ethertype, payload)
     }
 }
 
-/// Sends one raw Ethernet frame on an AF_PACKET socket `fd`.
+/// An AF_PACKET/SOCK_RAW socket for one EtherType, bound to one interface: non-blocking and
+/// close-on-exec, its descriptor owned (a socket2 [`Socket`], closed when it drops). Needs
+/// CAP_NET_RAW. The daemon's Ethernet ingress ([`IngressSocket::ethernet`]) and the skin
+/// simulator's boxes are built on it.
+#[derive(Debug)]
+pub struct PacketSocket {
+    socket: Socket,
+    ifindex: i32,
+    ethertype: u16,
+}
+
+impl PacketSocket {
+    /// Opens the socket for `ethertype` frames and binds it to `interface`.
+    pub fn open(interface: &str, ethertype: u16) -> io::Result<Self> {
+        let ifindex = interface_index(interface)?;
+        let proto = ethertype.to_be();
+        let socket =
+            Socket::new(Domain::PACKET, Type::RAW.nonblocking().cloexec(), Some(Protocol::from(i32::from(proto))))?;
+        // SAFETY: sockaddr_ll is plain data.
+        let mut sll: libc::sockaddr_ll = unsafe { zeroed() };
+        sll.sll_family = libc::AF_PACKET as u16;
+        sll.sll_protocol = proto;
+        sll.sll_ifindex = ifindex;
+        // SAFETY: valid sockaddr_ll of the given length, on an open socket.
+        let r = unsafe {
+            libc::bind(
+                socket.as_raw_fd(),
+                (&sll as *const libc::sockaddr_ll).cast(),
+                size_of::<libc::sockaddr_ll>() as libc::socklen_t,
+            )
+        };
+        if r < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(Self { socket, ifindex, ethertype })
+    }
+
+    /// The underlying socket (for options this type does not cover).
+    pub fn socket(&self) -> &Socket {
+        &self.socket
+    }
+
+    pub fn ifindex(&self) -> i32 {
+        self.ifindex
+    }
+
+    pub fn ethertype(&self) -> u16 {
+        self.ethertype
+    }
+
+    /// Sends one frame `dst | src | ethertype | payload` on the bound interface.
+    pub fn send_frame(&self, dst: MacAddr, src: MacAddr, payload: &[u8]) -> io::Result<usize> {
+        send_ethernet(&self.socket, self.ifindex, dst, src, self.ethertype, payload)
+    }
+
+    /// Sends `frame`, a whole Ethernet frame (its header and any padding included), as it is.
+    pub fn send_raw(&self, frame: &[u8]) -> io::Result<usize> {
+        self.socket.send(frame)
+    }
+
+    /// Receives one frame (header included) into `buf` without blocking: its length (cut to
+    /// `buf`) and whether this host sent it (PACKET_OUTGOING: on `lo` the frames sent come back
+    /// so); `None` when none is waiting.
+    pub fn recv_frame(&self, buf: &mut [u8]) -> io::Result<Option<(usize, bool)>> {
+        // SAFETY: sockaddr_ll is plain data.
+        let mut sll: libc::sockaddr_ll = unsafe { zeroed() };
+        let mut len = size_of::<libc::sockaddr_ll>() as libc::socklen_t;
+        // SAFETY: `buf` and `sll` are valid for writes of the lengths given, on an open socket.
+        let n = unsafe {
+            libc::recvfrom(
+                self.socket.as_raw_fd(),
+                buf.as_mut_ptr().cast(),
+                buf.len(),
+                libc::MSG_DONTWAIT,
+                (&mut sll as *mut libc::sockaddr_ll).cast(),
+                &mut len,
+            )
+        };
+        if n < 0 {
+            let e = io::Error::last_os_error();
+            return if e.kind() == io::ErrorKind::WouldBlock { Ok(None) } else { Err(e) };
+        }
+        Ok(Some((n as usize, sll.sll_pkttype == PACKET_OUTGOING)))
+    }
+}
+
+/// Sends one raw Ethernet frame `dst | src | ethertype | payload` on the AF_PACKET `socket`,
+/// to interface `ifindex`.
 pub fn send_ethernet(
-    fd: RawFd,
+    socket: &Socket,
     ifindex: i32,
     dst: MacAddr,
     src: MacAddr,
@@ -693,7 +759,7 @@ pub fn send_ethernet(
     // SAFETY: valid buffer and address.
     let r = unsafe {
         libc::sendto(
-            fd,
+            socket.as_raw_fd(),
             frame.as_ptr().cast(),
             frame.len(),
             0,

@@ -8,7 +8,6 @@
 //! command is logged, never fatal, and repeats of a line are folded ([`CommandLog`]).
 
 use std::net::SocketAddr;
-use std::os::fd::AsRawFd;
 use std::sync::atomic::{AtomicBool, AtomicU16, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
@@ -200,7 +199,7 @@ impl BoxCommander {
         match &self.link {
             Link::Udp { socket, to } => socket.send_to(&buf[..n], &(*to).into()).map(|_| ()),
             Link::Ethernet { socket, ifindex, dst, src } => {
-                send_ethernet(socket.as_raw_fd(), *ifindex, *dst, *src, SKIN_ETHERTYPE, &buf[..n]).map(|_| ())
+                send_ethernet(socket, *ifindex, *dst, *src, SKIN_ETHERTYPE, &buf[..n]).map(|_| ())
             }
             Link::None => Ok(()),
         }

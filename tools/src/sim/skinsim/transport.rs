@@ -1,17 +1,19 @@
 //! Sockets of the simulated boxes: UDP (one socket per box, bound to the box's command address,
-//! sending to the PC's ingress address) or raw Ethernet (AF_PACKET on a named interface, `lo`
-//! included, EtherType 0x88B5; needs CAP_NET_RAW). Both are non-blocking: the runner polls them.
+//! sending to the PC's ingress address) or raw Ethernet (the daemon's own AF_PACKET socket,
+//! [`skind::runtime::net::PacketSocket`], on a named interface, `lo` included, EtherType 0x88B5;
+//! needs CAP_NET_RAW). Both are non-blocking: the runner polls them.
 
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 
 use skin_protocol::ethernet::{self, EthernetHeader};
 use skind::config::BoxEntry;
+use skind::runtime::net;
 
 /// Where and how frames go.
 pub enum Transport {
     Udp(Vec<UdpBox>),
-    Ethernet(PacketSocket),
+    Ethernet(BoxesSocket),
 }
 
 /// One box's UDP socket.
@@ -107,7 +109,7 @@ impl Transport {
     /// that is a MAC, else 02:00:00:00:<box id>), sending to `dest_mac`.
     pub fn ethernet(interface: &str, boxes: &[BoxEntry], dest_mac: [u8; 6]) -> io::Result<Transport> {
         let macs = boxes.iter().map(|b| (b.id, parse_mac(&b.source).unwrap_or_else(|| default_mac(b.id)))).collect();
-        Ok(Transport::Ethernet(PacketSocket::open(interface, macs, dest_mac)?))
+        Ok(Transport::Ethernet(BoxesSocket::open(interface, macs, dest_mac)?))
     }
 
     /// Send one frame of box `box_id`. Errors are returned (the runner counts them).
@@ -184,50 +186,21 @@ pub fn default_mac(id: u16) -> [u8; 6] {
     [0x02, 0x00, 0x00, 0x00, h, l]
 }
 
-/// AF_PACKET socket bound to one interface and EtherType 0x88B5.
-pub struct PacketSocket {
-    fd: libc::c_int,
+/// The simulated boxes' shared raw-Ethernet socket: the daemon's [`net::PacketSocket`] for
+/// EtherType 0x88B5 on one interface, each box's source MAC, and where frames go.
+pub struct BoxesSocket {
+    socket: net::PacketSocket,
     macs: Vec<(u16, [u8; 6])>,
     dest_mac: [u8; 6],
     frame: Vec<u8>,
 }
 
-impl PacketSocket {
-    fn open(interface: &str, macs: Vec<(u16, [u8; 6])>, dest_mac: [u8; 6]) -> io::Result<PacketSocket> {
-        let name = std::ffi::CString::new(interface)
-            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "interface name contains NUL"))?;
-        // SAFETY: `name` is a valid NUL-terminated string for the duration of the call.
-        let ifindex = unsafe { libc::if_nametoindex(name.as_ptr()) };
-        if ifindex == 0 {
-            return Err(io::Error::new(io::ErrorKind::NotFound, format!("no network interface {interface}")));
-        }
-        let proto = skin_protocol::ETHERTYPE.to_be();
-        // SAFETY: plain socket(2) call; the result is checked.
-        let fd = unsafe { libc::socket(libc::AF_PACKET, libc::SOCK_RAW | libc::SOCK_NONBLOCK, i32::from(proto)) };
-        if fd < 0 {
-            let e = io::Error::last_os_error();
-            return Err(io::Error::new(e.kind(), format!("AF_PACKET socket (needs CAP_NET_RAW / root): {e}")));
-        }
-        // SAFETY: sockaddr_ll is plain old data; zeroed is a valid value.
-        let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-        sll.sll_family = libc::AF_PACKET as u16;
-        sll.sll_protocol = proto;
-        sll.sll_ifindex = ifindex as i32;
-        // SAFETY: `sll` is a valid sockaddr_ll and the length passed is its size.
-        let rc = unsafe {
-            libc::bind(
-                fd,
-                &sll as *const libc::sockaddr_ll as *const libc::sockaddr,
-                std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t,
-            )
-        };
-        if rc < 0 {
-            let e = io::Error::last_os_error();
-            // SAFETY: fd is ours.
-            unsafe { libc::close(fd) };
-            return Err(io::Error::new(e.kind(), format!("bind to {interface}: {e}")));
-        }
-        Ok(PacketSocket { fd, macs, dest_mac, frame: Vec::with_capacity(1514) })
+impl BoxesSocket {
+    fn open(interface: &str, macs: Vec<(u16, [u8; 6])>, dest_mac: [u8; 6]) -> io::Result<BoxesSocket> {
+        let socket = net::PacketSocket::open(interface, skin_protocol::ETHERTYPE).map_err(|e| {
+            io::Error::new(e.kind(), format!("AF_PACKET socket on {interface} (needs CAP_NET_RAW / root): {e}"))
+        })?;
+        Ok(BoxesSocket { socket, macs, dest_mac, frame: Vec::with_capacity(1514) })
     }
 
     fn send(&mut self, box_id: u16, payload: &[u8]) -> io::Result<()> {
@@ -243,37 +216,17 @@ impl PacketSocket {
         if self.frame.len() < ethernet::MIN_FRAME_LEN {
             self.frame.resize(ethernet::MIN_FRAME_LEN, 0);
         }
-        // SAFETY: the buffer pointer and length describe `self.frame`.
-        let rc = unsafe { libc::send(self.fd, self.frame.as_ptr().cast(), self.frame.len(), 0) };
-        if rc < 0 { Err(io::Error::last_os_error()) } else { Ok(()) }
+        self.socket.send_raw(&self.frame).map(|_| ())
     }
 
     fn recv(&mut self, buf: &mut [u8]) -> io::Result<Option<(usize, Peer)>> {
         let mut raw = [0u8; 2048];
-        loop {
-            // SAFETY: sockaddr_ll is plain old data.
-            let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-            let mut len = std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t;
-            // SAFETY: `raw` and `sll` are valid for writes of the lengths given.
-            let n = unsafe {
-                libc::recvfrom(
-                    self.fd,
-                    raw.as_mut_ptr().cast(),
-                    raw.len(),
-                    0,
-                    &mut sll as *mut libc::sockaddr_ll as *mut libc::sockaddr,
-                    &mut len,
-                )
-            };
-            if n < 0 {
-                let e = io::Error::last_os_error();
-                return if e.kind() == io::ErrorKind::WouldBlock { Ok(None) } else { Err(e) };
-            }
-            // Our own frames come back on `lo` as outgoing packets: skip them.
-            if sll.sll_pkttype == libc::PACKET_OUTGOING {
+        // Our own frames come back on `lo` as outgoing packets: skipped.
+        while let Some((n, outgoing)) = self.socket.recv_frame(&mut raw)? {
+            if outgoing {
                 continue;
             }
-            let frame = &raw[..n as usize];
+            let frame = &raw[..n];
             let Ok((eth, payload)) = ethernet::split(frame) else { continue };
             // On `lo` our own frames also come back as incoming ones; on a shared segment other
             // boxes' upstream frames pass by. Only COMMAND frames addressed to us (or broadcast)
@@ -288,12 +241,6 @@ impl PacketSocket {
             buf[..k].copy_from_slice(&payload[..k]);
             return Ok(Some((k, Peer::Mac(eth.src))));
         }
-    }
-}
-
-impl Drop for PacketSocket {
-    fn drop(&mut self) {
-        // SAFETY: fd is owned by this value and closed once.
-        unsafe { libc::close(self.fd) };
+        Ok(None)
     }
 }
