@@ -17,7 +17,9 @@ use crate::support::daemon::example_arm_on_ursim;
 
 #[test]
 fn a_recording_has_a_row_per_tick_with_the_arm_state_and_the_pressed_cell() {
-    let _turn = crate::support::shared_machine();
+    // Whole: every tick must be a row and the push must reach the command in 5.2 s of real
+    // time, which other tests' daemons on the same core can delay past the contact.
+    let _turn = crate::support::whole_machine();
     let path = std::env::temp_dir().join(format!("skind-e2e-record-{}.csv", std::process::id()));
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let (config, summary, status) = rt.block_on(async {

@@ -41,7 +41,8 @@ fn voluntary_switches(tid: &str) -> u64 {
 
 #[test]
 fn the_rtde_link_runs_on_its_own_real_time_thread() {
-    let _turn = crate::support::shared_machine();
+    // Whole: it counts the process's link threads, and another test's daemon would add its own.
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (ur, config) = example_arm_on_ursim(|_| {}).await;
