@@ -66,9 +66,7 @@ fn main() -> ExitCode {
         LogFormat::Json => skind::runtime::logging::LogFormat::Json,
     });
     let Some(path) = cli.config else {
-        eprintln!(
-            "skind: --config FILE is required (try config/tomm-right-arm.toml; the demo against the simulators is `cargo run --release -p skind-tools --bin demo`)"
-        );
+        eprintln!("skind: --config FILE is required (try config/tomm-right-arm.toml; the demo is skind-tools' `demo`)");
         return ExitCode::from(2);
     };
     let config = match skind::config::load(&path) {

@@ -848,6 +848,27 @@ mod tests {
         assert!(SourceFilter::Any.accepts(&Source::Udp(b)));
     }
 
+    /// The AF_PACKET socket owns a non-blocking, close-on-exec descriptor (a child the daemon
+    /// starts inherits no raw socket); an unknown interface is refused before any socket exists.
+    #[test]
+    fn a_packet_socket_is_non_blocking_and_close_on_exec() {
+        let e = PacketSocket::open("no-such-if0", SKIN_ETHERTYPE).unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::NotFound, "{e}");
+        let p = match PacketSocket::open("lo", SKIN_ETHERTYPE) {
+            Ok(p) => p,
+            Err(e) if e.kind() == io::ErrorKind::PermissionDenied => {
+                eprintln!("SKIPPED a_packet_socket_is_non_blocking_and_close_on_exec: AF_PACKET not permitted ({e})");
+                return;
+            }
+            Err(e) => panic!("AF_PACKET socket on lo: {e}"),
+        };
+        assert!(p.socket().nonblocking().unwrap(), "non-blocking");
+        // SAFETY: F_GETFD on a descriptor the socket owns.
+        let flags = unsafe { libc::fcntl(p.socket().as_raw_fd(), libc::F_GETFD) };
+        assert!(flags >= 0 && flags & libc::FD_CLOEXEC != 0, "close-on-exec: {flags:#x}");
+        assert_eq!((p.ethertype(), p.ifindex()), (SKIN_ETHERTYPE, interface_index("lo").unwrap()));
+    }
+
     #[test]
     fn config_from_box() {
         let mut b = BoxEntry {
