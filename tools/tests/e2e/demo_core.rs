@@ -14,7 +14,10 @@ fn root(p: &str) -> PathBuf {
 
 #[test]
 fn paper_push_phases_one_to_three_in_both_modes() {
-    let _turn = crate::support::shared_machine();
+    // Whole: the push must reach the daemon within the 6.4 s of real time it plays, with
+    // skin-sim following ur-sim's arm live; other tests' daemons on the same core can delay it
+    // past the window.
+    let _turn = crate::support::whole_machine();
     let config = skind::config::load(root("config/tomm-right-arm.toml")).unwrap();
     let scenario = Scenario::load(root("config/scenarios/paper-push.toml")).unwrap();
     let out = std::env::temp_dir().join(format!("skind-demo-test-{}.png", std::process::id()));

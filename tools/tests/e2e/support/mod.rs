@@ -6,7 +6,7 @@
 //! against the simulators (a daemon, ur-sim, skin-sim, the skind binary) take a turn of the
 //! machine: most share it ([`shared_machine`]), as the tests of one file always did; those whose
 //! figures a second daemon would disturb (a response compared between modes, a 100 ms stop
-//! bound, a recording's reaction within its seconds) or that count the process's threads take it
+//! bound, a push that must reach the daemon within the seconds it plays) or that count the process's threads take it
 //! whole ([`whole_machine`]), so that no other real-time test runs meanwhile.
 //! Offline tests (virtual time) take none. Nothing here changes process-wide state: each test's
 //! simulators and daemon have ports of their own (ephemeral ones), the fault injection of the
