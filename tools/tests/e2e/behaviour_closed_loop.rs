@@ -7,6 +7,7 @@ use skind::control::behaviour::{Flags, Preset};
 
 #[test]
 fn kinesthetic_moves_while_pushed_and_stays_where_released() {
+    let _turn = crate::support::shared_machine();
     let cfg = config();
     let mut b = behaviour(&section("kinesthetic"));
     let mut robot = UrSim::new(q0());
@@ -43,6 +44,7 @@ fn kinesthetic_moves_while_pushed_and_stays_where_released() {
 
 #[test]
 fn joint_compliant_yields_and_returns_to_q_d_without_overshoot() {
+    let _turn = crate::support::shared_machine();
     let cfg = config();
     let mut b = behaviour(&section("joint-compliant"));
     let mut robot = UrSim::new(q0());
@@ -89,6 +91,7 @@ fn joint_compliant_yields_and_returns_to_q_d_without_overshoot() {
 
 #[test]
 fn joint_spline_reaches_q_g_and_resumes_after_a_touch() {
+    let _turn = crate::support::shared_machine();
     let cfg = config();
     let delta = [0.3, -0.2, 0.25, 0.2, -0.3, 0.4];
     let q_g: [f64; 6] = core::array::from_fn(|j| q0()[j] + delta[j]);
@@ -128,6 +131,7 @@ fn joint_spline_reaches_q_g_and_resumes_after_a_touch() {
 
 #[test]
 fn reactive_moves_the_touched_cell_away_from_the_stimulus_and_comes_to_rest() {
+    let _turn = crate::support::shared_machine();
     let cfg = config();
     let mut b = behaviour(&section("reactive"));
     assert_eq!(b.preset(), Preset::Reactive);
@@ -154,6 +158,7 @@ fn reactive_moves_the_touched_cell_away_from_the_stimulus_and_comes_to_rest() {
 
 #[test]
 fn the_same_inputs_give_bit_identical_commands() {
+    let _turn = crate::support::shared_machine();
     // Determinism (replay): two runs of the same closed loop produce the same bits.
     let cfg = config();
     let run = || {
@@ -175,6 +180,7 @@ fn the_same_inputs_give_bit_identical_commands() {
 
 #[test]
 fn kinesthetic_holds_with_a_slower_robot() {
+    let _turn = crate::support::shared_machine();
     // The same release test against a 50 ms velocity lag: still stops within 0.5 s, no drift.
     let cfg = config();
     let mut b = behaviour(&section("kinesthetic"));
@@ -208,6 +214,7 @@ fn kinesthetic_holds_with_a_slower_robot() {
 /// keeps `position_margin` from it, so the arm's lag cannot carry it across.
 #[test]
 fn a_push_into_a_joint_limit_stops_short_of_the_robots_limit() {
+    let _turn = crate::support::shared_machine();
     use skind_tools::sim::ursim::arm::{Arm, JOINT_LIMIT};
     let cfg = config();
     let mut b = behaviour(&section("kinesthetic"));

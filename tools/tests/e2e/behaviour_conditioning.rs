@@ -42,6 +42,7 @@ proptest! {
         start in proptest::array::uniform6(-1.0..1.0f64),
         seq in proptest::collection::vec((wild6(), proptest::array::uniform6(-1.2..1.2f64), prop::bool::weighted(0.05)), 1..60),
     ) {
+        let _turn = crate::support::shared_machine();
         let l = limits();
         let dt = 0.002;
         let mut c = Conditioner::new(l);
@@ -77,6 +78,7 @@ proptest! {
     fn a_tick_on_garbage_input_gives_a_bounded_finite_command(
         steps in proptest::collection::vec((wild6(), wild6(), wild6(), wild()), 1..20),
     ) {
+        let _turn = crate::support::shared_machine();
         let mut b = behaviour(&section("joint-compliant"));
         b.reset(&q0(), &[0.0; 6]);
         let qd_max = b.params().limits.qd_max;
@@ -97,6 +99,7 @@ proptest! {
 
 #[test]
 fn a_non_finite_command_decelerates_at_the_rate_limit() {
+    let _turn = crate::support::shared_machine();
     let l = limits();
     let mut c = Conditioner::new(l);
     c.reset(&[0.5; 6]);
@@ -116,6 +119,7 @@ fn a_non_finite_command_decelerates_at_the_rate_limit() {
 /// reaches the limit without crossing it.
 #[test]
 fn the_soft_limit_slows_down_before_the_limit_and_never_crosses_it() {
+    let _turn = crate::support::shared_machine();
     let l = limits();
     let dt = 0.002;
     let mut c = Conditioner::new(l);
@@ -146,6 +150,7 @@ proptest! {
         prev in proptest::array::uniform6(-3.0..3.0f64),
         q in proptest::array::uniform6(-1.2..1.2f64),
     ) {
+        let _turn = crate::support::shared_machine();
         let l = limits();
         let dt = 0.002;
         let mut sent = InFlight::new(0);
@@ -189,6 +194,7 @@ proptest! {
         push in proptest::array::uniform6(-3.0..3.0f64),
         seq in proptest::collection::vec((wild6(), prop::bool::ANY), 1..200),
     ) {
+        let _turn = crate::support::shared_machine();
         let cfg = config();
         let mut l = BehaviourParams::from_config(&cfg).limits;
         l.lag_periods = lag;

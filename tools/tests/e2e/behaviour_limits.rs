@@ -17,6 +17,7 @@ const TWO_PI: f64 = 2.0 * core::f64::consts::PI;
 /// limits and the integrals stop while a joint is held at a limit: the joint stays compliant.
 #[test]
 fn a_start_in_the_position_margin_band_keeps_the_joint_compliant() {
+    let _turn = crate::support::shared_machine();
     let cfg = config();
     let mut b = behaviour(&section("joint-compliant"));
     let mut q = q0();
@@ -48,6 +49,7 @@ fn a_start_in_the_position_margin_band_keeps_the_joint_compliant() {
 /// the arm overshot the goal by 25 %. With no wind-up on a limited joint it stays within 2 %.
 #[test]
 fn a_spline_faster_than_the_velocity_clamp_does_not_overshoot() {
+    let _turn = crate::support::shared_machine();
     for (delta, t_f) in [(1.0, 1.0), (1.5, 1.0), (0.7, 0.8)] {
         let mut control = section("joint-spline");
         let q_g: [f64; 6] = core::array::from_fn(|j| q0()[j] + if j == 0 || j == 5 { delta } else { 0.0 });
@@ -78,6 +80,7 @@ fn a_spline_faster_than_the_velocity_clamp_does_not_overshoot() {
 /// smooth start.
 #[test]
 fn s_delta_starts_at_zero_with_the_kp_floor() {
+    let _turn = crate::support::shared_machine();
     let d = Dynamics::new(&RobotModel::ur5());
     let q = q0();
     let s = d.link_state(&q);
@@ -98,6 +101,7 @@ fn s_delta_starts_at_zero_with_the_kp_floor() {
 /// (t_b = 2 s) without a lunge, and a 1 rad one does not overshoot.
 #[test]
 fn a_configured_q_d_is_approached_smoothly() {
+    let _turn = crate::support::shared_machine();
     for (delta, max_peak) in [(0.3, 10.0), (1.0, 40.0)] {
         let mut control = section("joint-compliant");
         let q_d: [f64; 6] = core::array::from_fn(|j| q0()[j] + if j == 0 { delta } else { 0.0 });
@@ -124,6 +128,7 @@ fn a_configured_q_d_is_approached_smoothly() {
 /// The run-time setters refuse what the config would refuse, and change nothing then.
 #[test]
 fn setters_refuse_non_finite_targets_and_times() {
+    let _turn = crate::support::shared_machine();
     let mut b = behaviour(&section("joint-spline"));
     let before = *b.params();
     assert!(b.set_goal(q0(), f64::NAN).is_err());
@@ -143,6 +148,7 @@ fn setters_refuse_non_finite_targets_and_times() {
 /// either, and stays a check of the goal next to the limit).
 #[test]
 fn a_goal_next_to_the_soft_limit_is_reached_and_left_unpinned() {
+    let _turn = crate::support::shared_machine();
     let mut control = section("joint-compliant");
     let q_max = TWO_PI - 0.05;
     let mut start = q0();
@@ -224,6 +230,7 @@ fn condition_into_limits(d0: f64, raw: f64, delay: usize, lag: usize, speedj_a: 
 /// 17-20 rad/s^2 and the arm passes the limit by 1 mrad, 3 mrad with the command a cycle late.
 #[test]
 fn a_push_into_a_soft_limit_brakes_within_accel_max_and_stops_at_it() {
+    let _turn = crate::support::shared_machine();
     let a_r = config().rtde.acceleration;
     for delay in [0, 1] {
         for lag in [0, 2, 4] {

@@ -46,6 +46,7 @@ fn normal_displacement(g: &Generated, cell: u16) -> (f64, f64) {
 
 #[test]
 fn replaying_a_recording_twice_gives_byte_identical_commands_and_the_closed_loop_ones() {
+    let _turn = crate::support::shared_machine();
     let c = config();
     for mode in [SkinMode::Data, SkinMode::Event] {
         let g = closed(&c, mode, None);
@@ -69,6 +70,7 @@ fn replaying_a_recording_twice_gives_byte_identical_commands_and_the_closed_loop
 
 #[test]
 fn the_closed_loop_moves_the_touched_cell_away_and_both_modes_agree() {
+    let _turn = crate::support::shared_machine();
     let c = config();
     let fixed = open(&c, SkinMode::Data);
     let (cell, fixed_peak) = fixed.peak_cell.expect("paper-push touches a cell");

@@ -49,6 +49,7 @@ fn write_pcap(frames: &[(Duration, Vec<u8>)], dst_port: u16) -> Vec<u8> {
 
 #[test]
 fn a_written_capture_reads_back_and_replays_on_the_virtual_clock() {
+    let _turn = crate::support::shared_machine();
     let c = config();
     let (fr, records) = frames(&c, 4.0, 1.0);
     assert!(fr.len() > 200, "{} frames", fr.len());

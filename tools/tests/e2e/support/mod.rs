@@ -2,15 +2,16 @@
 //! contact, for the behaviour tests), [`daemon`] (ur-sim on loopback, the example arm pointed at
 //! it, a daemon on it, hand-driven boxes), and the machine's turns.
 //!
-//! Every test of this binary runs in one process, side by side. The tests that run real time
-//! against the simulators (a daemon, ur-sim, skin-sim, the skind binary) take a turn of the
-//! machine: most share it ([`shared_machine`]), as the tests of one file always did; those whose
-//! figures a second daemon would disturb (a response compared between modes, a 100 ms stop
-//! bound, a push that must reach the daemon within the seconds it plays) or that count the process's threads take it
-//! whole ([`whole_machine`]), so that no other real-time test runs meanwhile.
-//! Offline tests (virtual time) take none. Nothing here changes process-wide state: each test's
-//! simulators and daemon have ports of their own (ephemeral ones), the fault injection of the
-//! link thread is keyed by its robot's port, and log capture is per thread.
+//! Every test of this binary runs in one process, side by side, and every test takes a turn of
+//! the machine for its length. Most share it ([`shared_machine`]), as the tests of one file
+//! always did; the offline ones too, since a CPU-bound closed-loop run on virtual time delays a
+//! real-time one as much as a second daemon does. Those whose figures another test would disturb
+//! (a response compared between modes, a 100 ms stop bound, a push that must reach the daemon
+//! within the seconds it plays) or that count the process's threads take it whole
+//! ([`whole_machine`]): nothing else of this binary runs meanwhile. Nothing here changes
+//! process-wide state: each test's simulators and daemon have ports of their own (ephemeral
+//! ones), the link thread's fault injection is keyed by its robot's port, and log capture is
+//! per thread.
 
 #![allow(dead_code)]
 
@@ -21,10 +22,10 @@ use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 static MACHINE: RwLock<()> = RwLock::new(());
 
-/// A turn beside other real-time tests; held for the test's length.
+/// A turn beside other tests; held for the test's length.
 pub struct SharedTurn(RwLockReadGuard<'static, ()>);
 
-/// A turn with no other real-time test running; held for the test's length.
+/// A turn with no other test of this binary running; held for the test's length.
 pub struct WholeTurn(RwLockWriteGuard<'static, ()>);
 
 pub fn shared_machine() -> SharedTurn {
