@@ -14,7 +14,7 @@ use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};
 /// a failure that names it, and the link's flags no longer say connected and playing.
 #[test]
 fn a_dead_link_thread_or_ingress_task_ends_the_run_with_a_failure() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let ur = UrSim::start(SimConfig::loopback(Flavour::ESeries)).await.expect("ur-sim");

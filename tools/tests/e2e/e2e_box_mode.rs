@@ -109,7 +109,7 @@ async fn until(
 
 #[test]
 fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (socket, ur, mut config) = arm_with_hand_driven_box().await;

@@ -13,7 +13,7 @@ use crate::support::daemon::{active_with_hand_driven_box, skind_starts, until_be
 
 #[test]
 fn a_pendant_program_is_not_taken_for_skinds_and_recover_replaces_it() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|_| {}).await;

@@ -26,7 +26,7 @@ fn box_on_free_ports() -> (skind::config::Config, String) {
 
 #[test]
 fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let (config, listen) = box_on_free_ports();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
@@ -83,7 +83,7 @@ fn run_broadcasting_box(
 /// listen port, the daemon hears the restart, commands the box, and it sends to the daemon again.
 #[test]
 fn a_box_that_reboots_and_broadcasts_is_heard_and_commanded_again() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let (config, listen) = box_on_free_ports();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {

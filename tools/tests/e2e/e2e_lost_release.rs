@@ -59,7 +59,7 @@ async fn until(
 
 #[test]
 fn a_lost_release_is_recovered_by_a_keyframe() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (socket, ur, config) = arm_with_hand_driven_box().await;
@@ -97,7 +97,7 @@ fn a_lost_release_is_recovered_by_a_keyframe() {
 /// the touch is felt from it (before, the cell stayed at zero until it moved).
 #[test]
 fn a_touch_held_across_a_restart_is_felt_from_the_starts_snapshot() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (socket, ur, config) = arm_with_hand_driven_box().await;

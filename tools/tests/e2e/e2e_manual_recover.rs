@@ -32,7 +32,7 @@ async fn until(
 
 #[test]
 fn a_recover_while_the_cause_is_present_is_refused_and_the_cleared_fault_says_what_it_waits_for() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|c| c.runtime.recovery = Recovery::Manual).await;

@@ -350,7 +350,7 @@ fn multi_contact_with_force_events_in_data_and_event_mode_over_loopback() {
 /// a contact it cannot measure.
 #[test]
 fn a_pressed_cell_that_dies_during_the_push_is_zeroed_in_both_modes() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     // The cell the push presses most (index 141 of the table: `response` above).
     let config = load(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/tomm-right-arm.toml")).expect("config");
     let pressed = config.skin.cells[141].id;

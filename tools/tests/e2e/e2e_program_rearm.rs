@@ -15,7 +15,7 @@ use crate::support::daemon::{
 
 #[test]
 fn recover_re_arms_a_program_an_operator_stopped() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|_| {}).await;
@@ -49,7 +49,7 @@ fn recover_re_arms_a_program_an_operator_stopped() {
 /// and only a restart brought the program back).
 #[test]
 fn recover_re_arms_while_still_connecting() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (_socket, ur, config) = arm_with_hand_driven_box().await;
@@ -89,7 +89,7 @@ fn recover_re_arms_while_still_connecting() {
 /// later, and the arm is back under control within a second.
 #[test]
 fn recover_after_a_protective_stop_plays_without_waiting_out_the_upload_interval() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (daemon, mut b, ur, _config) = active_with_hand_driven_box(|_| {}).await;

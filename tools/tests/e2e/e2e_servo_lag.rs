@@ -67,7 +67,7 @@ async fn arm(behaviour: &str, lag_cycles: usize, qd_noise: f64) -> (std::net::Ud
 
 #[test]
 fn every_behaviour_stays_stable_on_a_lagging_noisy_arm() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         for behaviour in ["reactive", "joint-compliant", "kinesthetic"] {

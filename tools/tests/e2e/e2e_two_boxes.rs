@@ -50,7 +50,7 @@ async fn beat_until(
 
 #[test]
 fn a_second_box_is_waited_for_and_its_silence_is_a_fault_that_names_it() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async {
         let (ur, config) = example_arm_on_ursim(|config| {

@@ -71,7 +71,7 @@ fn folded(line: &str) -> u64 {
 
 #[test]
 fn two_hundred_mode_switches_in_a_second_to_a_box_that_never_acks_give_one_warning_per_window() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let (log, _guard) = Captured::start();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
@@ -124,7 +124,7 @@ fn two_hundred_mode_switches_in_a_second_to_a_box_that_never_acks_give_one_warni
 /// streams again: the recovery is logged at once, with the losses not logged one by one.
 #[test]
 fn a_peer_that_stalls_every_session_gives_one_error_per_window_and_the_recovery_at_once() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let (log, _guard) = Captured::start();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {

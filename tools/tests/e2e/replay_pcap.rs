@@ -82,7 +82,7 @@ fn a_written_capture_reads_back_and_replays_on_the_virtual_clock() {
 
 #[test]
 fn a_capture_played_into_the_daemon_socket_arrives_whole() {
-    let _turn = crate::support::shared_machine();
+    let _turn = crate::support::whole_machine();
     let mut c = config();
     let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
     let listen = probe.local_addr().unwrap();

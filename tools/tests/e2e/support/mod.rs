@@ -3,15 +3,16 @@
 //! it, a daemon on it, hand-driven boxes), and the machine's turns.
 //!
 //! Every test of this binary runs in one process, side by side, and every test takes a turn of
-//! the machine for its length. Most share it ([`shared_machine`]), as the tests of one file
-//! always did; the offline ones too, since a CPU-bound closed-loop run on virtual time delays a
-//! real-time one as much as a second daemon does. Those whose figures another test would disturb
-//! (a response compared between modes, a 100 ms stop bound, a push that must reach the daemon
-//! within the seconds it plays) or that count the process's threads take it whole
-//! ([`whole_machine`]): nothing else of this binary runs meanwhile. Nothing here changes
-//! process-wide state: each test's simulators and daemon have ports of their own (ephemeral
-//! ones), the link thread's fault injection is keyed by its robot's port, and log capture is
-//! per thread.
+//! the machine for its length. A test that runs a daemon (in-process or the skind binary) takes
+//! it whole ([`whole_machine`]): nothing else of this binary runs meanwhile. The daemons'
+//! control threads all run on the config's core at SCHED_FIFO (where permitted), so two of them
+//! delay each other into overrun faults, and the figures these tests check (a response compared
+//! between modes, a 100 ms stop bound, a push that must reach the daemon within the seconds it
+//! plays, the process's link threads) are the daemon's alone. The others share it
+//! ([`shared_machine`]): the robot link against ur-sim, the closed-loop behaviour tests and the
+//! replays on virtual time. Nothing here changes process-wide state: each test's simulators and
+//! daemon have ports of their own (ephemeral ones), the link thread's fault injection is keyed
+//! by its robot's port, and log capture is per thread.
 
 #![allow(dead_code)]
 
