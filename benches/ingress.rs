@@ -8,12 +8,12 @@ use std::sync::Arc;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use skin_protocol::{CellSample, Event, FrameHeader, FrameWriter, MAX_FRAME, Modality, Record};
 
+use skind::control_socket::SharedNoise;
+use skind::daemon::{BoxCommander, BoxSetup, FrameHandler};
 use skind::pipeline::SkinInput;
-use skind::runtime::control_socket::SharedNoise;
-use skind::runtime::daemon::{BoxCommander, BoxSetup, FrameHandler};
+use skind::pipeline::accept::counters::BoxCounters;
 use skind::runtime::doorbell::Doorbell;
 use skind::runtime::queue::{RecordConsumer, record_queue};
-use skind::runtime::stats::BoxCounters;
 use skind::skin::CellIndex;
 use skind::skin::{InterfaceBox, SkinMode, Transport};
 

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use skind::calibration::NoiseCollector;
-use skind::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot};
+use skind::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot};
 use skind::skin::{Gains, Thresholds};
 
 fn params() -> Params {

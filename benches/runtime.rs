@@ -4,10 +4,10 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use skind::pipeline::accept::sequence::SeqTracker;
 use skind::pipeline::supervisor::{Inputs, Supervisor};
-use skind::runtime::histogram::Histogram;
+use skind::runtime::histogram::LatencyHistogram;
 use skind::runtime::queue::record_queue;
-use skind::runtime::sequence::SeqTracker;
 use skind::runtime::slot::slot;
 
 /// Roughly the size of an RTDE robot state: q, qd, tau, tcp pose, a few flags.
@@ -49,7 +49,7 @@ fn bench(c: &mut Criterion) {
         })
     });
 
-    let h = Histogram::new();
+    let h = LatencyHistogram::new();
     let mut v = 12_345u64;
     c.bench_function("histogram record", |b| {
         b.iter(|| {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
-use skind::runtime::daemon::{self, Options};
+use skind::daemon::{self, Options};
 use skind::skin::SkinMode;
 
 #[derive(Parser)]

@@ -16,10 +16,10 @@ use std::task::{Context, Poll, Waker};
 
 use skind::calibration::NoiseReport;
 use skind::config::FusionReach;
-use skind::runtime::control_socket::mock::MockHandler;
-use skind::runtime::control_socket::server::{Line, read_line_bounded};
-use skind::runtime::control_socket::{
-    BaselineSlot, Behaviour, CellBaseline, ControlHandler, Dispatcher, MAX_REQUEST_BYTES, Params, Reply, Request,
+use skind::control_socket::mock::MockHandler;
+use skind::control_socket::server::{Line, read_line_bounded};
+use skind::control_socket::{
+    BaselineSlot, CellBaseline, ControlHandler, Dispatcher, MAX_REQUEST_BYTES, Params, Reply, Request,
     StatusReport,
 };
 use skind::skin::SkinMode;
@@ -53,7 +53,7 @@ impl ControlHandler for Handler {
     fn set_mode(&self, mode: SkinMode) -> Result<(), String> {
         self.mock.set_mode(mode)
     }
-    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
+    fn set_behaviour(&self, behaviour: skind::control::behaviour::Preset) -> Result<(), String> {
         self.mock.set_behaviour(behaviour)
     }
     fn recover(&self) -> Result<String, String> {

@@ -29,14 +29,14 @@ use skin_protocol::{
 };
 use skind::config::Config;
 use skind::pipeline::{FrameStamp, Pipeline, RobotInput, SkinInput, SkinState, TickInput};
-use skind::runtime::control_socket::SharedNoise;
-use skind::runtime::daemon::commands::AckLog;
-use skind::runtime::daemon::{BoxCommander, BoxSetup, FrameHandler};
+use skind::control_socket::SharedNoise;
+use skind::daemon::commands::AckLog;
+use skind::daemon::{BoxCommander, BoxSetup, FrameHandler};
 use skind::runtime::doorbell::Doorbell;
-use skind::runtime::frame_accept::{FrameAcceptor, MAX_RECORDS, MIN_QUEUE_CAPACITY, Refused};
+use skind::pipeline::accept::{FrameAcceptor, MAX_RECORDS, MIN_QUEUE_CAPACITY, Refused};
 use skind::runtime::queue::{RecordConsumer, record_queue};
 use skind::runtime::rt::monotonic_ns;
-use skind::runtime::stats::{BoxCounters, BoxCountersSnapshot};
+use skind::pipeline::accept::counters::{BoxCounters, BoxCountersSnapshot};
 use skind::skin::CellIndex;
 use skind::skin::SkinMode;
 

@@ -5,7 +5,7 @@ use skind::rtde::client::{StateBuffer, input_setup_reply, output_setup_reply};
 use skind::rtde::recipe::Recipe;
 use skind::rtde::state::{STATE_LEN, decode_state};
 use skind::rtde::types::VarType;
-use skind::rtde::wire::{FrameBuffer, ProtocolVersion, ServerMsg, ptype};
+use skind::rtde::wire::{PackageBuffer, ProtocolVersion, ServerMsg, ptype};
 
 use crate::input::chunks;
 use skind_tools::ursim::controller::{ConnStream, Controller, Flavour};
@@ -20,11 +20,11 @@ pub fn client_side(data: &[u8]) {
     setup_replies(rest, n);
     buffered_states(rest, n);
     for v in [ProtocolVersion::V1, ProtocolVersion::V2] {
-        let mut fb = FrameBuffer::with_capacity(16);
+        let mut fb = PackageBuffer::with_capacity(16);
         for c in rest.chunks(n) {
             fb.extend(c);
             loop {
-                let f = match fb.next_frame() {
+                let f = match fb.next_package() {
                     Ok(Some(f)) => f,
                     Ok(None) => break,
                     Err(_) => return,
@@ -32,7 +32,7 @@ pub fn client_side(data: &[u8]) {
                 if let Ok(m) = ServerMsg::decode(v, f) {
                     let mut out = Vec::new();
                     if m.encode(v, &mut out).is_ok() {
-                        let f2 = skind::rtde::wire::split_frame(&out).expect("own framing").expect("complete").0;
+                        let f2 = skind::rtde::wire::split_package(&out).expect("own framing").expect("complete").0;
                         let m2 = ServerMsg::decode(v, f2).expect("own encoding decodes");
                         assert_eq!(m, m2);
                     }
@@ -82,12 +82,12 @@ pub fn server_side(data: &[u8]) {
         },
     );
     let mut sess = ServerSession::new(1);
-    let mut fb = FrameBuffer::with_capacity(16);
+    let mut fb = PackageBuffer::with_capacity(16);
     let mut out = Vec::new();
     for c in rest.chunks(n) {
         fb.extend(c);
         loop {
-            match fb.next_frame() {
+            match fb.next_package() {
                 Ok(Some(f)) => sess.handle(&mut ctl, f, &mut out),
                 Ok(None) => break,
                 Err(_) => return,
@@ -97,9 +97,9 @@ pub fn server_side(data: &[u8]) {
         while rx.try_recv().is_ok() {}
     }
     // Everything the server answered must frame cleanly.
-    let mut fb = FrameBuffer::default();
+    let mut fb = PackageBuffer::default();
     fb.extend(&out);
-    while let Some(f) = fb.next_frame().expect("server output frames") {
+    while let Some(f) = fb.next_package().expect("server output frames") {
         ServerMsg::decode(sess.version, f).ok();
     }
     assert_eq!(fb.pending(), 0);
@@ -114,11 +114,11 @@ fn setup_replies(bytes: &[u8], n: usize) {
     let names = |r: &[(String, VarType)]| -> Vec<&'static str> { r.iter().map(|(_, t)| t.name()).collect() };
     let (out_types, in_types) = (names(&outs), names(&ins));
     for v in [ProtocolVersion::V1, ProtocolVersion::V2] {
-        let mut fb = FrameBuffer::with_capacity(16);
+        let mut fb = PackageBuffer::with_capacity(16);
         for c in bytes.chunks(n) {
             fb.extend(c);
             loop {
-                let f = match fb.next_frame() {
+                let f = match fb.next_package() {
                     Ok(Some(f)) => f,
                     Ok(None) => break,
                     Err(_) => return,
@@ -175,7 +175,7 @@ fn buffered_states(bytes: &[u8], n: usize) {
 
 /// The states (as text: NaN compares), the first error, and the counts.
 fn states(v: ProtocolVersion, recipe: Option<u8>, bytes: &[u8], n: usize) -> (Vec<String>, Option<String>, u64, u64) {
-    let mut s = StateBuffer::new(v, recipe, FrameBuffer::with_capacity(16));
+    let mut s = StateBuffer::new(v, recipe, PackageBuffer::with_capacity(16));
     let mut got = Vec::new();
     for c in bytes.chunks(n) {
         s.extend(c);

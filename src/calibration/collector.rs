@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::histogram::Histogram;
+use super::histogram::CountHistogram;
 use super::{FORCE_MAX, PROXIMITY_BIN_WIDTH, PROXIMITY_MAX};
 
 /// Channels per cell: force 1-3, proximity, and the sum of the three forces (F_c of Alg. 1).
@@ -30,7 +30,7 @@ struct ChannelAcc {
     at_zero: u64,
     at_full: u64,
     full: u32,
-    hist: Histogram,
+    hist: CountHistogram,
 }
 
 impl ChannelAcc {
@@ -44,7 +44,7 @@ impl ChannelAcc {
             at_zero: 0,
             at_full: 0,
             full,
-            hist: Histogram::new(width),
+            hist: CountHistogram::new(width),
         }
     }
 
@@ -125,7 +125,7 @@ pub struct ChannelStats {
     /// The largest raw value of the channel (1023, 65535, or 3069 for the force sum).
     pub full_scale: u32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub histogram: Option<Histogram>,
+    pub histogram: Option<CountHistogram>,
 }
 
 /// Statistics of one cell: channels force 1-3, proximity, force sum.

@@ -18,11 +18,11 @@ pub const HELD: usize = 32;
 /// skin as the collection starts) cannot move a median of 32, so it cannot place the window
 /// above the noise. From then on the window never moves and never widens: a sample outside it
 /// (a later touch) goes to `underflow` or `overflow`, so a glitch costs neither resolution nor
-/// the percentile. [`Histogram::quantile_upper`] returns `None` when the quantile's rank falls
+/// the percentile. [`CountHistogram::quantile_upper`] returns `None` when the quantile's rank falls
 /// among those outliers (then more than `1 - q` of the samples lie outside the window); a
 /// quantile asked before [`HELD`] samples places the window on a copy at the median of those held.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Histogram {
+pub struct CountHistogram {
     pub origin: i64,
     pub width: u32,
     pub bins: Vec<u32>,
@@ -35,7 +35,7 @@ pub struct Histogram {
     held_n: usize,
 }
 
-impl Histogram {
+impl CountHistogram {
     /// An empty histogram; `width` >= 1. The window is placed after [`HELD`] samples.
     pub fn new(width: u32) -> Self {
         Self {
@@ -49,7 +49,7 @@ impl Histogram {
         }
     }
 
-    /// Forgets every sample: afterwards the histogram is what [`Histogram::new`] made (the width
+    /// Forgets every sample: afterwards the histogram is what [`CountHistogram::new`] made (the width
     /// never changes).
     pub fn clear(&mut self) {
         self.origin = i64::MIN;
@@ -193,7 +193,7 @@ mod tests {
 
     #[test]
     fn quantile_of_unit_bins_is_exact() {
-        let mut h = Histogram::new(1);
+        let mut h = CountHistogram::new(1);
         for x in 1..=100u32 {
             h.add(x);
         }
@@ -206,7 +206,7 @@ mod tests {
 
     #[test]
     fn wide_bins_round_up_to_the_bin_edge() {
-        let mut h = Histogram::new(16);
+        let mut h = CountHistogram::new(16);
         for x in [1000u32, 1001, 1015, 1016] {
             h.add(x);
         }
@@ -223,7 +223,7 @@ mod tests {
     /// one-count bins and its exact 95th percentile.
     #[test]
     fn a_first_sample_glitch_costs_neither_resolution_nor_the_percentile() {
-        let mut h = Histogram::new(1);
+        let mut h = CountHistogram::new(1);
         h.add(900);
         for k in 0..1250u32 {
             h.add(13 + k % 4);
@@ -238,7 +238,7 @@ mod tests {
     /// 600 idle ones) is an overflow: the bins stay one count wide and the P95 is the noise's.
     #[test]
     fn a_later_touch_does_not_change_the_p95_of_the_idle_noise() {
-        let mut h = Histogram::new(1);
+        let mut h = CountHistogram::new(1);
         for k in 0..1250u32 {
             if k == 600 {
                 h.add(2000);
@@ -253,7 +253,7 @@ mod tests {
     /// whose rank falls among them is unknown (the caller falls back to the maximum).
     #[test]
     fn samples_outside_the_window_are_counted_and_a_quantile_among_them_is_unknown() {
-        let mut h = Histogram::new(1);
+        let mut h = CountHistogram::new(1);
         for _ in 0..HELD {
             h.add(100);
         }
@@ -279,13 +279,13 @@ mod tests {
     /// `clear` makes the histogram what `new` made: a second collection is binned as the first.
     #[test]
     fn a_cleared_histogram_equals_a_new_one() {
-        let mut h = Histogram::new(16);
+        let mut h = CountHistogram::new(16);
         for x in [5000u32, 9, 700, 65535, 3] {
             h.add(x);
         }
         h.clear();
-        assert_eq!(h, Histogram::new(16));
-        let mut fresh = Histogram::new(16);
+        assert_eq!(h, CountHistogram::new(16));
+        let mut fresh = CountHistogram::new(16);
         for x in (0..100u32).map(|k| 600 + k % 7) {
             h.add(x);
             fresh.add(x);
@@ -295,7 +295,7 @@ mod tests {
 
     #[test]
     fn extreme_samples_are_counted_without_overflowing_the_arithmetic() {
-        let mut h = Histogram::new(16);
+        let mut h = CountHistogram::new(16);
         for x in [0u32, u32::MAX, 7, 1 << 31] {
             h.add(x);
         }
@@ -311,14 +311,14 @@ mod tests {
     /// report's histogram is placed first), and a report without them still reads.
     #[test]
     fn a_placed_histogram_round_trips_through_json() {
-        let mut h = Histogram::new(1);
+        let mut h = CountHistogram::new(1);
         for x in [13u32, 14, 2000] {
             h.add(x);
         }
         h.place();
         let json = serde_json::to_string(&h).unwrap();
         assert!(!json.contains("held"), "{json}");
-        let back: Histogram = serde_json::from_str(&json).unwrap();
+        let back: CountHistogram = serde_json::from_str(&json).unwrap();
         assert_eq!(back, h);
         assert_eq!(back.quantile_upper(0.5), Some(14.0));
     }

@@ -27,7 +27,7 @@
 //!   saturated cell must not drive the global threshold). `F_z,th`, `F_z,e,th` and `q_e,th` are
 //!   not proposed.
 //!
-//! Percentiles come from a per-channel fixed-bin histogram ([`Histogram`]): 256 bins, one count
+//! Percentiles come from a per-channel fixed-bin histogram ([`CountHistogram`]): 256 bins, one count
 //! wide for forces and [`PROXIMITY_BIN_WIDTH`] counts for proximity, placed once, after the first
 //! 32 samples, so that their median lies in bin 64; the window never moves or widens. A sample
 //! outside it is counted exactly as under- or overflow. So a glitch as the first sample cannot
@@ -46,7 +46,7 @@ mod histogram;
 mod propose;
 
 pub use collector::{CHANNELS, CellNoise, ChannelStats, FC_SUM, NoiseCollector, NoiseReport, PROXIMITY};
-pub use histogram::{BINS, Histogram};
+pub use histogram::{BINS, CountHistogram};
 pub use propose::{CellFlag, CellProposal, Proposal, Rail, Rule, propose};
 
 /// Full scale of a force channel [counts] (10 bits: raw 0..=1023, normalised = raw / 1024).

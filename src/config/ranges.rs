@@ -1,6 +1,6 @@
 //! The physically meaningful range of every plain gain, threshold, limit and geometry value, for
 //! a UR5-class arm and its skin: one table, checked the same way by the config file
-//! ([`super::validate`]) and by the control socket's `set_params` (`runtime::control_socket::params`).
+//! ([`super::validate`]) and by the control socket's `set_params` (`control_socket::params`).
 //! docs/configuration.md lists it.
 //!
 //! Values whose bound depends on other values (velocity limits against the robot's, timeouts

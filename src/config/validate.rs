@@ -170,7 +170,7 @@ pub fn check(file: &ConfigFile, problems: &mut Problems) {
             ),
         );
     }
-    // The ingress queues whole frames (runtime::frame_accept, runtime::queue).
+    // The ingress queues whole frames (pipeline::accept, runtime::queue).
     use skin_protocol::EVENTS_PER_ETHERNET_FRAME as MAX_RECORDS;
     if !(MIN_QUEUE_CAPACITY..=MAX_QUEUE_CAPACITY).contains(&rt.queue_capacity) {
         problems.push(

@@ -15,7 +15,7 @@ pub enum SkinInput {
         arrival_ns: u64,
         /// Frame numbers skipped before this one (sequence gap), 0 when in order.
         gaps: u32,
-        /// The frame's place in the box's sending order (`runtime::sequence`): larger is newer.
+        /// The frame's place in the box's sending order (`pipeline::accept::sequence`): larger is newer.
         /// A late frame's records set only what no newer frame set (`SkinState`).
         order: u64,
     },

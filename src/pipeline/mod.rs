@@ -23,6 +23,7 @@
 //! had been ordinary ticks of a still arm. Data mode never rests: every frame carries samples
 //! that Alg. 3 must process, there is no idle to skip.
 
+pub mod accept;
 pub mod fault;
 mod freshness;
 mod input;
@@ -37,7 +38,7 @@ pub use self::supervisor::Recovery;
 use self::supervisor::{
     FaultLog, FaultReason, Inputs, Ramp, RequestError, Supervisor, SupervisorConfig, SupervisorState,
 };
-use crate::control::behaviour::{Behaviour, BehaviourParams, Flags, InFlight, Preset, limit_positions};
+use crate::control::behaviour::{Behaviour, BehaviourFlags, BehaviourParams, InFlight, Preset, limit_positions};
 use crate::control::torque::TorqueStats;
 use crate::model::{DOF, RobotModel};
 use crate::skin::{Gains, SkinMode, SkinParams, Thresholds};
@@ -57,7 +58,7 @@ pub const MAX_STOP_DECELERATION: f64 = crate::model::SPEEDJ_MAX_ACCELERATION;
 const SILENCE_SCAN_TICKS: u64 = 4;
 
 /// Behaviour flags that mean the command cannot be trusted: the supervisor faults on them.
-const UNTRUSTED: Flags = Flags(Flags::NON_FINITE.0 | Flags::BAD_STATE.0);
+const UNTRUSTED: BehaviourFlags = BehaviourFlags(BehaviourFlags::NON_FINITE.0 | BehaviourFlags::BAD_STATE.0);
 
 /// Everything a [`Pipeline`] is built from (`config::Config::pipeline` builds it from a
 /// validated configuration).

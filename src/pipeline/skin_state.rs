@@ -49,7 +49,7 @@ pub struct SkinCounters {
 }
 
 /// Which frame a record came in: its box, its arrival, and its place in the box's sending order
-/// (`runtime::sequence::SeqTracker::order_of`: larger is newer).
+/// (`pipeline::accept::sequence::SeqTracker::order_of`: larger is newer).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FrameStamp {
     pub box_id: u16,

@@ -117,7 +117,7 @@ pub struct SupervisorConfig {
     pub heartbeat_timeout_ns: u64,
     pub stale_robot_ns: u64,
     /// Added to `stale_robot_ns` while the pipeline rests: the resting RTDE link publishes a
-    /// state only every `RtdeParams::hold_exchange_period` (src/runtime/daemon/robot_link.rs).
+    /// state only every `RtdeParams::hold_exchange_period` (src/daemon/robot_link.rs).
     pub rest_stale_slack_ns: u64,
     /// Gaps within one window that make a storm.
     pub gap_storm_limit: u64,

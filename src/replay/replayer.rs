@@ -1,5 +1,5 @@
 //! The replay engine: frames are accepted as the daemon's ingress accepts them, by the same
-//! [`FrameAcceptor`] (src/runtime/frame_accept.rs: source box check, the record limit, RESTART,
+//! [`FrameAcceptor`] (src/pipeline/accept/mod.rs: source box check, the record limit, RESTART,
 //! sequence gaps and duplicates; only DATA / EVENT / STATUS / KEYFRAME records reach the
 //! pipeline, a frame's records follow its `Frame` item), the newest robot state is held as the
 //! RTDE latest-value slot holds it, and every tick runs [`Pipeline::tick`] at the virtual time
@@ -12,9 +12,9 @@ use skin_protocol::Record;
 
 use super::{CommandSample, Timed};
 use crate::pipeline::PipelineParams;
+use crate::pipeline::accept::FrameAcceptor;
+use crate::pipeline::accept::counters::BoxCounters;
 use crate::pipeline::{Pipeline, RobotInput, SkinInput, TickInput};
-use crate::runtime::frame_accept::FrameAcceptor;
-use crate::runtime::stats::BoxCounters;
 use crate::skin::SkinMode;
 
 /// What the replay's ingress did (the daemon's box counters, summed over boxes).

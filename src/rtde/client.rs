@@ -21,7 +21,7 @@ use super::params::RtdeParams;
 use super::state::{COMMAND_LEN, RegisterLayout, RobotState, VelocityCommand, decode_state, encode_command};
 use super::types::VarType;
 use super::wire::{
-    ClientMsg, ControllerVersion, FrameBuffer, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype,
+    ClientMsg, ControllerVersion, MessageLevel, PackageBuffer, ProtocolVersion, ServerMsg, TextMessage, ptype,
 };
 
 /// Everything the client needs; [`SessionConfig::from_section`] maps the daemon's `[rtde]`.
@@ -92,7 +92,7 @@ pub struct StateReader {
 /// counted. No IO, no clock.
 #[derive(Debug)]
 pub struct StateBuffer {
-    fb: FrameBuffer,
+    fb: PackageBuffer,
     version: ProtocolVersion,
     recipe_id: Option<u8>,
     received: u64,
@@ -104,7 +104,7 @@ pub struct StateBuffer {
 impl StateBuffer {
     /// Bytes of a session at protocol `version` whose output recipe is `recipe_id` (none in v1),
     /// `fb` holding what arrived after the handshake's replies.
-    pub fn new(version: ProtocolVersion, recipe_id: Option<u8>, fb: FrameBuffer) -> Self {
+    pub fn new(version: ProtocolVersion, recipe_id: Option<u8>, fb: PackageBuffer) -> Self {
         Self { fb, version, recipe_id, received: 0, ignored: 0, package_len: 0 }
     }
 
@@ -118,7 +118,7 @@ impl StateBuffer {
     /// ([`Self::ignored`]); an error means the stream is out of sync or the package is not the
     /// recipe's.
     pub fn next_state(&mut self) -> Result<Option<RobotState>, RtdeError> {
-        while let Some(fr) = self.fb.next_frame()? {
+        while let Some(fr) = self.fb.next_package()? {
             match fr.ptype {
                 ptype::DATA_PACKAGE => match ServerMsg::decode(self.version, fr)? {
                     ServerMsg::Data { recipe_id, fields } if recipe_id == self.recipe_id => {
@@ -175,7 +175,7 @@ pub struct RtdeSession {
 
 struct Handshake {
     stream: TcpStream,
-    fb: FrameBuffer,
+    fb: PackageBuffer,
     out: Vec<u8>,
     version: ProtocolVersion,
     timeout: Duration,
@@ -198,7 +198,7 @@ impl Handshake {
     ) -> Result<T, RtdeError> {
         let deadline = tokio::time::Instant::now() + self.timeout;
         loop {
-            while let Some(fr) = self.fb.next_frame()? {
+            while let Some(fr) = self.fb.next_package()? {
                 if fr.ptype == ptype::TEXT_MESSAGE {
                     if let Ok(ServerMsg::Text(t)) = ServerMsg::decode(self.version, fr) {
                         log_text(&t);
@@ -292,7 +292,7 @@ impl RtdeSession {
         stream.set_nodelay(true)?;
         let mut h = Handshake {
             stream,
-            fb: FrameBuffer::with_capacity(8192),
+            fb: PackageBuffer::with_capacity(8192),
             out: Vec::with_capacity(2048),
             version: ProtocolVersion::V1,
             timeout: cfg.connect_timeout,

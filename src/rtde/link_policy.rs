@@ -1,5 +1,5 @@
 //! The robot link's policy, sans-IO: what the RTDE link does, decided from what it observes and
-//! when. The link's IO (`runtime::daemon::robot_link`) reads the sockets, the timers and the
+//! when. The link's IO (`daemon::robot_link`) reads the sockets, the timers and the
 //! control loop's command slot, feeds what it saw here with its time (`now_ns`, monotonic), and
 //! performs the [`Action`]s that come back in their order. Nothing here reads a clock, touches a
 //! socket or logs: times are passed in and log lines are [`LinkEvent`]s.
@@ -177,7 +177,7 @@ pub enum LinkState {
     Done,
 }
 
-/// Lines the link logs (their text and level: `runtime::daemon::robot_link` and `link_log`).
+/// Lines the link logs (their text and level: `daemon::robot_link` and `link_log`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LinkEvent {
     /// A connection attempt failed: retried in `retry_in` (with the connect backoff), or, for an

@@ -1,7 +1,7 @@
 //! RTDE: codec, async client, the robot program.
 //!
 //! - [`types`]: wire types, values and the controller's variable name -> type table.
-//! - [`wire`]: framing ([`FrameBuffer`]) and every package body, both directions, v1 and v2.
+//! - [`wire`]: framing ([`PackageBuffer`]) and every package body, both directions, v1 and v2.
 //! - [`recipe`]: generic pack/unpack of a recipe.
 //! - [`state`]: the daemon's typed view ([`RobotState`], [`VelocityCommand`]) and the register
 //!   layout shared with the robot program.
@@ -37,4 +37,4 @@ pub use ownership::{ProgramOwner, ProgramOwnership};
 pub use params::{E_SERIES_CONTROLLER_HZ, RtdeParams, SLOWEST_CONTROLLER_HZ};
 pub use program::{ProgramParams, render_program, upload_program};
 pub use state::{CommandMode, RegisterLayout, RobotState, VelocityCommand};
-pub use wire::{ClientMsg, ControllerVersion, FrameBuffer, ProtocolVersion, ServerMsg};
+pub use wire::{ClientMsg, ControllerVersion, PackageBuffer, ProtocolVersion, ServerMsg};

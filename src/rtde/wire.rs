@@ -1,7 +1,7 @@
 //! Framing and package bodies (UR's RTDE guide, "Protocol"). Sans-IO: bytes in, messages out.
 //!
 //! Every packet is `uint16 size` (whole packet, header included), `uint8 type`, payload, all
-//! big-endian. [`FrameBuffer`] copes with several packets per read and packets split across reads.
+//! big-endian. [`PackageBuffer`] copes with several packets per read and packets split across reads.
 //! Bodies differ by direction, so there is one message type per direction: [`ClientMsg`] (what a
 //! client sends, what a controller decodes) and [`ServerMsg`] (the other way round).
 
@@ -97,13 +97,13 @@ pub struct TextMessage<'a> {
 
 /// One complete packet borrowed from a buffer.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Frame<'a> {
+pub struct Package<'a> {
     pub ptype: u8,
     pub payload: &'a [u8],
 }
 
 /// Splits the first complete packet off `buf`: `Ok(None)` = need more bytes.
-pub fn split_frame(buf: &[u8]) -> Result<Option<(Frame<'_>, usize)>, CodecError> {
+pub fn split_package(buf: &[u8]) -> Result<Option<(Package<'_>, usize)>, CodecError> {
     if buf.len() < HEADER_LEN {
         return Ok(None);
     }
@@ -115,19 +115,19 @@ pub fn split_frame(buf: &[u8]) -> Result<Option<(Frame<'_>, usize)>, CodecError>
     if buf.len() < size {
         return Ok(None);
     }
-    Ok(Some((Frame { ptype: buf[2], payload: &buf[HEADER_LEN..size] }, size)))
+    Ok(Some((Package { ptype: buf[2], payload: &buf[HEADER_LEN..size] }, size)))
 }
 
 /// Accumulates stream bytes and hands out whole packets. `buf[start..end]` holds the bytes not
 /// yet handed out; the allocation is reused, so steady streaming does not allocate.
 #[derive(Debug, Default)]
-pub struct FrameBuffer {
+pub struct PackageBuffer {
     buf: Vec<u8>,
     start: usize,
     end: usize,
 }
 
-impl FrameBuffer {
+impl PackageBuffer {
     pub fn with_capacity(n: usize) -> Self {
         Self { buf: vec![0; n], start: 0, end: 0 }
     }
@@ -150,13 +150,13 @@ impl FrameBuffer {
         self.end += bytes.len();
     }
 
-    /// A free tail of at least `min` bytes for a direct socket read; then [`FrameBuffer::commit`].
+    /// A free tail of at least `min` bytes for a direct socket read; then [`PackageBuffer::commit`].
     pub fn spare(&mut self, min: usize) -> &mut [u8] {
         self.make_room(min);
         &mut self.buf[self.end..]
     }
 
-    /// Marks `n` bytes of the last [`FrameBuffer::spare`] as received.
+    /// Marks `n` bytes of the last [`PackageBuffer::spare`] as received.
     pub fn commit(&mut self, n: usize) {
         self.end = (self.end + n).min(self.buf.len());
     }
@@ -167,8 +167,8 @@ impl FrameBuffer {
     }
 
     /// The next complete packet, if any. An error means the stream is out of sync: close it.
-    pub fn next_frame(&mut self) -> Result<Option<Frame<'_>>, CodecError> {
-        match split_frame(&self.buf[self.start..self.end])? {
+    pub fn next_package(&mut self) -> Result<Option<Package<'_>>, CodecError> {
+        match split_package(&self.buf[self.start..self.end])? {
             None => Ok(None),
             Some((_, used)) => {
                 let s = self.start;
@@ -178,7 +178,7 @@ impl FrameBuffer {
                     self.end = 0;
                 }
                 let b = &self.buf[s..s + used];
-                Ok(Some(Frame { ptype: b[2], payload: &b[HEADER_LEN..] }))
+                Ok(Some(Package { ptype: b[2], payload: &b[HEADER_LEN..] }))
             }
         }
     }
@@ -214,7 +214,7 @@ pub fn split_names(b: &[u8]) -> Result<Vec<&str>, CodecError> {
 /// the raw bytes, after a v2 output request's frequency): what a controller needs to refuse,
 /// name by name, a list it cannot decode (over [`MAX_NAMES_LEN`], not UTF-8). `None`: not a
 /// setup request, or one too short for its frequency.
-pub fn setup_name_count(v: ProtocolVersion, f: Frame<'_>) -> Option<usize> {
+pub fn setup_name_count(v: ProtocolVersion, f: Package<'_>) -> Option<usize> {
     let names = match f.ptype {
         ptype::CONTROL_PACKAGE_SETUP_INPUTS => f.payload,
         ptype::CONTROL_PACKAGE_SETUP_OUTPUTS if v == ProtocolVersion::V2 => f.payload.get(8..)?,
@@ -290,7 +290,7 @@ pub enum ClientMsg<'a> {
 
 impl<'a> ClientMsg<'a> {
     /// Decodes one packet as a controller does at protocol version `v`.
-    pub fn decode(v: ProtocolVersion, f: Frame<'a>) -> Result<Self, CodecError> {
+    pub fn decode(v: ProtocolVersion, f: Package<'a>) -> Result<Self, CodecError> {
         let mut r = Reader::new(f.payload);
         let m = match f.ptype {
             ptype::REQUEST_PROTOCOL_VERSION => ClientMsg::RequestProtocolVersion(r.u16()?),
@@ -385,7 +385,7 @@ pub enum ServerMsg<'a> {
 
 impl<'a> ServerMsg<'a> {
     /// Decodes one packet as a client does at protocol version `v`.
-    pub fn decode(v: ProtocolVersion, f: Frame<'a>) -> Result<Self, CodecError> {
+    pub fn decode(v: ProtocolVersion, f: Package<'a>) -> Result<Self, CodecError> {
         let mut r = Reader::new(f.payload);
         let v2 = v == ProtocolVersion::V2;
         let m = match f.ptype {
@@ -514,39 +514,39 @@ mod tests {
         ServerMsg::ProtocolVersion { accepted: true }.encode(ProtocolVersion::V1, &mut all).unwrap();
         ServerMsg::Start { accepted: true }.encode(ProtocolVersion::V2, &mut all).unwrap();
         // one byte at a time
-        let mut fb = FrameBuffer::default();
+        let mut fb = PackageBuffer::default();
         let mut got = Vec::new();
         for b in &all {
             fb.extend(std::slice::from_ref(b));
-            while let Some(f) = fb.next_frame().unwrap() {
+            while let Some(f) = fb.next_package().unwrap() {
                 got.push((f.ptype, f.payload.to_vec()));
             }
         }
         assert_eq!(got, vec![(b'V', vec![1]), (b'S', vec![1])]);
         // all at once
-        let mut fb = FrameBuffer::default();
+        let mut fb = PackageBuffer::default();
         fb.extend(&all);
-        assert_eq!(fb.next_frame().unwrap().unwrap().ptype, b'V');
-        assert_eq!(fb.next_frame().unwrap().unwrap().ptype, b'S');
-        assert!(fb.next_frame().unwrap().is_none());
+        assert_eq!(fb.next_package().unwrap().unwrap().ptype, b'V');
+        assert_eq!(fb.next_package().unwrap().unwrap().ptype, b'S');
+        assert!(fb.next_package().unwrap().is_none());
     }
 
     #[test]
     fn bad_bytes_are_errors() {
-        assert_eq!(split_frame(&[0, 2, b'V']), Err(CodecError::BadSize(2)));
-        let f = Frame { ptype: b'V', payload: &[0] };
+        assert_eq!(split_package(&[0, 2, b'V']), Err(CodecError::BadSize(2)));
+        let f = Package { ptype: b'V', payload: &[0] };
         assert!(ClientMsg::decode(ProtocolVersion::V1, f).is_err());
-        let f = Frame { ptype: b'x', payload: &[] };
+        let f = Package { ptype: b'x', payload: &[] };
         assert_eq!(ServerMsg::decode(ProtocolVersion::V1, f), Err(CodecError::UnknownType(b'x')));
-        let f = Frame { ptype: b'S', payload: &[1, 2] };
+        let f = Package { ptype: b'S', payload: &[1, 2] };
         assert!(matches!(ServerMsg::decode(ProtocolVersion::V1, f), Err(CodecError::TrailingBytes { .. })));
-        let f = Frame { ptype: b'O', payload: &[1, 0xff, 0xfe] };
+        let f = Package { ptype: b'O', payload: &[1, 0xff, 0xfe] };
         assert_eq!(ServerMsg::decode(ProtocolVersion::V2, f), Err(CodecError::NotUtf8));
     }
 
     #[test]
     fn setup_name_count_counts_raw_names() {
-        let f = |ptype, payload| Frame { ptype, payload };
+        let f = |ptype, payload| Package { ptype, payload };
         let long = vec![b'a'; 3000];
         assert_eq!(setup_name_count(ProtocolVersion::V1, f(b'I', &long)), Some(1));
         assert_eq!(setup_name_count(ProtocolVersion::V1, f(b'I', b"a,,\xff\xfe, ,b,")), Some(3));
@@ -569,11 +569,11 @@ mod tests {
         #[test]
         fn arbitrary_bytes_never_panic(data in proptest::collection::vec(proptest::num::u8::ANY, 0..600), split in 1usize..64) {
             for v in [ProtocolVersion::V1, ProtocolVersion::V2] {
-                let mut fb = FrameBuffer::with_capacity(8);
+                let mut fb = PackageBuffer::with_capacity(8);
                 'outer: for c in data.chunks(split) {
                     fb.extend(c);
                     loop {
-                        match fb.next_frame() {
+                        match fb.next_package() {
                             Ok(Some(f)) => {
                                 let _ = ServerMsg::decode(v, f);
                                 let _ = ClientMsg::decode(v, f);
@@ -594,7 +594,7 @@ mod tests {
                 let m = ClientMsg::SetupOutputs { frequency: (v == ProtocolVersion::V2).then_some(f), names: names.clone() };
                 let mut out = Vec::new();
                 m.encode(v, &mut out).unwrap();
-                let (fr, used) = split_frame(&out).unwrap().unwrap();
+                let (fr, used) = split_package(&out).unwrap().unwrap();
                 proptest::prop_assert_eq!(used, out.len());
                 proptest::prop_assert_eq!(ClientMsg::decode(v, fr).unwrap(), m);
             }

@@ -6,7 +6,7 @@
 //! larger value v with leading bit e (2^e <= v < 2^(e+1)) falls into one of 2^M equal-width buckets
 //! of the octave [2^e, 2^(e+1)), selected by the M bits after the leading one. The relative width of
 //! a bucket is therefore at most 2^-M = 0.78 %, from 128 ns up to the full u64 range, in
-//! (65 - M) * 2^M = 7424 counters (58 KiB) allocated once by [`Histogram::new`].
+//! (65 - M) * 2^M = 7424 counters (58 KiB) allocated once by [`LatencyHistogram::new`].
 //!
 //! # Threads
 //!
@@ -54,7 +54,7 @@ pub fn bucket_range(i: usize) -> (u64, u64) {
 }
 
 /// The recording side: preallocated, O(1) `record`, snapshot from any thread.
-pub struct Histogram {
+pub struct LatencyHistogram {
     counts: Box<[AtomicU64]>,
     count: AtomicU64,
     sum: AtomicU64,
@@ -62,15 +62,15 @@ pub struct Histogram {
     max: AtomicU64,
 }
 
-impl Default for Histogram {
+impl Default for LatencyHistogram {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl std::fmt::Debug for Histogram {
+impl std::fmt::Debug for LatencyHistogram {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Histogram").field("count", &self.count.load(Ordering::Relaxed)).finish_non_exhaustive()
+        f.debug_struct("LatencyHistogram").field("count", &self.count.load(Ordering::Relaxed)).finish_non_exhaustive()
     }
 }
 
@@ -80,7 +80,7 @@ fn bump(a: &AtomicU64, by: u64) {
     a.store(a.load(Ordering::Relaxed).wrapping_add(by), Ordering::Relaxed);
 }
 
-impl Histogram {
+impl LatencyHistogram {
     /// Allocates all buckets (the only allocation this type ever makes).
     pub fn new() -> Self {
         Self {
@@ -264,7 +264,7 @@ mod tests {
 
     #[test]
     fn percentiles_of_a_known_distribution() {
-        let h = Histogram::new();
+        let h = LatencyHistogram::new();
         // 1..=100_000 ns, one each.
         for v in 1..=100_000u64 {
             h.record(v);
@@ -286,7 +286,7 @@ mod tests {
 
     #[test]
     fn outlier_shows_in_max_and_tail_only() {
-        let h = Histogram::new();
+        let h = LatencyHistogram::new();
         for _ in 0..9_999 {
             h.record(40_000);
         }
@@ -303,7 +303,7 @@ mod tests {
 
     #[test]
     fn empty_reset_and_merge() {
-        let h = Histogram::new();
+        let h = LatencyHistogram::new();
         let e = h.snapshot();
         assert_eq!((e.count(), e.quantile(0.99), e.max(), e.min(), e.mean()), (0, 0, 0, 0, 0.0));
         h.record(5);

@@ -1,4 +1,4 @@
-//! Runtime: ingress, queues, the control thread, control socket, systemd.
+//! Runtime: sockets, queues, slots, the real-time control thread, systemd.
 //!
 //! The pieces here are generic building blocks of the daemon's shape (docs/runtime.md):
 //!
@@ -8,19 +8,13 @@
 //! - [`doorbell`]: lock-free wake-ups: a futex for the resting control thread, an eventfd for a
 //!   tokio task.
 //! - [`rt`]: the control thread: pinning, SCHED_FIFO, mlockall, stack pre-fault, absolute deadlines.
-//! - [`stats`]: per-box ingress counters.
-//! - [`sequence`]: sequence tracking of a box's frames (SPEC.md 3.3): gaps, duplicates, late frames.
-//! - [`frame_accept`]: which frames of a box are applied and their records (ingress and replay).
 //! - [`net`]: UDP (recvmmsg) and raw Ethernet (AF_PACKET) sockets with a source filter.
 //! - [`notify`]: systemd `sd_notify` over `$NOTIFY_SOCKET`.
 //! - [`logging`]: tracing to standard error, plain under the journal, colours only on a terminal.
 //! - [`log_limit`]: repeated log lines folded into one with a count (fed the time).
-//! - [`control_socket`]: the operator's Unix socket (line-delimited JSON) and its parameter slots.
+//! - [`params`]: the runtime's parameters (periods, cores, queues, the control socket's path).
 
-pub mod control_socket;
-pub mod daemon;
 pub mod doorbell;
-pub mod frame_accept;
 pub mod histogram;
 pub mod log_limit;
 pub mod logging;
@@ -29,6 +23,4 @@ pub mod notify;
 pub mod params;
 pub mod queue;
 pub mod rt;
-pub mod sequence;
 pub mod slot;
-pub mod stats;

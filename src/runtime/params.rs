@@ -5,7 +5,7 @@ use crate::pipeline::supervisor::Recovery;
 
 /// Smallest queue capacity (items per box) the config accepts: four whole frames of the most
 /// records one can give, each with its `Frame` marker. A frame is queued whole or not at all
-/// (`runtime::queue`, `runtime::frame_accept`), so a queue smaller than one frame would drop
+/// (`runtime::queue`, `pipeline::accept`), so a queue smaller than one frame would drop
 /// every full frame even when empty; four leave room for a data-mode tick of a full box (253
 /// cells: 3 frames, SPEC.md 3.2) while the control thread has not drained the previous one.
 pub const MIN_QUEUE_CAPACITY: usize = 4 * (skin_protocol::EVENTS_PER_ETHERNET_FRAME + 1);

@@ -43,7 +43,7 @@ use std::thread::JoinHandle;
 use serde::{Deserialize, Serialize};
 
 use super::doorbell::{Doorbell, Wake};
-use super::histogram::{Histogram, LatencySummary};
+use super::histogram::{LatencyHistogram, LatencySummary};
 use crate::runtime::params::RuntimeParams;
 
 /// What the step function sees each tick.
@@ -204,9 +204,9 @@ pub struct LoopStats {
     woken: AtomicU64,
     compute_total_ns: AtomicU64,
     /// Wake-up lateness: wake - deadline [ns].
-    pub lateness: Histogram,
+    pub lateness: LatencyHistogram,
     /// Step function time: end - wake [ns].
-    pub compute: Histogram,
+    pub compute: LatencyHistogram,
 }
 
 impl LoopStats {

@@ -9,10 +9,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use skind::runtime::control_socket::mock::MockHandler;
-use skind::runtime::control_socket::{
-    Behaviour, Client, ClientError, Limits, MAX_CONNECTIONS, MAX_REQUEST_BYTES, Params, ParamsReader,
-    RESERVED_CONNECTIONS, Reply, Request, RequestCounters, bind, serve, serve_with,
+use skind::control::behaviour::Preset;
+use skind::control_socket::mock::MockHandler;
+use skind::control_socket::{
+    Client, ClientError, Limits, MAX_CONNECTIONS, MAX_REQUEST_BYTES, Params, ParamsReader, RESERVED_CONNECTIONS, Reply,
+    Request, RequestCounters, bind, serve, serve_with,
 };
 use skind::skin::{Gains, SkinMode, Thresholds};
 
@@ -110,7 +111,7 @@ fn status_params_mode_behaviour_recover() {
     let s = start("basic");
     let mut c = client(&s);
     let st = c.call(&Request::Status).unwrap().status.unwrap();
-    assert_eq!((st.state.as_str(), st.mode, st.behaviour), ("active", SkinMode::Data, Behaviour::Reactive));
+    assert_eq!((st.state.as_str(), st.mode, st.behaviour), ("active", SkinMode::Data, Preset::Reactive));
     assert_eq!(st.cells_total, 3);
 
     let r = c.call(&Request::GetParams).unwrap();
@@ -125,10 +126,10 @@ fn status_params_mode_behaviour_recover() {
     assert_eq!(s.handler.slot.load(), (1, p));
 
     assert_eq!(c.call(&Request::SetMode { mode: SkinMode::Event }).unwrap().mode, Some(SkinMode::Event));
-    let r = c.call(&Request::SetBehaviour { behaviour: Behaviour::Kinesthetic }).unwrap();
-    assert_eq!(r.behaviour, Some(Behaviour::Kinesthetic));
+    let r = c.call(&Request::SetBehaviour { behaviour: Preset::Kinesthetic }).unwrap();
+    assert_eq!(r.behaviour, Some(Preset::Kinesthetic));
     let st = c.call(&Request::Status).unwrap().status.unwrap();
-    assert_eq!((st.mode, st.behaviour, st.params_version), (SkinMode::Event, Behaviour::Kinesthetic, 1));
+    assert_eq!((st.mode, st.behaviour, st.params_version), (SkinMode::Event, Preset::Kinesthetic, 1));
 
     match c.call(&Request::Recover) {
         // Every refused change says so the same way.
@@ -508,7 +509,7 @@ mod hostile {
     use proptest::prelude::*;
 
     use super::*;
-    use skind::runtime::control_socket::Dispatcher;
+    use skind::control_socket::Dispatcher;
 
     fn dispatcher() -> Dispatcher<MockHandler> {
         Dispatcher::new(Arc::new(MockHandler::new(params(), &[1, 2], None)))
@@ -567,13 +568,13 @@ mod hostile {
 fn behaviour_names_match_the_config() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/minimal.toml");
     let text = std::fs::read_to_string(path).unwrap();
-    for b in Behaviour::ALL {
+    for b in Preset::ALL {
         // joint-spline also needs its goal q_g (eq. 15).
-        let goal = if b == Behaviour::JointSpline { "\nq_g = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]" } else { "" };
+        let goal = if b == Preset::JointSpline { "\nq_g = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]" } else { "" };
         let t = text.replace("behaviour = \"reactive\"", &format!("behaviour = \"{}\"{goal}", b.name()));
         assert!(skind::config::parse(&t, path).is_ok(), "{} refused by the config", b.name());
-        let json = serde_json::to_string(&b).unwrap();
-        assert_eq!(json, format!("\"{}\"", b.name()));
+        let json = serde_json::to_string(&Request::SetBehaviour { behaviour: b }).unwrap();
+        assert!(json.contains(&format!("\"behaviour\":\"{}\"", b.name())), "{json}");
     }
     let t = text.replace("behaviour = \"reactive\"", "behaviour = \"dance\"");
     assert!(skind::config::parse(&t, path).is_err());
@@ -583,8 +584,8 @@ fn behaviour_names_match_the_config() {
 /// large skin does); everything else is the mock's.
 struct SlowStatus(MockHandler);
 
-impl skind::runtime::control_socket::ControlHandler for SlowStatus {
-    fn status(&self) -> skind::runtime::control_socket::StatusReport {
+impl skind::control_socket::ControlHandler for SlowStatus {
+    fn status(&self) -> skind::control_socket::StatusReport {
         std::thread::sleep(Duration::from_millis(300));
         self.0.status()
     }
@@ -597,7 +598,7 @@ impl skind::runtime::control_socket::ControlHandler for SlowStatus {
     fn set_mode(&self, m: SkinMode) -> Result<(), String> {
         self.0.set_mode(m)
     }
-    fn set_behaviour(&self, b: Behaviour) -> Result<(), String> {
+    fn set_behaviour(&self, b: Preset) -> Result<(), String> {
         self.0.set_behaviour(b)
     }
     fn recover(&self) -> Result<String, String> {
@@ -612,7 +613,7 @@ impl skind::runtime::control_socket::ControlHandler for SlowStatus {
     fn noise_report(&self, h: bool) -> Result<skind::calibration::NoiseReport, String> {
         self.0.noise_report(h)
     }
-    fn set_baselines(&self, c: &[skind::runtime::control_socket::CellBaseline]) -> Result<(), String> {
+    fn set_baselines(&self, c: &[skind::control_socket::CellBaseline]) -> Result<(), String> {
         self.0.set_baselines(c)
     }
     fn set_event_deltas(&self, f: u16, p: u16) -> Result<String, String> {

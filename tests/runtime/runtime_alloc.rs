@@ -6,13 +6,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use skind::pipeline::Recovery;
+use skind::pipeline::accept::counters::BoxCounters;
+use skind::pipeline::accept::sequence::SeqTracker;
 use skind::pipeline::supervisor::{Inputs, Ramp, Supervisor, SupervisorConfig, SupervisorState};
-use skind::runtime::histogram::Histogram;
+use skind::runtime::histogram::LatencyHistogram;
 use skind::runtime::queue::record_queue;
 use skind::runtime::rt::{self, LoopControl, LoopStats, RtConfig};
-use skind::runtime::sequence::SeqTracker;
 use skind::runtime::slot::slot;
-use skind::runtime::stats::BoxCounters;
 use skind::skin::SkinMode;
 
 use crate::support::alloc_guard::{self, AllocCounts};
@@ -38,7 +38,7 @@ fn counting_allocator_is_installed_and_catches_allocations() {
     assert_eq!(c.deallocs, 1);
     let caught = std::panic::catch_unwind(|| alloc_guard::assert_no_alloc(|| String::from("x")));
     assert!(caught.is_err(), "assert_no_alloc must catch an allocation");
-    let h = Histogram::new();
+    let h = LatencyHistogram::new();
     alloc_guard::assert_no_alloc(|| {
         for v in 0..10_000u64 {
             h.record(v * 977);

@@ -31,7 +31,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use skind::config::load;
-use skind::runtime::daemon::{Daemon, Options, TraceSample};
+use skind::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::rt::monotonic_ns;
 use skind::skin::SkinMode;
 use skind_tools::sim::skinsim::transport::Transport;

@@ -36,9 +36,9 @@ pub struct JointControl {
     i2: [f64; DOF],
 }
 
-/// Intermediate values of one evaluation (for logging and tests).
+/// Intermediate values of one evaluation of the sliding-mode joint control (for logging and tests).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct JointTerms {
+pub struct SlidingModeTerms {
     pub kp: f64,
     pub s_delta: [f64; DOF],
     pub s_q: [f64; DOF],
@@ -83,7 +83,7 @@ impl JointControl {
         r: &JointReference,
         touched: bool,
         limit: &[f64; DOF],
-    ) -> ([f64; DOF], JointTerms) {
+    ) -> ([f64; DOF], SlidingModeTerms) {
         let g = self.gains;
         let dq: [f64; DOF] = core::array::from_fn(|j| q[j] - r.q_d[j]); // eq. 14
         let dqd: [f64; DOF] = core::array::from_fn(|j| qd[j] - r.qd_d[j]);
@@ -98,7 +98,7 @@ impl JointControl {
             self.s0 = core::array::from_fn(|j| dqd[j] + kp * dq[j]);
         }
         let decay = (-g.kappa * tau_t).exp();
-        let mut terms = JointTerms { kp, ..Default::default() };
+        let mut terms = SlidingModeTerms { kp, ..Default::default() };
         let mut qdd_r = [0.0; DOF];
         for j in 0..DOF {
             let s_j = dqd[j] + kp * dq[j];

@@ -36,51 +36,51 @@ use nalgebra::Matrix6;
 pub use braking::{InFlight, MAX_LAG_PERIODS, approach_speed, stop_speed};
 pub use conditioning::{Conditioned, Conditioner, limit_positions};
 pub use fusion::{Contributions, fuse};
-pub use joint::{JointControl, JointReference, JointTerms};
+pub use joint::{JointControl, JointReference, SlidingModeTerms};
 pub use params::{BehaviourParams, JointGains, Limits, Preset, ResolverParams, Weights};
 pub use resolver::Resolver;
 
 use crate::model::dynamics::{Dynamics, mass_matrix_at, rnea_at};
 use crate::model::{DOF, RobotModel};
 
-/// Flags of one tick, a flat set (libfranka's reflex style).
+/// Flags of one behaviour tick, a flat set (libfranka's reflex style).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
-pub struct Flags(pub u32);
+pub struct BehaviourFlags(pub u32);
 
-impl Flags {
+impl BehaviourFlags {
     /// tau_sum was clamped to the robot's torque limits.
-    pub const TAU_CLAMPED: Flags = Flags(1 << 0);
+    pub const TAU_CLAMPED: BehaviourFlags = BehaviourFlags(1 << 0);
     /// tau_skin had a non-finite entry; it was taken as 0.
-    pub const SKIN_NON_FINITE: Flags = Flags(1 << 1);
+    pub const SKIN_NON_FINITE: BehaviourFlags = BehaviourFlags(1 << 1);
     /// The virtual robot's step failed; it was re-initialised from the real robot.
-    pub const VIRTUAL_RESET: Flags = Flags(1 << 2);
+    pub const VIRTUAL_RESET: BehaviourFlags = BehaviourFlags(1 << 2);
     /// The virtual robot was held inside the position or velocity limits.
-    pub const VIRTUAL_LIMITED: Flags = Flags(1 << 3);
+    pub const VIRTUAL_LIMITED: BehaviourFlags = BehaviourFlags(1 << 3);
     /// |q_v - q| exceeds `tracking_error_max`: the real robot does not follow.
-    pub const TRACKING_ERROR: Flags = Flags(1 << 4);
+    pub const TRACKING_ERROR: BehaviourFlags = BehaviourFlags(1 << 4);
     /// Conditioning: the rate limit acted.
-    pub const RATE_LIMITED: Flags = Flags(1 << 5);
+    pub const RATE_LIMITED: BehaviourFlags = BehaviourFlags(1 << 5);
     /// Conditioning: the command was not finite and was replaced by a deceleration.
-    pub const NON_FINITE: Flags = Flags(1 << 6);
+    pub const NON_FINITE: BehaviourFlags = BehaviourFlags(1 << 6);
     /// Conditioning: the velocity clamp acted.
-    pub const VELOCITY_CLAMPED: Flags = Flags(1 << 7);
+    pub const VELOCITY_CLAMPED: BehaviourFlags = BehaviourFlags(1 << 7);
     /// Conditioning: the soft position limits acted.
-    pub const POSITION_LIMITED: Flags = Flags(1 << 8);
+    pub const POSITION_LIMITED: BehaviourFlags = BehaviourFlags(1 << 8);
     /// The measured q or qd was not finite: the command decelerates, the virtual robot holds.
-    pub const BAD_STATE: Flags = Flags(1 << 9);
+    pub const BAD_STATE: BehaviourFlags = BehaviourFlags(1 << 9);
     /// dt was not finite or not in (0, 0.1] s; the nominal period was used.
-    pub const BAD_DT: Flags = Flags(1 << 10);
+    pub const BAD_DT: BehaviourFlags = BehaviourFlags(1 << 10);
 
     pub const fn empty() -> Self {
-        Flags(0)
+        BehaviourFlags(0)
     }
-    pub const fn contains(self, other: Flags) -> bool {
+    pub const fn contains(self, other: BehaviourFlags) -> bool {
         self.0 & other.0 == other.0
     }
-    pub fn insert(&mut self, other: Flags) {
+    pub fn insert(&mut self, other: BehaviourFlags) {
         self.0 |= other.0;
     }
-    pub fn set(&mut self, other: Flags, on: bool) {
+    pub fn set(&mut self, other: BehaviourFlags, on: bool) {
         if on {
             self.insert(other);
         }
@@ -92,7 +92,7 @@ impl Flags {
 
 /// The result of one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Command {
+pub struct BehaviourOutput {
     /// Velocity interface: the conditioned joint velocity command [rad/s].
     pub qd_cmd: [f64; DOF],
     /// Position interface: the virtual robot's position [rad].
@@ -102,7 +102,7 @@ pub struct Command {
     pub tau_sum: [f64; DOF],
     /// The controllers' outputs before weighting.
     pub contributions: Contributions,
-    pub flags: Flags,
+    pub flags: BehaviourFlags,
 }
 
 /// One behaviour: controllers + fusion + resolver + conditioning, with all state preallocated.
@@ -254,20 +254,26 @@ impl Behaviour {
 
     /// One control period: `t` [s] the time (passed in, any origin), `dt` [s] the period, (q, qd)
     /// the real robot's measured state, `tau_skin` the skin torque (eq. 8). No allocation, no clock.
-    pub fn tick(&mut self, t: f64, dt: f64, q: &[f64; DOF], qd: &[f64; DOF], tau_skin: &[f64; DOF]) -> Command {
-        let mut flags = Flags::empty();
+    pub fn tick(&mut self, t: f64, dt: f64, q: &[f64; DOF], qd: &[f64; DOF], tau_skin: &[f64; DOF]) -> BehaviourOutput {
+        let mut flags = BehaviourFlags::empty();
         let dt = if dt.is_finite() && dt > 0.0 && dt <= 0.1 {
             dt
         } else {
-            flags.insert(Flags::BAD_DT);
+            flags.insert(BehaviourFlags::BAD_DT);
             self.params.period
         };
         if q.iter().chain(qd.iter()).any(|v| !v.is_finite()) || !t.is_finite() {
             // Nothing sensible to track: decelerate, keep the virtual robot as it is.
-            flags.insert(Flags::BAD_STATE);
+            flags.insert(BehaviourFlags::BAD_STATE);
             let (qd_cmd, c) = self.conditioner.apply(&[f64::NAN; DOF], q, dt);
-            flags.set(Flags::NON_FINITE, c.non_finite);
-            return Command { qd_cmd, q_v: self.resolver.q_v, qd_v: self.resolver.qd_v, flags, ..Default::default() };
+            flags.set(BehaviourFlags::NON_FINITE, c.non_finite);
+            return BehaviourOutput {
+                qd_cmd,
+                q_v: self.resolver.q_v,
+                qd_v: self.resolver.qd_v,
+                flags,
+                ..Default::default()
+            };
         }
         let p = self.params;
         let (q_v, qd_v) = (self.resolver.q_v, self.resolver.qd_v);
@@ -292,7 +298,7 @@ impl Behaviour {
         if tau_skin.iter().all(|v| v.is_finite()) {
             c.skin = *tau_skin;
         } else {
-            flags.insert(Flags::SKIN_NON_FINITE);
+            flags.insert(BehaviourFlags::SKIN_NON_FINITE);
         }
         c.gravity = gd::gravity_compensation(&g);
         c.damping = gd::damping(&p.damping, &qd_v);
@@ -324,17 +330,17 @@ impl Behaviour {
             }
             *tj = v;
         }
-        flags.set(Flags::TAU_CLAMPED, tau_clamped.iter().any(|s| *s != 0.0));
+        flags.set(BehaviourFlags::TAU_CLAMPED, tau_clamped.iter().any(|s| *s != 0.0));
         for d in d_implicit.iter_mut() {
             *d = d.max(0.0);
         }
         let report = self.resolver.step(&m, &h, &tau_sum, &d_implicit, &p.limits, dt);
         if report.failed {
-            flags.insert(Flags::VIRTUAL_RESET);
+            flags.insert(BehaviourFlags::VIRTUAL_RESET);
             self.resolver.reset(q, qd);
             self.restart_reference();
         }
-        flags.set(Flags::VIRTUAL_LIMITED, report.limited);
+        flags.set(BehaviourFlags::VIRTUAL_LIMITED, report.limited);
         if !report.failed {
             // The virtual robot's limit where it held one, else the torque's.
             self.at_limit = core::array::from_fn(|j| {
@@ -342,12 +348,12 @@ impl Behaviour {
             });
         }
         let (raw, tracking) = self.resolver.velocity_command(q, qd, dt);
-        flags.set(Flags::TRACKING_ERROR, tracking);
+        flags.set(BehaviourFlags::TRACKING_ERROR, tracking);
         let (qd_cmd, cond) = self.conditioner.apply(&raw, q, dt);
-        flags.set(Flags::RATE_LIMITED, cond.rate_limited);
-        flags.set(Flags::NON_FINITE, cond.non_finite);
-        flags.set(Flags::VELOCITY_CLAMPED, cond.velocity_clamped);
-        flags.set(Flags::POSITION_LIMITED, cond.position_limited);
-        Command { qd_cmd, q_v: self.resolver.q_v, qd_v: self.resolver.qd_v, tau_sum, contributions: c, flags }
+        flags.set(BehaviourFlags::RATE_LIMITED, cond.rate_limited);
+        flags.set(BehaviourFlags::NON_FINITE, cond.non_finite);
+        flags.set(BehaviourFlags::VELOCITY_CLAMPED, cond.velocity_clamped);
+        flags.set(BehaviourFlags::POSITION_LIMITED, cond.position_limited);
+        BehaviourOutput { qd_cmd, q_v: self.resolver.q_v, qd_v: self.resolver.qd_v, tau_sum, contributions: c, flags }
     }
 }

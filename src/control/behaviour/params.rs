@@ -67,6 +67,14 @@ impl Preset {
     }
 }
 
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Preset::from_name(s)
+            .ok_or_else(|| format!("unknown behaviour `{s}`; allowed: {}", Preset::ALL.map(Preset::name).join(", ")))
+    }
+}
+
 /// w_s and w_k of eq. 16.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Weights {

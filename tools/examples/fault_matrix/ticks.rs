@@ -2,8 +2,8 @@
 //! child's `--record` CSV (docs/runtime.md, "Recording a run"), and what the fault matrix reads
 //! from it: the first Faulted tick, the first tick whose command is zero, the first Active tick.
 
+use skind::daemon::TraceSample;
 use skind::pipeline::supervisor::SupervisorState;
-use skind::runtime::daemon::TraceSample;
 
 #[derive(Debug, Clone)]
 pub struct Tick {

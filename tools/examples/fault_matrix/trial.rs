@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use serde::Serialize;
 use skind::config::{Config, load};
-use skind::runtime::control_socket::ControlHandler;
-use skind::runtime::daemon::{Daemon, Options, TraceSample};
+use skind::control_socket::ControlHandler;
+use skind::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::rt::monotonic_ns;
 use skind::skin::SkinMode;
 use skind_tools::sim::ursim::SimEvent;
@@ -282,11 +282,7 @@ impl InProcess {
     }
 
     /// Polls the status every 5 ms until `done` (at most `timeout_ms`); true if it came.
-    async fn until(
-        &mut self,
-        timeout_ms: u64,
-        done: impl Fn(&skind::runtime::control_socket::StatusReport) -> bool,
-    ) -> bool {
+    async fn until(&mut self, timeout_ms: u64, done: impl Fn(&skind::control_socket::StatusReport) -> bool) -> bool {
         let end = monotonic_ns() + timeout_ms * MS;
         while monotonic_ns() < end {
             if done(&self.daemon.handler.status()) {
@@ -308,7 +304,7 @@ impl InProcess {
 
     async fn finish(
         mut self,
-    ) -> (Vec<Tick>, Vec<u64>, Vec<(u64, Option<String>)>, skind::runtime::stats::BoxCountersSnapshot) {
+    ) -> (Vec<Tick>, Vec<u64>, Vec<(u64, Option<String>)>, skind::pipeline::accept::counters::BoxCountersSnapshot) {
         self.idle(monotonic_ns() + 20 * MS).await;
         let counters = self.daemon.shared.boxes[0].counters.snapshot(self.daemon.shared.boxes[0].id);
         let summary = self.daemon.stop(Duration::from_secs(2)).await;

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::runtime::control_socket::{Behaviour, Client, Reply, Request};
+use skind::control::behaviour::Preset;
+use skind::control_socket::{Client, Reply, Request};
 use skind::skin::SkinMode;
 
 /// How to reach the daemon.
@@ -153,8 +154,8 @@ pub fn mode_name(m: SkinMode) -> &'static str {
 #[derive(Debug, clap::Args)]
 pub struct BehaviourArgs {
     /// reactive, joint-compliant, joint-spline or kinesthetic.
-    #[arg(value_parser = |s: &str| s.parse::<Behaviour>())]
-    pub behaviour: Behaviour,
+    #[arg(value_parser = |s: &str| s.parse::<Preset>())]
+    pub behaviour: Preset,
     #[command(flatten)]
     pub socket: SocketArgs,
 }

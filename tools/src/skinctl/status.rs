@@ -5,7 +5,7 @@ use std::io::Write as _;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use skind::runtime::control_socket::{RecordingStatus, Request, RtdeStatus, StatusReport, ThreadCpu};
+use skind::control_socket::{RecordingStatus, Request, RtdeStatus, StatusReport, ThreadCpu};
 use skind::skin::SkinMode;
 
 use super::ctl::{SocketArgs, finish, mode_name};
@@ -119,7 +119,7 @@ pub fn summary(s: &StatusReport) -> String {
             }
         );
     }
-    let p = |p: &skind::runtime::control_socket::Percentiles| {
+    let p = |p: &skind::control_socket::Percentiles| {
         format!("p50 {:.0}  p99 {:.0}  p99.9 {:.0}  max {:.0} us", p.p50, p.p99, p.p999, p.max)
     };
     let _ = writeln!(o, "lateness   {}", p(&s.lateness_us));
@@ -156,27 +156,33 @@ pub fn summary(s: &StatusReport) -> String {
         let _ = writeln!(
             o,
             "box {:<5}  {heard}  frames {}  records {}  bytes {}  malformed {}  foreign {}  unknown cells {}  unknown records {}  unknown flags {}  gaps {}  drops {} (kernel {})  box overflows {}  keyframes asked {}  mode re-sent {}",
-            b.id,
-            b.frames,
-            b.records,
-            b.bytes,
-            b.malformed,
-            b.foreign_sources,
-            b.unknown_cells,
-            b.unknown_records,
-            b.unknown_flags,
-            b.sequence_gaps,
-            b.queue_drops,
-            b.kernel_drops,
-            b.box_overflows,
-            b.keyframe_requests,
-            b.mode_resends
+            b.counters.box_id,
+            b.counters.frames,
+            b.counters.records,
+            b.counters.bytes,
+            b.counters.malformed_frames,
+            b.counters.foreign_sources,
+            b.counters.unknown_cells,
+            b.counters.unknown_records,
+            b.counters.unknown_flags,
+            b.counters.sequence_gaps,
+            b.counters.queue_drops,
+            b.counters.kernel_drops,
+            b.counters.box_overflows,
+            b.counters.keyframe_requests,
+            b.counters.mode_resends
         );
-        let _ = writeln!(o, "           records: {}", b.kinds);
+        let _ = writeln!(o, "           records: {}", b.counters.kinds);
         let _ = writeln!(
             o,
             "           sequence: gaps {}, duplicates {}, late {} (applied where newer), out of window {}, resyncs {}, restarts {}, unsolicited acks {}",
-            b.sequence_gaps, b.duplicates, b.reordered, b.out_of_window, b.resyncs, b.restarts, b.unsolicited_acks
+            b.counters.sequence_gaps,
+            b.counters.duplicates,
+            b.counters.reordered,
+            b.counters.out_of_window,
+            b.counters.resyncs,
+            b.counters.restarts,
+            b.counters.unsolicited_acks
         );
         let u = &b.setup;
         let _ = writeln!(

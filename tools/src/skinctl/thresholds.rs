@@ -3,9 +3,9 @@
 use std::fmt::Write as _;
 use std::process::ExitCode;
 
-use skind::runtime::control_socket::finite::not_finite;
-use skind::runtime::control_socket::writeback::write_params;
-use skind::runtime::control_socket::{PARAM_KEYS, Params, Request};
+use skind::control_socket::finite::not_finite;
+use skind::control_socket::writeback::write_params;
+use skind::control_socket::{PARAM_KEYS, Params, Request};
 
 use super::ctl::{SocketArgs, finish};
 

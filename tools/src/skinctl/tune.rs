@@ -10,8 +10,8 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use skind::calibration::{FC_SUM, NoiseReport, PROXIMITY, Proposal, Rule, propose};
-use skind::runtime::control_socket::writeback::{write_baselines, write_event_deltas, write_params};
-use skind::runtime::control_socket::{CellBaseline, Client, MAX_BASELINES_PER_REQUEST, Request};
+use skind::control_socket::writeback::{write_baselines, write_event_deltas, write_params};
+use skind::control_socket::{CellBaseline, Client, MAX_BASELINES_PER_REQUEST, Request};
 use skind::skin::SkinMode;
 
 use super::ctl::SocketArgs;

@@ -6,8 +6,9 @@ use std::process::{Command, Output};
 use std::sync::Arc;
 
 use skind::calibration::NoiseCollector;
-use skind::runtime::control_socket::mock::{Feeder, MockHandler};
-use skind::runtime::control_socket::{Behaviour, Limits, MAX_CONNECTIONS, Params, bind, serve_with};
+use skind::control::behaviour::Preset;
+use skind::control_socket::mock::{Feeder, MockHandler};
+use skind::control_socket::{Limits, MAX_CONNECTIONS, Params, bind, serve_with};
 use skind::skin::{Gains, SkinMode, Thresholds};
 
 fn params() -> Params {
@@ -177,7 +178,7 @@ fn mode_behaviour_recover() {
     let o = skinctl(&s, &["behaviour", "joint-spline", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["behaviour"], "joint-spline");
-    assert_eq!(*s.handler.behaviour.lock().unwrap(), Behaviour::JointSpline);
+    assert_eq!(*s.handler.behaviour.lock().unwrap(), Preset::JointSpline);
     let o = skinctl(&s, &["behaviour", "dance"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown behaviour `dance`"));
     let o = skinctl(&s, &["recover"]);

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
-use skind::runtime::daemon::{Daemon, Options};
+use skind::daemon::{Daemon, Options};
 
 fn root(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)

@@ -8,7 +8,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use skind::calibration::{FORCE_FULL_SCALE, PROXIMITY_FULL_SCALE, Proposal};
-use skind::runtime::daemon::{Daemon, Options};
+use skind::daemon::{Daemon, Options};
 use skind::skin::SkinMode;
 use skind_tools::sim::demo::{SkinThread, loopback_config};
 use skind_tools::sim::skinsim::{CellFault, FaultKind, Scenario, SimOptions};

@@ -3,7 +3,7 @@
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use crate::support::closed_loop::*;
-use skind::control::behaviour::{Flags, Preset};
+use skind::control::behaviour::{BehaviourFlags, Preset};
 
 #[test]
 fn kinesthetic_moves_while_pushed_and_stays_where_released() {
@@ -22,7 +22,7 @@ fn kinesthetic_moves_while_pushed_and_stays_where_released() {
         let t = k as f64 * DT;
         let tau = if (0.5..push_end).contains(&t) { cell.push(&cfg, &robot.q, 15.0) } else { [0.0; 6] };
         let cmd = step(&mut b, &mut robot, t, &tau);
-        assert!(!cmd.flags.contains(Flags::NON_FINITE));
+        assert!(!cmd.flags.contains(BehaviourFlags::NON_FINITE));
         if (t - push_end).abs() < DT / 2.0 {
             q_release = robot.q;
         }

@@ -4,7 +4,7 @@
 
 use crate::support::closed_loop::*;
 use proptest::prelude::*;
-use skind::control::behaviour::{Conditioner, Flags, InFlight, Limits, limit_positions, stop_speed};
+use skind::control::behaviour::{BehaviourFlags, Conditioner, InFlight, Limits, limit_positions, stop_speed};
 use skind_tools::sim::ursim::arm::{Arm, Measurement};
 
 fn limits() -> Limits {
@@ -92,7 +92,7 @@ proptest! {
                 prop_assert!(cmd.q_v[j].is_finite() && cmd.qd_v[j].is_finite());
             }
             let bad_in = q.iter().chain(qd.iter()).any(|v| !v.is_finite());
-            prop_assert_eq!(cmd.flags.contains(Flags::BAD_STATE), bad_in);
+            prop_assert_eq!(cmd.flags.contains(BehaviourFlags::BAD_STATE), bad_in);
         }
     }
 }

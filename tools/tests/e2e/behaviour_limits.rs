@@ -4,7 +4,7 @@
 #![allow(clippy::needless_range_loop)] // joint-indexed math
 
 use crate::support::closed_loop::*;
-use skind::control::behaviour::{Flags, JointControl, JointReference};
+use skind::control::behaviour::{BehaviourFlags, JointControl, JointReference};
 use skind::model::RobotModel;
 use skind::model::dynamics::Dynamics;
 
@@ -61,7 +61,7 @@ fn a_spline_faster_than_the_velocity_clamp_does_not_overshoot() {
         let (mut over, mut limited) = (0.0f64, 0);
         for k in 0..5000 {
             let cmd = step(&mut b, &mut robot, k as f64 * DT, &[0.0; 6]);
-            limited += usize::from(cmd.flags.contains(Flags::VIRTUAL_LIMITED));
+            limited += usize::from(cmd.flags.contains(BehaviourFlags::VIRTUAL_LIMITED));
             for j in [0, 5] {
                 over = over.max((robot.q[j] - q_g[j]) / delta);
             }
@@ -162,7 +162,7 @@ fn a_goal_next_to_the_soft_limit_is_reached_and_left_unpinned() {
     let mut limited_late = 0;
     for k in 0..6000 {
         let cmd = step(&mut b, &mut robot, k as f64 * DT, &[0.0; 6]);
-        if k >= 5000 && cmd.flags.contains(Flags::VIRTUAL_LIMITED) {
+        if k >= 5000 && cmd.flags.contains(BehaviourFlags::VIRTUAL_LIMITED) {
             limited_late += 1;
         }
     }

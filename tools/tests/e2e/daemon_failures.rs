@@ -4,8 +4,8 @@
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use skind::runtime::daemon::link_thread::PANIC_WHEN_CONNECTED_TO_PORT;
-use skind::runtime::daemon::{Daemon, Ended, Options, serve};
+use skind::daemon::link_thread::PANIC_WHEN_CONNECTED_TO_PORT;
+use skind::daemon::{Daemon, Ended, Options, serve};
 use skind::skin::SkinMode;
 use skind_tools::sim::demo::loopback_config;
 use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};

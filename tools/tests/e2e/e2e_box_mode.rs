@@ -12,8 +12,8 @@ use skin_protocol::{
     ALL_CELLS, ALL_CHANNELS, CellSample, Command, EventMask, Flags, FrameHeader, FrameWriter, MAX_FRAME, Modality,
     Mode, Record, Status,
 };
-use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::Daemon;
+use skind::control_socket::{ControlHandler, StatusReport};
+use skind::daemon::Daemon;
 use skind::skin::SkinMode;
 
 use crate::support::daemon::{ack_commands, arm_with_hand_driven_box, poll_until, start_daemon};
@@ -141,17 +141,17 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
         tokio::time::sleep(Duration::from_millis(400)).await;
         b.discard_commands();
         let s = until(&daemon, &mut b, "the late box in event mode", |_, b| b.mode == Mode::Event).await;
-        assert!(s.boxes[0].mode_resends >= 1, "the ingress re-commanded it: {:?}", s.boxes[0]);
+        assert!(s.boxes[0].counters.mode_resends >= 1, "the ingress re-commanded it: {:?}", s.boxes[0]);
         until(&daemon, &mut b, "active", |s, _| s.state == "active").await;
 
         // It reboots, back in data mode, with its sequence from 0.
-        let before = daemon.handler.status().boxes[0].clone();
+        let before = daemon.handler.status().boxes[0].counters;
         let set_modes = b.set_modes;
         b.mode = Mode::Data;
         b.booting = true;
         let s = until(&daemon, &mut b, "the rebooted box in event mode", |_, b| b.mode == Mode::Event).await;
         assert!(b.set_modes > set_modes);
-        let after = &s.boxes[0];
+        let after = &s.boxes[0].counters;
         assert!(after.mode_resends > before.mode_resends, "{after:?}");
         assert_eq!(after.sequence_gaps, before.sequence_gaps, "a restart is no gap");
         // It stays there. Once the frames it sent before switching have passed (and the 200 ms
@@ -160,9 +160,9 @@ fn a_box_that_boots_late_or_reboots_is_commanded_back_into_event_mode() {
             let t0 = std::time::Instant::now();
             move |_: &StatusReport, _: &ModalBox| t0.elapsed() > Duration::from_millis(ms)
         };
-        let settled = until(&daemon, &mut b, "250 ms in event mode", run_for(250)).await.boxes[0].mode_resends;
+        let settled = until(&daemon, &mut b, "250 ms in event mode", run_for(250)).await.boxes[0].counters.mode_resends;
         let s = until(&daemon, &mut b, "500 ms more", run_for(500)).await;
-        assert_eq!(s.boxes[0].mode_resends, settled, "{:?}", s.boxes[0]);
+        assert_eq!(s.boxes[0].counters.mode_resends, settled, "{:?}", s.boxes[0]);
         assert_eq!(b.mode, Mode::Event);
         assert_eq!(s.mode, SkinMode::Event);
         // Every SET_MODE comes with the config's rate and send-on-delta thresholds (a box that

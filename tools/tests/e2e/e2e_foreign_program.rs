@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use skind::runtime::control_socket::ControlHandler;
+use skind::control_socket::ControlHandler;
 use skind_tools::sim::ursim::{ProgramPhase, dashboard};
 
 use crate::support::daemon::{active_with_hand_driven_box, skind_starts, until_beating};

@@ -1,5 +1,5 @@
 //! A box that comes up after the daemon still gets the daemon's skin mode: SET_MODE is repeated
-//! every second until it is acknowledged (src/runtime/daemon/mod.rs). And a box at its default
+//! every second until it is acknowledged (src/daemon/mod.rs). And a box at its default
 //! addressing (SPEC 2.1: broadcast until its first command, as after every reboot) is heard.
 
 use std::net::UdpSocket;
@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use skind::config::load;
-use skind::runtime::daemon::{Daemon, Options};
+use skind::daemon::{Daemon, Options};
 use skind::skin::SkinMode;
 use skind_tools::sim::skinsim::runner::{RunOptions, run_realtime};
 use skind_tools::sim::skinsim::transport::Transport;
@@ -39,7 +39,7 @@ fn a_box_that_boots_after_the_daemon_is_switched_into_event_mode() {
         let daemon = Daemon::start(&config, &opts).await.expect("daemon");
         // The first SET_MODE attempts (300 ms) find nobody.
         tokio::time::sleep(Duration::from_millis(1500)).await;
-        use skind::runtime::control_socket::ControlHandler;
+        use skind::control_socket::ControlHandler;
         let report = daemon.handler.status();
         assert_eq!(report.boxes[0].last_heard_ms, None, "no frame yet: {:?}", report.boxes[0]);
         let cfg = config.clone();
@@ -105,8 +105,8 @@ fn a_box_that_reboots_and_broadcasts_is_heard_and_commanded_again() {
         assert!(second.ack_records >= 1, "the rebooted box was never commanded again: {second:?}");
         assert!(!broadcasting, "the rebooted box still broadcasts");
         assert!(second.data_records < second.samples / 2, "switched to event mode: {second:?}");
-        use skind::runtime::control_socket::ControlHandler;
-        let b = &daemon.handler.status().boxes[0];
+        use skind::control_socket::ControlHandler;
+        let b = daemon.handler.status().boxes[0].counters;
         assert!(b.frames > 10 && b.foreign_sources == 0, "{b:?}");
         let _ = daemon.stop(Duration::from_millis(200)).await;
     });

@@ -8,8 +8,8 @@
 use std::time::Duration;
 
 use skin_protocol::{CellSample, Event, EventMask, KeyframeEntry, Modality, Record};
-use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::Daemon;
+use skind::control_socket::{ControlHandler, StatusReport};
+use skind::daemon::Daemon;
 use skind::skin::SkinMode;
 
 use crate::support::daemon::{HandBox, arm_with_hand_driven_box, poll_until, start_daemon};
@@ -71,7 +71,7 @@ fn a_lost_release_is_recovered_by_a_keyframe() {
         let rest: [u16; 3] = std::array::from_fn(|ch| (cell.baseline[ch] * 1023.0).round() as u16);
         b.send(&force(cell.id, rest[0] + 150));
         let s = until(&daemon, &mut b, "touch seen", |s, _| s.cells_active == 1).await;
-        assert_eq!(s.boxes[0].sequence_gaps, 0);
+        assert_eq!(s.boxes[0].counters.sequence_gaps, 0);
         // Asked once at the start (the mode was taken), then only for the loss below.
         until(&daemon, &mut b, "the start's snapshot asked for", |_, b| b.keyframe_requests == 1).await;
         b.keyframe_requests = 0;
@@ -80,13 +80,18 @@ fn a_lost_release_is_recovered_by_a_keyframe() {
         b.sequence += 1;
         let s = until(&daemon, &mut b, "keyframe asked for", |_, b| b.keyframe_requests > 0).await;
         assert_eq!(s.cells_active, 1, "the daemon still sees the touch");
-        assert_eq!((s.boxes[0].sequence_gaps, s.boxes[0].keyframe_requests), (1, 1), "{:?}", s.boxes[0]);
+        assert_eq!(
+            (s.boxes[0].counters.sequence_gaps, s.boxes[0].counters.keyframe_requests),
+            (1, 1),
+            "{:?}",
+            s.boxes[0]
+        );
 
         // The box answers with its snapshot: the cell at rest (and every other cell).
         let snapshot = snapshot(&config, cell.id, 0);
         b.send(&snapshot);
         let s = until(&daemon, &mut b, "touch ended", |s, _| s.cells_active == 0).await;
-        assert_eq!(s.boxes[0].keyframe_requests, 1, "one loss, one request");
+        assert_eq!(s.boxes[0].counters.keyframe_requests, 1, "one loss, one request");
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);
     });
@@ -108,7 +113,7 @@ fn a_touch_held_across_a_restart_is_felt_from_the_starts_snapshot() {
         let cell = config.skin().cells[0].id;
         b.send(&snapshot(&config, cell, 150));
         let s = until(&daemon, &mut b, "the held touch felt", |s, _| s.cells_active == 1).await;
-        assert_eq!(s.boxes[0].sequence_gaps, 0, "no loss: the snapshot came on the start's request");
+        assert_eq!(s.boxes[0].counters.sequence_gaps, 0, "no loss: the snapshot came on the start's request");
         let _ = daemon.stop(Duration::from_millis(500)).await;
         drop(ur);
     });

@@ -6,9 +6,9 @@
 
 use std::time::{Duration, Instant};
 
+use skind::control_socket::{ControlHandler, StatusReport};
+use skind::daemon::Daemon;
 use skind::pipeline::Recovery;
-use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::Daemon;
 
 use crate::support::daemon::{HandBox, active_with_hand_driven_box, poll_until};
 

@@ -10,8 +10,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use skind::config::{Config, load};
+use skind::daemon::{Daemon, Options, RunSummary, TraceSample};
 use skind::pipeline::supervisor::FaultReason;
-use skind::runtime::daemon::{Daemon, Options, RunSummary, TraceSample};
 use skind::skin::SkinMode;
 use skind_tools::sim::generate::cell_pose;
 use skind_tools::sim::skinsim::runner::{RunOptions, RunReport, SharedQ, run_realtime};

@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use skind::runtime::control_socket::ControlHandler;
+use skind::control_socket::ControlHandler;
 use skind::skin::SkinMode;
 use skind_tools::sim::ursim::SimEvent;
 

@@ -6,8 +6,8 @@ use std::collections::HashSet;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use skind::runtime::control_socket::ControlHandler;
-use skind::runtime::daemon::{Daemon, Options, RecordOptions};
+use skind::control_socket::ControlHandler;
+use skind::daemon::{Daemon, Options, RecordOptions};
 use skind::skin::SkinMode;
 use skind_tools::sim::skinsim::runner::{RunOptions, run_realtime};
 use skind_tools::sim::skinsim::transport::Transport;

@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 
 use skin_protocol::{Event, Modality, Record};
 use skind::config::{Config, load};
-use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::Daemon;
+use skind::control_socket::{ControlHandler, StatusReport};
+use skind::daemon::Daemon;
 use skind::skin::SkinMode;
 use skind_tools::sim::demo::loopback_config;
 use skind_tools::sim::ursim::{Flavour, SimConfig, UrSim};

@@ -6,8 +6,8 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
 use skin_protocol::{FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
-use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::Daemon;
+use skind::control_socket::{ControlHandler, StatusReport};
+use skind::daemon::Daemon;
 use skind::skin::SkinMode;
 
 use crate::support::daemon::{example_arm_on_ursim, poll_until, start_daemon};

@@ -4,8 +4,8 @@
 
 use std::time::Duration;
 
-use skind::runtime::control_socket::ControlHandler;
-use skind::runtime::daemon::link_thread::LINK_THREAD_NAME;
+use skind::control_socket::ControlHandler;
+use skind::daemon::link_thread::LINK_THREAD_NAME;
 use skind::skin::SkinMode;
 
 use crate::support::daemon::{example_arm_on_ursim, poll_until, start_daemon};

@@ -12,9 +12,9 @@ use std::time::{Duration, Instant};
 
 use skin_protocol::{Command, MAX_FRAME, Record};
 use skind::config::load;
+use skind::control_socket::ControlHandler;
+use skind::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::rtde::RobotState;
-use skind::runtime::control_socket::ControlHandler;
-use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::slot::slot;
 use skind::skin::SkinMode;

@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use skin_protocol::{Flags, FrameHeader, Record, Status};
 use skind::config::{Config, load};
+use skind::daemon::{Daemon, Options};
 use skind::replay::{Replayer, Timed, pcap, replay};
-use skind::runtime::daemon::{Daemon, Options};
 use skind::skin::SkinMode;
 use skind_tools::sim::skinsim::{Outbox, Scenario, SimOptions, SkinSim};
 

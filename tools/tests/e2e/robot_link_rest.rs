@@ -8,8 +8,8 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use skind::config::{Config, load};
+use skind::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::rtde::{CommandMode, RobotState};
-use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::slot::{SlotReader, SlotWriter, slot};

@@ -16,9 +16,9 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
 use skind::config::load;
+use skind::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::rtde::RobotState;
 use skind::rtde::state::{program_status, runtime_state};
-use skind::runtime::daemon::{LinkFlags, OutputCommand, RobotLink};
 use skind::runtime::doorbell::TaskBell;
 use skind::runtime::rt::monotonic_ns;
 use skind::runtime::slot::{SlotWriter, slot};

@@ -1,6 +1,6 @@
 //! CPU seconds of the process and of named threads, from /proc (Linux).
 
-use skind::runtime::daemon::cpu::{process_cpu_s, stat_ticks};
+use skind::daemon::cpu::{process_cpu_s, stat_ticks};
 
 fn ticks_per_s() -> f64 {
     // SAFETY: sysconf has no preconditions.

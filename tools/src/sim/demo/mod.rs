@@ -1,7 +1,7 @@
 //! The demo (skind-tools' `demo` binary): the first paper's paper-push experiment (Sec. III-A,
 //! Fig. 7, Table I) against in-process simulators. ur-sim (RTDE, secondary, dashboard on
 //! ephemeral loopback ports) and skin-sim (real-time runner over UDP, joint positions live from
-//! ur-sim over RTDE) run inside this process; the real daemon ([`Daemon::start`](skind::runtime::daemon::Daemon::start),
+//! ur-sim over RTDE) run inside this process; the real daemon ([`Daemon::start`](skind::daemon::Daemon::start),
 //! trace on) runs between them, first in data mode and then in event mode, each against a fresh
 //! ur-sim. A status line is shown while it runs; a summary and a Fig. 7-like PNG come at the end
 //! (docs/demo.md).

@@ -13,12 +13,12 @@ use crate::sim::skinsim::transport::Transport;
 use crate::sim::skinsim::{Scenario, SimOptions, SkinSim, rtde_q};
 use crate::sim::ursim::{Flavour, SimConfig, UrSim};
 use skind::config::Config;
+use skind::daemon::{Daemon, Options, TraceSample};
 use skind::model::{DOF, forward_kinematics};
+use skind::pipeline::accept::counters::BoxCountersSnapshot;
 use skind::pipeline::supervisor::SupervisorState;
-use skind::runtime::daemon::{Daemon, Options, TraceSample};
 use skind::runtime::histogram::LatencySummary;
 use skind::runtime::rt::monotonic_ns;
-use skind::runtime::stats::BoxCountersSnapshot;
 use skind::skin::{SkinMode, Transport as BoxTransport};
 
 use super::cpu;

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use skind::rtde::wire::{ClientMsg, FrameBuffer, ProtocolVersion, ServerMsg, ptype};
+use skind::rtde::wire::{ClientMsg, PackageBuffer, ProtocolVersion, ServerMsg, ptype};
 
 use super::runner::SharedQ;
 
@@ -56,7 +56,7 @@ pub fn spawn(
 
 struct Conn {
     stream: TcpStream,
-    fb: FrameBuffer,
+    fb: PackageBuffer,
     out: Vec<u8>,
     version: ProtocolVersion,
 }
@@ -75,7 +75,7 @@ impl Conn {
     /// Next packet of type `want` (others skipped), decoded by `f`.
     fn next<T>(&mut self, want: Option<u8>, mut f: impl FnMut(ServerMsg<'_>) -> io::Result<T>) -> io::Result<T> {
         loop {
-            while let Some(fr) = self.fb.next_frame().map_err(|e| bad(format!("{e:?}")))? {
+            while let Some(fr) = self.fb.next_package().map_err(|e| bad(format!("{e:?}")))? {
                 if want.is_some_and(|w| w != fr.ptype) || fr.ptype == ptype::TEXT_MESSAGE {
                     continue;
                 }
@@ -98,7 +98,7 @@ fn session(addr: SocketAddr, frequency: f64, q: &SharedQ, stop: &AtomicBool, sta
     stream.set_nodelay(true)?;
     let mut c = Conn {
         stream,
-        fb: FrameBuffer::with_capacity(8192),
+        fb: PackageBuffer::with_capacity(8192),
         out: Vec::with_capacity(256),
         version: ProtocolVersion::V1,
     };

@@ -12,7 +12,7 @@ use tokio::sync::mpsc;
 use tokio::task::AbortHandle;
 
 use skind::rtde::secondary;
-use skind::rtde::wire::FrameBuffer;
+use skind::rtde::wire::PackageBuffer;
 
 use super::controller::{ConnStream, Controller, Outbound};
 use super::dashboard;
@@ -140,7 +140,7 @@ async fn rtde_connection(shared: Arc<Shared>, s: TcpStream, id: u64) {
     };
     let reader = async move {
         let mut sess = ServerSession::new(id);
-        let mut fb = FrameBuffer::with_capacity(8192);
+        let mut fb = PackageBuffer::with_capacity(8192);
         let mut out = Vec::with_capacity(1024);
         loop {
             let n = match rd.read(fb.spare(4096)).await {
@@ -152,7 +152,7 @@ async fn rtde_connection(shared: Arc<Shared>, s: TcpStream, id: u64) {
             {
                 let mut c = shared.lock();
                 loop {
-                    match fb.next_frame() {
+                    match fb.next_package() {
                         Ok(Some(f)) => sess.handle(&mut c, f, &mut out),
                         Ok(None) => break,
                         Err(e) => {

@@ -3,7 +3,7 @@
 
 use skind::rtde::error::CodecError;
 use skind::rtde::types::{Register, Value, VarType, input_type};
-use skind::rtde::wire::{self, ClientMsg, Frame, MessageLevel, ProtocolVersion, ServerMsg, TextMessage, ptype};
+use skind::rtde::wire::{self, ClientMsg, MessageLevel, Package, ProtocolVersion, ServerMsg, TextMessage, ptype};
 
 use super::controller::{Controller, InSink, OutSource, OutputStream};
 
@@ -92,7 +92,7 @@ impl ServerSession {
     }
 
     /// Handles one packet; appends the reply (if any) to `out`.
-    pub fn handle(&mut self, ctl: &mut Controller, frame: Frame<'_>, out: &mut Vec<u8>) {
+    pub fn handle(&mut self, ctl: &mut Controller, frame: Package<'_>, out: &mut Vec<u8>) {
         let msg = match ClientMsg::decode(self.version, frame) {
             Ok(m) => m,
             Err(e) => {
@@ -259,8 +259,8 @@ mod tests {
     /// Sends one packet and returns the decoded setup reply: (recipe id, types).
     fn input_setup(sess: &mut ServerSession, c: &mut Controller, names: &[u8]) -> (u8, Vec<String>) {
         let mut out = Vec::new();
-        sess.handle(c, Frame { ptype: ptype::CONTROL_PACKAGE_SETUP_INPUTS, payload: names }, &mut out);
-        let (f, used) = wire::split_frame(&out).unwrap().expect("a reply");
+        sess.handle(c, Package { ptype: ptype::CONTROL_PACKAGE_SETUP_INPUTS, payload: names }, &mut out);
+        let (f, used) = wire::split_package(&out).unwrap().expect("a reply");
         assert_eq!(used, out.len(), "one reply");
         let ServerMsg::SetupInputs { recipe_id, types } = ServerMsg::decode(sess.version, f).unwrap() else {
             panic!("not a setup reply")
@@ -283,7 +283,7 @@ mod tests {
         // Recipe 255 (register 24 + 255 % 24 = 39) takes data.
         let mut u = vec![255u8];
         u.extend_from_slice(&9i32.to_be_bytes());
-        sess.handle(&mut c, Frame { ptype: ptype::DATA_PACKAGE, payload: &u }, &mut Vec::new());
+        sess.handle(&mut c, Package { ptype: ptype::DATA_PACKAGE, payload: &u }, &mut Vec::new());
         assert_eq!(c.inputs.int[39], 9);
     }
 

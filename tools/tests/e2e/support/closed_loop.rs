@@ -4,7 +4,7 @@
 
 use nalgebra::{Vector3, Vector4};
 use skind::config::{Config, ControlSection};
-use skind::control::behaviour::{Behaviour, Command};
+use skind::control::behaviour::{Behaviour, BehaviourOutput};
 use skind::model::{DOF, forward_kinematics};
 
 pub const DT: f64 = 0.002;
@@ -86,7 +86,7 @@ impl CellPoint {
 }
 
 /// One closed-loop step: behaviour tick on the measured state, then the simulated robot.
-pub fn step(b: &mut Behaviour, robot: &mut UrSim, t: f64, tau_skin: &[f64; DOF]) -> Command {
+pub fn step(b: &mut Behaviour, robot: &mut UrSim, t: f64, tau_skin: &[f64; DOF]) -> BehaviourOutput {
     let cmd = b.tick(t, DT, &robot.q, &robot.qd, tau_skin);
     robot.step(&cmd.qd_cmd, DT);
     cmd

@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use skin_protocol::{Ack, AckStatus, Command, FrameHeader, FrameWriter, MAX_FRAME, Record, Status};
 
 use skind::config::{Config, load};
-use skind::runtime::control_socket::{ControlHandler, StatusReport};
-use skind::runtime::daemon::{Daemon, Options};
+use skind::control_socket::{ControlHandler, StatusReport};
+use skind::daemon::{Daemon, Options};
 use skind::skin::SkinMode;
 use skind_tools::sim::demo::loopback_config;
 use skind_tools::sim::ursim::{Flavour, SimConfig, SimEvent, UrSim};

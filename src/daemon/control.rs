@@ -17,10 +17,10 @@ use crossbeam_channel::Receiver;
 use super::phase::PhaseLock;
 use super::robot_link::{LinkFlags, OutputCommand};
 use crate::control::behaviour::Preset;
+use crate::control_socket::{BaselineReader, ParamsReader};
 use crate::pipeline::supervisor::SupervisorState;
-use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput};
+use crate::pipeline::{Pipeline, PipelineStatus, RobotInput, SkinInput, TickInput, TickOutput};
 use crate::rtde::RobotState;
-use crate::runtime::control_socket::{BaselineReader, ParamsReader};
 use crate::runtime::doorbell::{Doorbell, TaskBell};
 use crate::runtime::queue::{RecordConsumer, RecordProducer};
 use crate::runtime::rt::{LoopControl, LoopStats, TickContext};
@@ -145,42 +145,12 @@ impl ControlLoop {
     /// One tick (the rt loop's step function).
     pub fn step(&mut self, ctx: TickContext) -> LoopControl {
         let now = ctx.now_ns;
-        if let Some(p) = self.params.poll() {
-            self.pipeline.set_params(&p.thresholds, &p.gains);
-        }
-        if self.baselines.poll() {
-            self.pipeline.set_baselines(self.baselines.table());
-        }
-        while let Ok(req) = self.requests.try_recv() {
-            match req {
-                ControlRequest::SetMode(m) => self.pipeline.set_mode(m),
-                ControlRequest::SetPreset(p) => self.pipeline.set_preset(p),
-                ControlRequest::Recover => {
-                    // A refusal (the cause is still present) shows in the status the socket
-                    // reports (state and problem); the error is not formatted here.
-                    let _ = self.pipeline.request_recovery(now);
-                }
-                ControlRequest::Stop => self.pipeline.request_stop(),
-            }
-        }
+        self.take_requests(now);
         let pipeline = &mut self.pipeline;
         for (k, q) in self.queues.iter_mut().enumerate() {
             q.drain(DRAIN_PER_TICK, |item| pipeline.on_skin_from(k, &item));
         }
-        // A read that overlapped the link's writes every time (wait-free, so it gives up) keeps
-        // the last state read: its stamp still ages, so a link that really stopped is still
-        // caught by the stale-state check; a transient overlap is not a missing state.
-        let stamped = match self.robot.read() {
-            Ok(s) => {
-                self.last_robot = Some(s);
-                Some(s)
-            }
-            Err(ReadError::Contended) => {
-                self.link.contended_reads.fetch_add(1, Ordering::Relaxed);
-                self.last_robot
-            }
-            Err(ReadError::Empty) => None,
-        };
+        let stamped = self.read_robot();
         // Resting, the link reads states in batches (their stamps are not arrival times), and a
         // woken tick is off the phase: neither moves the lock.
         let shift = match stamped {
@@ -204,33 +174,8 @@ impl ControlLoop {
             overruns: self.stats.overruns(),
         });
         self.command.write(OutputCommand { qd: out.qd_cmd, stop: out.stop_program }, now);
-        let status = self.pipeline.status();
-        self.status.write(status, now);
-        if status.state != self.last_state {
-            self.last_state = status.state;
-            if let Some(bell) = &self.status_bell {
-                bell.ring();
-            }
-        }
-        if let Some(trace) = self.trace.as_mut() {
-            let fz = self.pipeline.skin().fz_all();
-            let (fz_cell, fz_max) =
-                fz.iter().copied().enumerate().fold((0, 0.0), |best, (i, v)| if v > best.1 { (i, v) } else { best });
-            trace.push(TraceSample {
-                t_ns: now,
-                fz_max,
-                fz_cell,
-                fz_terms: self.pipeline.skin().fusion_terms(fz_cell),
-                active_cells: status.torque.active_cells,
-                tau_skin: out.tau_skin,
-                tau_sum: out.tau_sum,
-                qd_cmd: out.qd_cmd,
-                q: robot.map_or([f64::NAN; 6], |r| r.q),
-                qd: robot.map_or([f64::NAN; 6], |r| r.qd),
-                state: status.state,
-                mode: status.mode,
-            });
-        }
+        let status = self.publish_status(now);
+        self.push_trace(now, &out, robot.as_ref(), &status);
         if out.stop_program {
             // Keep publishing the stop for a few robot cycles, then end the loop.
             self.stopped_ticks += 1;
@@ -239,6 +184,88 @@ impl ControlLoop {
                 return LoopControl::Stop;
             }
         }
+        self.hand_over_to_link(&ctx, &out, stamped);
+        self.next_wait(&out, &status, shift)
+    }
+
+    /// New parameters and baselines from the control socket, then its queued requests.
+    fn take_requests(&mut self, now: u64) {
+        if let Some(p) = self.params.poll() {
+            self.pipeline.set_params(&p.thresholds, &p.gains);
+        }
+        if self.baselines.poll() {
+            self.pipeline.set_baselines(self.baselines.table());
+        }
+        while let Ok(req) = self.requests.try_recv() {
+            match req {
+                ControlRequest::SetMode(m) => self.pipeline.set_mode(m),
+                ControlRequest::SetPreset(p) => self.pipeline.set_preset(p),
+                ControlRequest::Recover => {
+                    // A refusal (the cause is still present) shows in the status the socket
+                    // reports (state and problem); the error is not formatted here.
+                    let _ = self.pipeline.request_recovery(now);
+                }
+                ControlRequest::Stop => self.pipeline.request_stop(),
+            }
+        }
+    }
+
+    /// The newest robot state. A read that overlapped the link's writes every time (wait-free,
+    /// so it gives up) keeps the last state read: its stamp still ages, so a link that really
+    /// stopped is still caught by the stale-state check; a transient overlap is not a missing
+    /// state.
+    fn read_robot(&mut self) -> Option<Stamped<RobotState>> {
+        match self.robot.read() {
+            Ok(s) => {
+                self.last_robot = Some(s);
+                Some(s)
+            }
+            Err(ReadError::Contended) => {
+                self.link.contended_reads.fetch_add(1, Ordering::Relaxed);
+                self.last_robot
+            }
+            Err(ReadError::Empty) => None,
+        }
+    }
+
+    /// Publishes the pipeline's status; a supervisor state change rings the status task.
+    fn publish_status(&mut self, now: u64) -> PipelineStatus {
+        let status = self.pipeline.status();
+        self.status.write(status, now);
+        if status.state != self.last_state {
+            self.last_state = status.state;
+            if let Some(bell) = &self.status_bell {
+                bell.ring();
+            }
+        }
+        status
+    }
+
+    /// One [`TraceSample`] of this tick, when tracing (bounded queue; a full one counts a drop).
+    fn push_trace(&mut self, now: u64, out: &TickOutput, robot: Option<&RobotInput>, status: &PipelineStatus) {
+        let Some(trace) = self.trace.as_mut() else { return };
+        let fz = self.pipeline.skin().fz_all();
+        let (fz_cell, fz_max) =
+            fz.iter().copied().enumerate().fold((0, 0.0), |best, (i, v)| if v > best.1 { (i, v) } else { best });
+        trace.push(TraceSample {
+            t_ns: now,
+            fz_max,
+            fz_cell,
+            fz_terms: self.pipeline.skin().fusion_terms(fz_cell),
+            active_cells: status.torque.active_cells,
+            tau_skin: out.tau_skin,
+            tau_sum: out.tau_sum,
+            qd_cmd: out.qd_cmd,
+            q: robot.map_or([f64::NAN; 6], |r| r.q),
+            qd: robot.map_or([f64::NAN; 6], |r| r.qd),
+            state: status.state,
+            mode: status.mode,
+        });
+    }
+
+    /// Tells the RTDE link whether it rests, and rings it when the command must go out now
+    /// ([`link_must_send_now`]).
+    fn hand_over_to_link(&mut self, ctx: &TickContext, out: &TickOutput, stamped: Option<Stamped<RobotState>>) {
         // (The fence pairs with the link's between publishing a state and reading the command:
         // one of the two sees the other's write.)
         fence(Ordering::SeqCst);
@@ -248,7 +275,7 @@ impl ControlLoop {
             was_resting: self.was_resting,
             state_read: stamped.map(|s| (s.version, s.stamp_ns)),
             state_version_now: self.robot.version(),
-            tick_start_ns: now,
+            tick_start_ns: ctx.now_ns,
             period_ns: ctx.period_ns,
         });
         if out.resting != self.was_resting {
@@ -260,9 +287,12 @@ impl ControlLoop {
                 bell.ring();
             }
         }
-        // Event mode with no active cell: the next touch starts a tick at once (through the
-        // doorbell the ingress rings) instead of waiting up to a period for the grid; resting,
-        // the wait is rest_period_ms long.
+    }
+
+    /// How the real-time thread waits for the next tick. Event mode with no active cell: the
+    /// next touch starts a tick at once (through the doorbell the ingress rings) instead of
+    /// waiting up to a period for the grid; resting, the wait is rest_period_ms long.
+    fn next_wait(&self, out: &TickOutput, status: &PipelineStatus, shift: i64) -> LoopControl {
         let watch = status.mode == crate::skin::SkinMode::Event
             && status.torque.active_cells == 0
             && !out.stop_program
@@ -317,8 +347,8 @@ fn link_must_send_now(c: &SendCheck) -> bool {
 mod tests {
     use super::*;
     use crate::config;
+    use crate::control_socket::{BaselineSlot, Params, ParamsSlot};
     use crate::pipeline::supervisor::FaultReason;
-    use crate::runtime::control_socket::{BaselineSlot, Params, ParamsSlot};
     use crate::runtime::queue::record_queue;
     use crate::runtime::slot::slot;
 

@@ -13,12 +13,11 @@ use super::{Shared, cpu};
 use crate::calibration::NoiseReport;
 use crate::config::FusionReach;
 use crate::control::behaviour::Preset;
-use crate::pipeline::PipelineStatus;
-use crate::runtime::control_socket::{
-    Behaviour, BoxCounters as WireBoxCounters, BoxSetupStatus, CellBaseline, ControlHandler, FaultCount, LastFault,
-    LastRtdeError, Params, Percentiles, RecordingStatus, RequestCounters, RestStatus, RtdeStatus, StatusReport,
-    ThreadCpu,
+use crate::control_socket::{
+    BoxSetupStatus, BoxStatus, CellBaseline, ControlHandler, FaultCount, LastFault, LastRtdeError, Params, Percentiles,
+    RecordingStatus, RequestCounters, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
+use crate::pipeline::PipelineStatus;
 use crate::runtime::histogram::LatencySummary;
 use crate::runtime::rt::monotonic_ns;
 use crate::runtime::slot::SlotReader;
@@ -38,15 +37,6 @@ pub struct DaemonHandler {
 fn percentiles(s: &LatencySummary) -> Percentiles {
     let us = |ns: u64| ns as f64 / 1000.0;
     Percentiles { p50: us(s.p50_ns), p99: us(s.p99_ns), p999: us(s.p999_ns), max: us(s.max_ns) }
-}
-
-fn behaviour_of(p: Preset) -> Behaviour {
-    match p {
-        Preset::Reactive => Behaviour::Reactive,
-        Preset::JointCompliant => Behaviour::JointCompliant,
-        Preset::JointSpline => Behaviour::JointSpline,
-        Preset::Kinesthetic => Behaviour::Kinesthetic,
-    }
 }
 
 fn safety_name(mode: u64) -> &'static str {
@@ -95,7 +85,7 @@ impl ControlHandler for DaemonHandler {
             state: p.map_or("starting", |p| p.state.name()).to_string(),
             reason: p.and_then(|p| p.reason_text()),
             mode: p.map_or(sh.initial_mode, |p| p.mode),
-            behaviour: behaviour_of(p.map_or(sh.initial_preset, |p| p.preset)),
+            behaviour: p.map_or(sh.initial_preset, |p| p.preset),
             uptime_s: seconds_us(now.saturating_sub(sh.started_ns)),
             cells_total: sh.cells as u32,
             cells_active: p.map_or(0, |p| p.torque.active_cells as u32),
@@ -111,33 +101,12 @@ impl ControlHandler for DaemonHandler {
                 .iter()
                 .map(|b| {
                     let s = b.counters.snapshot(b.id);
-                    WireBoxCounters {
-                        id: b.id,
-                        frames: s.frames,
-                        records: s.records,
-                        bytes: s.bytes,
-                        malformed: s.malformed_frames,
-                        foreign_sources: s.foreign_sources,
-                        unknown_cells: s.unknown_cells,
-                        unknown_records: s.unknown_records,
-                        unknown_flags: s.unknown_flags,
-                        sequence_gaps: s.sequence_gaps,
-                        duplicates: s.duplicates,
-                        reordered: s.reordered,
-                        out_of_window: s.out_of_window,
-                        resyncs: s.resyncs,
-                        restarts: s.restarts,
-                        unsolicited_acks: s.unsolicited_acks,
-                        queue_drops: s.queue_drops,
-                        kernel_drops: s.kernel_drops,
-                        box_overflows: s.box_overflows,
-                        keyframe_requests: s.keyframe_requests,
-                        mode_resends: s.mode_resends,
+                    BoxStatus {
+                        counters: s,
                         // Whole microseconds: a float of the nanosecond difference carries noise
                         // digits (2.9649319999999997).
                         last_heard_ms: (s.last_frame_ns > 0)
                             .then(|| (now.saturating_sub(s.last_frame_ns) / 1000) as f64 / 1000.0),
-                        kinds: s.kinds,
                         setup: {
                             let u = b.commander.setup();
                             BoxSetupStatus {
@@ -243,10 +212,8 @@ impl ControlHandler for DaemonHandler {
         ))
     }
 
-    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
-        let preset =
-            Preset::from_name(behaviour.name()).ok_or_else(|| format!("unknown behaviour {}", behaviour.name()))?;
-        self.request(ControlRequest::SetPreset(preset))?;
+    fn set_behaviour(&self, behaviour: Preset) -> Result<(), String> {
+        self.request(ControlRequest::SetPreset(behaviour))?;
         tracing::info!(
             behaviour = behaviour.name(),
             "behaviour switched (control socket): the control thread takes it at its next tick"

@@ -1,6 +1,6 @@
 //! Frame acceptance of one interface box: which of its decoded frames are applied, and the
 //! records each one gives. One implementation, used by the daemon's ingress
-//! (`runtime::daemon::ingress`) and by the replay (`replay::Replayer`), so that a replay decides
+//! (`daemon::ingress`) and by the replay (`replay::Replayer`), so that a replay decides
 //! as the daemon decides.
 //!
 //! For a frame whose header names the box ([`FrameAcceptor::accept`]):
@@ -20,18 +20,18 @@
 //!    records, their kinds and its records of unknown types (`unknown_records`), the two counters
 //!    SPEC.md 5 names: they show a box that speaks a later protocol version.
 
+pub mod counters;
+pub mod sequence;
+
 use skin_protocol::{Flags, FrameHeader, Mode, Record, Records};
 
-use super::sequence::{SeqEvent, SeqTracker};
-use super::stats::{BoxCounters, RecordKind};
 use crate::skin::SkinMode;
+use counters::{BoxCounters, RecordKind};
+use sequence::{SeqEvent, SeqTracker};
 
 /// Box -> PC records kept from one frame at most: EVENT, 10 bytes, is the shortest of them, so a
 /// 1500-byte frame holds (1500 - 20) / 10 = 148.
 pub const MAX_RECORDS: usize = skin_protocol::EVENTS_PER_ETHERNET_FRAME;
-
-/// The bounds of `runtime.queue_capacity` (the config checks them).
-pub use super::params::{MAX_QUEUE_CAPACITY, MIN_QUEUE_CAPACITY};
 
 /// Why a frame is not applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

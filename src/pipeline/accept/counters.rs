@@ -191,13 +191,18 @@ impl BoxCounters {
     }
 }
 
-/// A copy of [`BoxCounters`] for the control socket and reports.
+/// A copy of [`BoxCounters`] for the control socket and reports. On the control socket it is
+/// part of each box's status (`control_socket::BoxStatus`), spelt `id` and `malformed` there; a
+/// field an older daemon does not send reads as 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct BoxCountersSnapshot {
+    #[serde(rename = "id")]
     pub box_id: u16,
     pub frames: u64,
     pub records: u64,
     pub bytes: u64,
+    #[serde(rename = "malformed")]
     pub malformed_frames: u64,
     pub foreign_sources: u64,
     pub unknown_cells: u64,
@@ -223,7 +228,9 @@ pub struct BoxCountersSnapshot {
     pub keyframe_requests: u64,
     #[serde(default)]
     pub mode_resends: u64,
-    /// Arrival of the newest frame [ns, monotonic]; 0: none yet.
+    /// Arrival of the newest frame [ns, monotonic]; 0: none yet. Not sent: the status says how
+    /// long ago instead (`last_heard_ms`).
+    #[serde(skip)]
     pub last_frame_ns: u64,
     #[serde(default)]
     pub kinds: RecordKinds,

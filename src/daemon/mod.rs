@@ -13,6 +13,7 @@
 //! reports readiness. On shutdown it asks the control thread for a
 //! controlled stop (ramp to zero, then `stopj` in the robot program) and waits for it.
 
+mod build;
 pub mod command_log;
 pub mod commands;
 pub mod control;
@@ -33,18 +34,17 @@ use std::time::Duration;
 
 use crate::config::Config;
 use crate::control::behaviour::Preset;
+use crate::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot, SharedNoise};
+use crate::pipeline::accept::counters::{BoxCounters, BoxCountersSnapshot};
 use crate::pipeline::supervisor::SupervisorState;
-use crate::pipeline::{Pipeline, PipelineStatus, SkinInput};
+use crate::pipeline::{Pipeline, PipelineStatus};
 use crate::rtde::RobotState;
-use crate::runtime::control_socket::{BaselineReader, BaselineSlot, Params, ParamsReader, ParamsSlot, SharedNoise};
 use crate::runtime::doorbell::{Doorbell, TaskBell};
-use crate::runtime::net::{AsyncIngress, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM, IngressSocket, SocketConfig};
 use crate::runtime::notify::Notifier;
 use crate::runtime::params::RuntimeParams;
-use crate::runtime::queue::{RecordConsumer, record_queue};
-use crate::runtime::rt::{self, LoopSnapshot, LoopStats, RtConfig, monotonic_ns};
+use crate::runtime::queue::RecordConsumer;
+use crate::runtime::rt::{self, LoopSnapshot, LoopStats, monotonic_ns};
 use crate::runtime::slot::{SlotReader, slot};
-use crate::runtime::stats::{BoxCounters, BoxCountersSnapshot};
 use crate::skin::CellIndex;
 use crate::skin::SkinMode;
 
@@ -247,7 +247,7 @@ fn control_socket_place(
     config_path: &Path,
     runtime_dir: Option<&str>,
 ) -> (std::path::PathBuf, Option<std::path::PathBuf>) {
-    match crate::runtime::control_socket::socket_path(runtime, runtime_dir) {
+    match crate::control_socket::socket_path(runtime, runtime_dir) {
         Ok(path) => (path, None),
         Err(_) => {
             let stem = config_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
@@ -261,7 +261,7 @@ fn control_socket_place(
 /// own runtime directory under `/run` (one level, mode 0755); any other missing directory is an
 /// error.
 fn bind_control_socket(runtime: &RuntimeParams, config_path: &Path) -> Result<tokio::net::UnixListener, DaemonError> {
-    use crate::runtime::control_socket::bind;
+    use crate::control_socket::bind;
     use std::os::unix::fs::DirBuilderExt;
     let runtime_dir = std::env::var("RUNTIME_DIRECTORY").ok();
     let (path, own_dir) = control_socket_place(runtime, config_path, runtime_dir.as_deref());
@@ -294,6 +294,14 @@ fn bind_control_socket(runtime: &RuntimeParams, config_path: &Path) -> Result<to
     Ok(listener)
 }
 
+/// The control socket's path and inode, to remove the file at the stop only if it is still ours.
+fn socket_file_of(listener: &tokio::net::UnixListener) -> Option<(std::path::PathBuf, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    let path = listener.local_addr().ok()?.as_pathname()?.to_path_buf();
+    let ino = std::fs::symlink_metadata(&path).ok()?.ino();
+    Some((path, ino))
+}
+
 impl Daemon {
     /// Binds the sockets, starts every task and the control thread. Must be called inside a
     /// tokio runtime.
@@ -315,52 +323,11 @@ impl Daemon {
         // runs or any connection to the robot is made.
         let control_listener =
             if opts.control_socket { Some(bind_control_socket(config.runtime(), config.path())?) } else { None };
-        let control_socket_file = control_listener.as_ref().and_then(|l| {
-            use std::os::unix::fs::MetadataExt;
-            let path = l.local_addr().ok()?.as_pathname()?.to_path_buf();
-            let ino = std::fs::symlink_metadata(&path).ok()?.ino();
-            Some((path, ino))
-        });
+        let control_socket_file = control_listener.as_ref().and_then(socket_file_of);
 
         // Rung by the ingress when records arrive, to end a rest of the control loop early.
         let doorbell = Arc::new(Doorbell::new());
-        // Ingress: one socket, queue and task per box.
-        let mut boxes = Vec::new();
-        let mut consumers = Vec::new();
-        let mut ingresses = Vec::new();
-        let mut listen = Vec::new();
-        let setup = BoxSetup::from_config(config.skin());
-        for b in &config.skin().boxes {
-            let err = |what: String| DaemonError::Socket { box_id: b.id, what };
-            let sc = SocketConfig::from_box(b).map_err(|e| err(e.to_string()))?;
-            let socket = IngressSocket::open(&sc, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM)
-                .map_err(|e| err(format!("cannot open its socket ({sc:?}): {e}")))?;
-            listen.push(socket.local_addr());
-            // Commands leave from the ingress socket itself, so the box's ACKs (sent back to the
-            // command's source) arrive where the ingress reads.
-            let command_socket = socket.socket().try_clone().map_err(|e| err(format!("command socket: {e}")))?;
-            let commander =
-                Arc::new(BoxCommander::new(b, setup, command_socket).map_err(|e| err(format!("command socket: {e}")))?);
-            // The mode this box is to stream in, known before its first frame: the ingress
-            // re-commands a box seen in the other mode.
-            commander.mark_mode(mode);
-            let socket = AsyncIngress::new(socket).map_err(|e| err(e.to_string()))?;
-            let counters = Arc::new(BoxCounters::new());
-            let (producer, consumer) = record_queue::<SkinInput>(config.runtime().queue_capacity);
-            let frames = FrameHandler::new(
-                b.id,
-                producer,
-                counters.clone(),
-                index.clone(),
-                noise.clone(),
-                commander.clone(),
-                commander.acked.clone(),
-                doorbell.clone(),
-            );
-            ingresses.push(Ingress { socket, frames });
-            consumers.push(consumer);
-            boxes.push(BoxHandle { id: b.id, counters, commander });
-        }
+        let boxes = build::open_boxes(config, mode, &index, &noise, &doorbell)?;
 
         let (state_writer, state_reader) = slot::<RobotState>();
         let (command_writer, command_reader) = slot::<OutputCommand>();
@@ -368,28 +335,9 @@ impl Daemon {
         let link = Arc::new(LinkFlags::default());
         let loop_stats = Arc::new(LoopStats::new());
         let (req_tx, req_rx) = crossbeam_channel::bounded(64);
-        // The per-tick trace: to the recorder's file, or kept for the caller (the demo).
-        let (trace_tx, trace_rx, recorder) = match record_file {
-            Some(file) => {
-                let (p, c) = record_queue::<TraceSample>(recorder::RECORD_QUEUE_CAPACITY);
-                let format = recorder::RowFormat::new(ids.clone(), started_ns);
-                (
-                    Some(p),
-                    None,
-                    Some(
-                        file.start(c, format, Duration::from_micros(config.runtime().period_us))
-                            .map_err(DaemonError::Record)?,
-                    ),
-                )
-            }
-            None if opts.trace => {
-                let (p, c) = record_queue::<TraceSample>(1 << 16);
-                (Some(p), Some(c), None)
-            }
-            None => (None, None, None),
-        };
+        let trace = build::trace_outputs(record_file, opts.trace, &ids, started_ns, config.runtime())?;
         let shared = Arc::new(Shared {
-            boxes,
+            boxes: boxes.handles,
             link: link.clone(),
             loop_stats: loop_stats.clone(),
             params: params.clone(),
@@ -401,52 +349,18 @@ impl Daemon {
             initial_mode: mode,
             initial_preset: config.behaviour().preset,
             rest_period_ms: config.runtime().rest_period_ms,
-            recorder: recorder.as_ref().map(|r| r.stats.clone()),
+            recorder: trace.recorder.as_ref().map(|r| r.stats.clone()),
         });
 
-        let mut tasks = Vec::new();
-        for ing in ingresses {
-            tasks.push(tokio::spawn(ing.run()));
-        }
+        let mut tasks: Vec<_> = boxes.ingresses.into_iter().map(|ing| tokio::spawn(ing.run())).collect();
         // Command the boxes into the mode (acknowledged; not fatal when a box does not answer).
-        // A box that is not up yet (it boots after the daemon) is asked again every second until
-        // it acknowledges, so it does not stream in the wrong mode forever.
         for b in &shared.boxes {
-            let (c, id) = (b.commander.clone(), b.id);
-            tasks.push(tokio::spawn(async move {
-                let mut warned = false;
-                loop {
-                    match c.set_mode(mode).await {
-                        Ok(true) => {
-                            tracing::info!(box_id = id, ?mode, "interface box acknowledged the mode");
-                            return;
-                        }
-                        Ok(false) if c.has_link() => {
-                            if !warned {
-                                tracing::warn!(
-                                    box_id = id,
-                                    ?mode,
-                                    "interface box did not acknowledge the mode; retrying every second"
-                                );
-                                warned = true;
-                            }
-                        }
-                        Ok(false) => return,
-                        Err(e) if !warned => {
-                            tracing::warn!(box_id = id, "cannot command the interface box: {e}; retrying every second");
-                            warned = true;
-                        }
-                        Err(_) => {}
-                    }
-                    tokio::time::sleep(Duration::from_secs(1)).await;
-                }
-            }));
+            tasks.push(tokio::spawn(build::command_mode(b.commander.clone(), b.id, mode)));
         }
 
-        let pipeline = Pipeline::new(&config.pipeline(), mode, opts.dry_run);
-        let mut control = ControlLoop::new(
-            pipeline,
-            consumers,
+        let control_loop = ControlLoop::new(
+            Pipeline::new(&config.pipeline(), mode, opts.dry_run),
+            boxes.consumers,
             state_reader,
             command_writer,
             status_writer,
@@ -455,24 +369,9 @@ impl Daemon {
             req_rx,
             link.clone(),
             loop_stats.clone(),
-            trace_tx,
+            trace.producer,
         );
-        let finished = control.finished.clone();
-        let link_bell = Arc::new(TaskBell::new().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?);
-        control.doorbell = doorbell.clone();
-        control.link_bell = Some(link_bell.clone());
-        let status_bell = Arc::new(TaskBell::new().map_err(|e| DaemonError::Control(rt::RtError::Spawn(e)))?);
-        control.status_bell = Some(status_bell.clone());
-        control.rest_periods = rest_periods(config.runtime());
-        let rt_cfg = RtConfig::from_runtime(config.runtime(), opts.require_rt);
-        let control_thread =
-            rt::spawn_with_doorbell(rt_cfg, loop_stats.clone(), Some(doorbell.clone()), move |ctx| control.step(ctx))
-                .map_err(DaemonError::Control)?;
-        let rt_applied = control_thread.applied().clone();
-        for w in &rt_applied.warnings {
-            tracing::warn!("control thread: {w}");
-        }
-        tracing::info!("control thread: {rt_applied}, period {} us", config.runtime().period_us);
+        let control = build::start_control(control_loop, config.runtime(), opts.require_rt, &doorbell, &loop_stats)?;
 
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
         let robot = RobotLink {
@@ -480,16 +379,10 @@ impl Daemon {
             state: state_writer,
             command: command_reader,
             flags: link,
-            bell: link_bell,
+            bell: control.link_bell,
             rest_period: config.rtde().hold_exchange_period(config.runtime().rest_period_ms),
         };
-        let link_setup = link_thread::LinkSetup {
-            priority: (config.runtime().link_priority > 0).then_some(config.runtime().link_priority),
-            core: config.runtime().core,
-            require_rt: opts.require_rt,
-        };
-        let link_thread = link_thread::spawn(robot, shutdown_rx, link_setup).map_err(DaemonError::Link)?;
-        tracing::info!("RTDE link thread: {}", link_thread.applied);
+        let link_thread = build::start_link(robot, shutdown_rx, config.runtime(), opts.require_rt)?;
 
         let handler = Arc::new(handler::DaemonHandler {
             shared: shared.clone(),
@@ -500,29 +393,24 @@ impl Daemon {
             reach: crate::config::FusionReach::of_scales(config.skin().cells.iter().map(|c| c.scale)),
         });
         if let Some(listener) = control_listener {
-            let h = handler.clone();
-            tasks.push(tokio::spawn(async move {
-                if let Err(e) = crate::runtime::control_socket::serve(listener, h).await {
-                    tracing::error!("control socket: {e}");
-                }
-            }));
+            tasks.push(tokio::spawn(build::serve_control_socket(listener, handler.clone())));
         }
         Ok(Daemon {
             shared,
             handler,
             requests: req_tx,
-            status_bell,
+            status_bell: control.status_bell,
             doorbell,
-            control: Some(control_thread),
+            rt_applied: control.thread.applied().clone(),
+            control: Some(control.thread),
             link_applied: link_thread.applied.clone(),
             link: Some(link_thread),
-            finished,
+            finished: control.finished,
             shutdown: shutdown_tx,
             tasks,
-            trace: trace_rx,
-            recorder,
-            rt_applied,
-            listen,
+            trace: trace.consumer,
+            recorder: trace.recorder,
+            listen: boxes.listen,
             control_socket_file,
         })
     }

@@ -22,10 +22,10 @@ use super::finite::non_finite_in;
 use super::limits::{Deadline, Expiry, Limits, Slot};
 use super::params::Params;
 use super::proto::{
-    Behaviour, CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Reply, Request, RequestCounters,
-    StatusReport,
+    CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Reply, Request, RequestCounters, StatusReport,
 };
 use crate::calibration::NoiseReport;
+use crate::control::behaviour::Preset;
 use crate::runtime::log_limit::{LOG_WINDOW_NS, LogLimiter};
 use crate::runtime::params::RuntimeParams;
 use crate::runtime::rt::monotonic_ns;
@@ -46,7 +46,7 @@ pub trait ControlHandler: Send + Sync + 'static {
     fn set_params(&self, params: Params) -> Result<u64, String>;
     /// Switches data/event mode: the controller and COMMAND frames to every box.
     fn set_mode(&self, mode: SkinMode) -> Result<(), String>;
-    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String>;
+    fn set_behaviour(&self, behaviour: Preset) -> Result<(), String>;
     /// Manual recovery from Faulted; `Ok` carries a message (e.g. "recovering").
     fn recover(&self) -> Result<String, String>;
     /// Starts (or restarts from zero) the noise collection on the ingress.

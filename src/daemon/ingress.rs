@@ -23,15 +23,15 @@ use std::sync::atomic::Ordering;
 use skin_protocol::{AckStatus, Health, Record, RecordType};
 
 use super::commands::{AckLog, BoxCommander};
+use crate::control_socket::SharedNoise;
+use crate::pipeline::accept::counters::BoxCounters;
+use crate::pipeline::accept::{FrameAcceptor, MAX_RECORDS};
 use crate::pipeline::{SkinInput, SkinState};
-use crate::runtime::control_socket::SharedNoise;
 use crate::runtime::doorbell::Doorbell;
-use crate::runtime::frame_accept::{FrameAcceptor, MAX_RECORDS};
 use crate::runtime::log_limit::{LOG_WINDOW_NS, LogLimiter};
 use crate::runtime::net::{AsyncIngress, Source};
 use crate::runtime::queue::RecordProducer;
 use crate::runtime::rt::monotonic_ns;
-use crate::runtime::stats::BoxCounters;
 use crate::skin::CellIndex;
 use crate::skin::SkinMode;
 
@@ -214,8 +214,31 @@ impl FrameHandler {
         if frame.restarted || seen.is_some() {
             self.box_mode_differs(arrival_ns, seen, frame.restarted);
         }
-        let gaps = frame.gaps;
+        let queued = self.take_link_records(arrival_ns, frame.late);
+        let marker = SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps: frame.gaps, order: frame.order };
+        let items = self.accept.records().iter().filter(|r| is_queued(r)).map(|r| SkinInput::Record(*r));
+        if !self.queue.push_all(queued + 1, std::iter::once(marker).chain(items)) {
+            // Dropped whole (runtime::queue's policy): one frame lost.
+            BoxCounters::add(&self.counters.queue_drops, 1);
+            if self.queue_warning.due(arrival_ns) {
+                tracing::warn!(
+                    box_id = self.box_id,
+                    records = queued,
+                    frames_dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
+                    "skin frame dropped: the queue to the control thread is full (the box sends more \
+                     records than the control loop drains, or the loop was held up)"
+                );
+            }
+            self.frames_lost(arrival_ns);
+            return;
+        }
+        self.ask_snapshot_if_wanted(arrival_ns);
+        self.after_queued(arrival_ns);
+    }
 
+    /// The records of the accepted frame that end here (ACKs: answers to this daemon's commands;
+    /// STATUS: the box's cells online); returns how many of them go to the control thread.
+    fn take_link_records(&mut self, arrival_ns: u64, late: bool) -> usize {
         // Only records the control thread uses are queued; ACKs and unknown records end here.
         let mut queued = 0usize;
         for r in self.accept.records() {
@@ -237,7 +260,7 @@ impl FrameHandler {
                         );
                     }
                 }
-                Record::Status(_) if frame.late => queued += 1, // a newer STATUS came before
+                Record::Status(_) if late => queued += 1, // a newer STATUS came before
                 Record::Status(st) => {
                     queued += 1;
                     // Another number of cells online than before (or missing at the first
@@ -257,32 +280,26 @@ impl FrameHandler {
                 _ => {}
             }
         }
-        let marker = SkinInput::Frame { box_id: self.box_id, arrival_ns, gaps, order: frame.order };
-        let items = self.accept.records().iter().filter(|r| is_queued(r)).map(|r| SkinInput::Record(*r));
-        if !self.queue.push_all(queued + 1, std::iter::once(marker).chain(items)) {
-            // Dropped whole (runtime::queue's policy): one frame lost.
-            BoxCounters::add(&self.counters.queue_drops, 1);
-            if self.queue_warning.due(arrival_ns) {
-                tracing::warn!(
-                    box_id = self.box_id,
-                    records = queued,
-                    frames_dropped_so_far = self.counters.queue_drops.load(Ordering::Relaxed),
-                    "skin frame dropped: the queue to the control thread is full (the box sends more \
-                     records than the control loop drains, or the loop was held up)"
-                );
-            }
-            self.frames_lost(arrival_ns);
+        queued
+    }
+
+    /// A keyframe asked for when event-mode state may have been lost, at most once per interval.
+    fn ask_snapshot_if_wanted(&mut self, arrival_ns: u64) {
+        if !self.snapshot_wanted {
             return;
         }
-        if self.snapshot_wanted {
-            if !self.commander.in_event_mode() {
-                self.snapshot_wanted = false;
-            } else if self.keyframe_requests.due(arrival_ns) {
-                self.snapshot_wanted = false;
-                BoxCounters::add(&self.counters.keyframe_requests, 1);
-                self.commander.request_keyframe();
-            }
+        if !self.commander.in_event_mode() {
+            self.snapshot_wanted = false;
+        } else if self.keyframe_requests.due(arrival_ns) {
+            self.snapshot_wanted = false;
+            BoxCounters::add(&self.counters.keyframe_requests, 1);
+            self.commander.request_keyframe();
         }
+    }
+
+    /// After a frame was queued: unknown cells counted, the noise collection fed, and a resting
+    /// control loop woken when the frame may move the skin state.
+    fn after_queued(&mut self, arrival_ns: u64) {
         let collecting = self.noise.is_collecting();
         self.noise_batch.clear();
         let mut news = false;
@@ -359,13 +376,13 @@ mod tests {
     use skin_protocol::{Command, Flags, FrameHeader, Mode, Status};
 
     use super::*;
-    use crate::runtime::frame_accept::MIN_QUEUE_CAPACITY;
     use crate::runtime::logging::logged;
+    use crate::runtime::params::MIN_QUEUE_CAPACITY;
     use crate::runtime::queue::{RecordConsumer, record_queue};
 
     /// A frame handler whose box's command address is `box_rx` (to see its requests).
     fn handler(box_rx: &UdpSocket) -> (FrameHandler, RecordConsumer<SkinInput>) {
-        let commander = Arc::new(crate::runtime::daemon::commands::tests::commander(box_rx));
+        let commander = Arc::new(crate::daemon::commands::tests::commander(box_rx));
         // The smallest queue the config accepts.
         let (producer, consumer) = record_queue::<SkinInput>(MIN_QUEUE_CAPACITY);
         let frames = FrameHandler::new(
@@ -624,7 +641,7 @@ mod tests {
     /// DATA and the EVENT.
     #[test]
     fn the_forward_compat_vector_counts_one_unknown_record_and_one_frame_with_unknown_flags() {
-        let spec = include_str!("../../../protocol/SPEC.md");
+        let spec = include_str!("../../protocol/SPEC.md");
         let block = spec.split("```hex name=frame-forward-compat").nth(1).and_then(|b| b.split("```").next()).unwrap();
         let bytes: Vec<u8> = block.split_whitespace().map(|h| u8::from_str_radix(h, 16).unwrap()).collect();
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();

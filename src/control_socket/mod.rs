@@ -43,8 +43,8 @@ pub use limits::{
 pub use noise::SharedNoise;
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};
 pub use proto::{
-    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, LastRtdeError,
-    MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Percentiles, RecordingStatus, Reply, Request, RequestCounters,
-    RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    BoxSetupStatus, BoxStatus, CellBaseline, FaultCount, LastFault, LastRtdeError, MAX_BASELINES_PER_REQUEST,
+    MAX_REQUEST_BYTES, Percentiles, RecordingStatus, Reply, Request, RequestCounters, RestStatus, RtdeStatus,
+    StatusReport, ThreadCpu,
 };
 pub use server::{ControlHandler, Dispatcher, bind, serve, serve_with, socket_path};

@@ -8,14 +8,15 @@ use std::sync::{Arc, Mutex};
 
 use super::params::{Params, ParamsSlot};
 use super::proto::{
-    Behaviour, BoxCounters, BoxSetupStatus, CellBaseline, FaultCount, LastFault, LastRtdeError, Percentiles,
-    RequestCounters, RestStatus, RtdeStatus, StatusReport, ThreadCpu,
+    BoxSetupStatus, BoxStatus, CellBaseline, FaultCount, LastFault, LastRtdeError, Percentiles, RequestCounters,
+    RestStatus, RtdeStatus, StatusReport, ThreadCpu,
 };
 use super::server::ControlHandler;
 use crate::calibration::NoiseCollector;
 use crate::calibration::NoiseReport;
 use crate::config::FusionReach;
-use crate::runtime::stats::RecordKinds;
+use crate::control::behaviour::Preset;
+use crate::pipeline::accept::counters::{BoxCountersSnapshot, RecordKinds};
 use crate::skin::SkinMode;
 
 /// Feeds the collector; called once per `noise_fetch` while collecting, with the fetch number.
@@ -32,7 +33,7 @@ struct Noise {
 pub struct MockHandler {
     pub slot: Arc<ParamsSlot>,
     pub mode: Mutex<SkinMode>,
-    pub behaviour: Mutex<Behaviour>,
+    pub behaviour: Mutex<Preset>,
     pub faulted: Mutex<Option<String>>,
     pub collecting: AtomicBool,
     pub baselines: Mutex<Vec<CellBaseline>>,
@@ -48,7 +49,7 @@ impl MockHandler {
         Self {
             slot: Arc::new(ParamsSlot::new(params)),
             mode: Mutex::new(SkinMode::Data),
-            behaviour: Mutex::new(Behaviour::Reactive),
+            behaviour: Mutex::new(Preset::Reactive),
             faulted: Mutex::new(None),
             collecting: AtomicBool::new(false),
             baselines: Mutex::new(Vec::new()),
@@ -89,15 +90,17 @@ impl ControlHandler for MockHandler {
             lateness_us: Percentiles { p50: 31.0, p99: 48.0, p999: 210.0, max: 950.0 },
             compute_us: Percentiles { p50: 12.0, p99: 20.0, p999: 41.0, max: 77.0 },
             compute_total_us: 75_000.0,
-            boxes: vec![BoxCounters {
-                id: 1,
-                frames: 1000,
-                records: 25300,
-                bytes: 404800,
+            boxes: vec![BoxStatus {
+                counters: BoxCountersSnapshot {
+                    box_id: 1,
+                    frames: 1000,
+                    records: 25300,
+                    bytes: 404800,
+                    kinds: RecordKinds { data: 25290, heartbeats: 10, ..RecordKinds::default() },
+                    ..BoxCountersSnapshot::default()
+                },
                 last_heard_ms: Some(3.0),
-                kinds: RecordKinds { data: 25290, heartbeats: 10, ..RecordKinds::default() },
                 setup: BoxSetupStatus { rate_hz: 250, event_delta_force: 5, event_delta_proximity: 96 },
-                ..BoxCounters::default()
             }],
             threads: vec![
                 ThreadCpu { name: "skind".into(), cpu_percent: 1.25, ..ThreadCpu::default() },
@@ -152,7 +155,7 @@ impl ControlHandler for MockHandler {
         Ok(())
     }
 
-    fn set_behaviour(&self, behaviour: Behaviour) -> Result<(), String> {
+    fn set_behaviour(&self, behaviour: Preset) -> Result<(), String> {
         self.log(format!("set_behaviour {}", behaviour.name()));
         *lock(&self.behaviour) = behaviour;
         Ok(())

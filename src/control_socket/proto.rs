@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::params::Params;
 use crate::calibration::NoiseReport;
 use crate::config::schema::SkinModeDef;
+use crate::control::behaviour::Preset;
 use crate::skin::SkinMode;
 
 /// An optional [`SkinMode`], spelt as the config spells a mode.
@@ -28,41 +29,36 @@ mod optional_mode {
         Ok(Option::<Mode>::deserialize(d)?.map(|Mode(m)| m))
     }
 }
-use crate::runtime::stats::RecordKinds;
+use crate::pipeline::accept::counters::BoxCountersSnapshot;
 
 /// Longest request line accepted [bytes, without the newline].
 pub const MAX_REQUEST_BYTES: usize = 64 * 1024;
 
-/// Behaviour presets of the controller fusion (the config's `control.behaviour`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Behaviour {
+/// [`Preset`] on the wire, spelt as the config spells it (`control.behaviour`, [`Preset::name`]).
+#[derive(Serialize, Deserialize)]
+#[serde(remote = "Preset", rename_all = "kebab-case")]
+enum PresetDef {
     Reactive,
     JointCompliant,
     JointSpline,
     Kinesthetic,
 }
 
-impl Behaviour {
-    pub const ALL: [Behaviour; 4] =
-        [Behaviour::Reactive, Behaviour::JointCompliant, Behaviour::JointSpline, Behaviour::Kinesthetic];
+/// An optional [`Preset`], spelt as [`PresetDef`].
+mod optional_preset {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    pub fn name(self) -> &'static str {
-        match self {
-            Behaviour::Reactive => "reactive",
-            Behaviour::JointCompliant => "joint-compliant",
-            Behaviour::JointSpline => "joint-spline",
-            Behaviour::Kinesthetic => "kinesthetic",
-        }
+    use crate::control::behaviour::Preset;
+
+    #[derive(Serialize, Deserialize)]
+    struct Named(#[serde(with = "super::PresetDef")] Preset);
+
+    pub fn serialize<S: Serializer>(preset: &Option<Preset>, s: S) -> Result<S::Ok, S::Error> {
+        preset.map(Named).serialize(s)
     }
-}
 
-impl std::str::FromStr for Behaviour {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Behaviour::ALL.into_iter().find(|b| b.name() == s).ok_or_else(|| {
-            format!("unknown behaviour `{s}`; allowed: {}", Behaviour::ALL.map(Behaviour::name).join(", "))
-        })
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Preset>, D::Error> {
+        Ok(Option::<Named>::deserialize(d)?.map(|Named(p)| p))
     }
 }
 
@@ -98,7 +94,8 @@ pub enum Request {
         mode: SkinMode,
     },
     SetBehaviour {
-        behaviour: Behaviour,
+        #[serde(with = "PresetDef")]
+        behaviour: Preset,
     },
     /// Leaves Faulted once the cause has cleared (manual recovery).
     Recover,
@@ -112,16 +109,11 @@ pub enum Request {
         histograms: bool,
     },
     /// New per-cell baselines (e.g. from `skinctl tune --apply`), applied at a tick boundary.
-    SetBaselines {
-        cells: Vec<CellBaseline>,
-    },
+    SetBaselines { cells: Vec<CellBaseline> },
     /// New send-on-delta thresholds of every box (`[skin] event_delta_force`,
     /// `event_delta_proximity`, raw counts): SET_THRESHOLD to every box now, and with every
     /// set-up from then on. `{"cmd":"set_event_deltas","force":6,"proximity":150}`
-    SetEventDeltas {
-        force: u16,
-        proximity: u16,
-    },
+    SetEventDeltas { force: u16, proximity: u16 },
 }
 
 impl Request {
@@ -176,8 +168,8 @@ pub struct Reply {
     pub version: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none", with = "optional_mode")]
     pub mode: Option<SkinMode>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub behaviour: Option<Behaviour>,
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "optional_preset")]
+    pub behaviour: Option<Preset>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -203,63 +195,16 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-/// Counters of one interface box (issue 7's ingress counters).
+/// One interface box in the status: its ingress counters (the daemon's own
+/// [`BoxCountersSnapshot`], flattened into this object), how long ago it was heard and what it
+/// is commanded.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct BoxCounters {
-    pub id: u16,
-    pub frames: u64,
-    pub records: u64,
-    pub bytes: u64,
-    pub malformed: u64,
-    pub foreign_sources: u64,
-    pub unknown_cells: u64,
-    /// Records of a type this daemon does not know, skipped (SPEC.md 5): the box speaks a later
-    /// protocol version.
-    #[serde(default)]
-    pub unknown_records: u64,
-    /// Frames that set reserved header flag bits (SPEC.md 5): a later protocol version too.
-    #[serde(default)]
-    pub unknown_flags: u64,
-    /// Frames lost (SPEC.md 3.3): sequence numbers skipped.
-    pub sequence_gaps: u64,
-    /// Frames received again: not applied.
-    #[serde(default)]
-    pub duplicates: u64,
-    /// Late (reordered) frames inside the sequence window: applied where newer than a cell's state.
-    #[serde(default)]
-    pub reordered: u64,
-    /// Frames outside the sequence window (stale, or far ahead): not applied.
-    #[serde(default)]
-    pub out_of_window: u64,
-    /// New sequences started without RESTART (a run of frames outside the window).
-    #[serde(default)]
-    pub resyncs: u64,
-    /// Frames with RESTART, and resyncs behind the newest: the box restarted.
-    #[serde(default)]
-    pub restarts: u64,
-    /// ACKs of COMMAND sequences this daemon never sent: neither acknowledgements nor rejections.
-    #[serde(default)]
-    pub unsolicited_acks: u64,
-    /// Frames dropped whole because the queue to the control thread was full.
-    pub queue_drops: u64,
-    /// Datagrams the kernel dropped before skind read them (receive buffer full, any source).
-    #[serde(default)]
-    pub kernel_drops: u64,
-    /// Frames the box flagged OVERFLOW (it dropped records itself).
-    #[serde(default)]
-    pub box_overflows: u64,
-    /// Keyframes asked for because event-mode frames may have been lost.
-    #[serde(default)]
-    pub keyframe_requests: u64,
-    /// SET_MODE sent again because the box streamed in another mode or restarted.
-    #[serde(default)]
-    pub mode_resends: u64,
+pub struct BoxStatus {
+    #[serde(flatten)]
+    pub counters: BoxCountersSnapshot,
     /// How long ago the box's newest frame arrived [ms]; absent: not heard yet.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_heard_ms: Option<f64>,
-    /// `records` by kind (data, force / proximity / other events, keyframes, heartbeats).
-    #[serde(default)]
-    pub kinds: RecordKinds,
     /// What the daemon commands the box into with every SET_MODE (docs/runtime.md, "Box set-up").
     #[serde(default)]
     pub setup: BoxSetupStatus,
@@ -370,7 +315,8 @@ pub struct StatusReport {
     pub reason: Option<String>,
     #[serde(with = "SkinModeDef")]
     pub mode: SkinMode,
-    pub behaviour: Behaviour,
+    #[serde(with = "PresetDef")]
+    pub behaviour: Preset,
     pub uptime_s: f64,
     pub cells_total: u32,
     pub cells_active: u32,
@@ -391,7 +337,7 @@ pub struct StatusReport {
     /// waking up).
     #[serde(default)]
     pub compute_total_us: f64,
-    pub boxes: Vec<BoxCounters>,
+    pub boxes: Vec<BoxStatus>,
     pub threads: Vec<ThreadCpu>,
     pub rtde: RtdeStatus,
     #[serde(default)]
@@ -483,8 +429,8 @@ mod tests {
     /// the reply reads back whole, and a `null` age (what an infinite one became) reads as none.
     #[test]
     fn a_status_reply_without_robot_state_can_be_read_back() {
-        use crate::runtime::control_socket::ControlHandler;
-        use crate::runtime::control_socket::mock::MockHandler;
+        use crate::control_socket::ControlHandler;
+        use crate::control_socket::mock::MockHandler;
         let params = super::super::Params {
             thresholds: crate::skin::Thresholds {
                 f_c_th: 0.015,
@@ -516,7 +462,7 @@ mod tests {
         let r: Request = serde_json::from_str(r#"{"cmd":"set_params","values":{"f_c_th":0.02}}"#).unwrap();
         assert_eq!(r, Request::SetParams { values: [("f_c_th".to_string(), 0.02)].into() });
         let r: Request = serde_json::from_str(r#"{"cmd":"set_behaviour","behaviour":"joint-compliant"}"#).unwrap();
-        assert_eq!(r, Request::SetBehaviour { behaviour: Behaviour::JointCompliant });
+        assert_eq!(r, Request::SetBehaviour { behaviour: Preset::JointCompliant });
         let r: Request = serde_json::from_str(r#"{"cmd":"set_mode","mode":"event"}"#).unwrap();
         assert_eq!(r, Request::SetMode { mode: SkinMode::Event });
         let r: Request = serde_json::from_str(r#"{"cmd":"noise_fetch"}"#).unwrap();
@@ -537,7 +483,7 @@ mod tests {
             Request::GetParams,
             Request::SetParams { values: BTreeMap::new() },
             Request::SetMode { mode: SkinMode::Data },
-            Request::SetBehaviour { behaviour: Behaviour::Reactive },
+            Request::SetBehaviour { behaviour: Preset::Reactive },
             Request::Recover,
             Request::NoiseStart,
             Request::NoiseStop,
@@ -560,7 +506,7 @@ mod tests {
     fn replies_carry_only_what_they_have() {
         assert_eq!(serde_json::to_string(&Reply::ok()).unwrap(), r#"{"ok":true}"#);
         assert_eq!(serde_json::to_string(&Reply::error("no")).unwrap(), r#"{"ok":false,"error":"no"}"#);
-        assert_eq!("kinesthetic".parse::<Behaviour>(), Ok(Behaviour::Kinesthetic));
-        assert!("x".parse::<Behaviour>().unwrap_err().contains("reactive, joint-compliant"));
+        assert_eq!("kinesthetic".parse::<Preset>(), Ok(Preset::Kinesthetic));
+        assert!("x".parse::<Preset>().unwrap_err().contains("reactive, joint-compliant"));
     }
 }
