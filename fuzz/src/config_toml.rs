@@ -16,11 +16,11 @@
 use std::path::{Path, PathBuf};
 
 use skind::config::{Config, ConfigErrors, FusionReach};
-use skind::pipeline::{Pipeline, RobotInput, TickInput};
-use skind::rtde::{ProgramParams, SessionConfig, render_program};
 use skind::control_socket::writeback;
 use skind::control_socket::{CellBaseline, PARAM_KEYS, Params};
 use skind::daemon::BoxSetup;
+use skind::pipeline::{Pipeline, RobotInput, TickInput};
+use skind::rtde::{ProgramParams, SessionConfig, render_program};
 use skind::runtime::net::SocketConfig;
 use skind::skin::CellIndex;
 use skind::skin::{Gains, SkinMode, SkinParams, Thresholds};

@@ -19,8 +19,7 @@ use skind::config::FusionReach;
 use skind::control_socket::mock::MockHandler;
 use skind::control_socket::server::{Line, read_line_bounded};
 use skind::control_socket::{
-    BaselineSlot, CellBaseline, ControlHandler, Dispatcher, MAX_REQUEST_BYTES, Params, Reply, Request,
-    StatusReport,
+    BaselineSlot, CellBaseline, ControlHandler, Dispatcher, MAX_REQUEST_BYTES, Params, Reply, Request, StatusReport,
 };
 use skind::skin::SkinMode;
 

@@ -28,15 +28,16 @@ use skin_protocol::{
     Status,
 };
 use skind::config::Config;
-use skind::pipeline::{FrameStamp, Pipeline, RobotInput, SkinInput, SkinState, TickInput};
 use skind::control_socket::SharedNoise;
 use skind::daemon::commands::AckLog;
 use skind::daemon::{BoxCommander, BoxSetup, FrameHandler};
+use skind::pipeline::accept::counters::{BoxCounters, BoxCountersSnapshot};
+use skind::pipeline::accept::{FrameAcceptor, MAX_RECORDS, Refused};
+use skind::pipeline::{FrameStamp, Pipeline, RobotInput, SkinInput, SkinState, TickInput};
 use skind::runtime::doorbell::Doorbell;
-use skind::pipeline::accept::{FrameAcceptor, MAX_RECORDS, MIN_QUEUE_CAPACITY, Refused};
+use skind::runtime::params::MIN_QUEUE_CAPACITY;
 use skind::runtime::queue::{RecordConsumer, record_queue};
 use skind::runtime::rt::monotonic_ns;
-use skind::pipeline::accept::counters::{BoxCounters, BoxCountersSnapshot};
 use skind::skin::CellIndex;
 use skind::skin::SkinMode;
 
