@@ -11,7 +11,6 @@ use super::read::{self, FileKind};
 use super::schema::{CellEntry, CellsFile, ConfigFile};
 use super::validate::{self, Problems};
 use super::validated::Config;
-use crate::model::{DhJoint, JointLimits, LinkInertial, RobotModel};
 
 struct Source {
     path: PathBuf,
@@ -295,6 +294,26 @@ fn check_reach(file: &ConfigFile, rows: &[CellEntry], problems: &mut Problems) {
     }
 }
 
+impl Config {
+    /// This configuration with `edit` applied to its schema, checked again as a loaded file is
+    /// (the cell rows stay). Errors name the file and key, without a line.
+    pub fn with_edits(&self, edit: impl FnOnce(&mut ConfigFile)) -> Result<Config, ConfigErrors> {
+        let mut file = self.file().clone();
+        edit(&mut file);
+        revalidate(self.path(), file, self.cell_rows().to_vec())
+    }
+
+    /// This configuration with the cell table `rows` (in place of the inline rows or the cells
+    /// file's), checked again.
+    pub fn with_cells(&self, rows: Vec<CellEntry>) -> Result<Config, ConfigErrors> {
+        let mut file = self.file().clone();
+        if file.skin.cells_file.is_none() {
+            file.skin.cells = rows.clone();
+        }
+        revalidate(self.path(), file, rows)
+    }
+}
+
 /// Checks an edited schema `file` with the cell rows `rows` (inline in the file, or those its
 /// cells file gave) as [`resolve`] checks a read one, and builds the [`Config`]. The errors name
 /// the file and the key; there is no text to place them in.
@@ -313,32 +332,4 @@ pub(super) fn revalidate(path: &Path, file: ConfigFile, rows: Vec<CellEntry>) ->
         return Err(ConfigErrors(errors));
     }
     Ok(Config::build(path.to_path_buf(), file, rows))
-}
-
-/// The robot of `[robot]`: a built-in model or the custom DH table.
-pub(super) fn robot_model(file: &ConfigFile) -> RobotModel {
-    match file.robot.model.as_str() {
-        "ur5e" => RobotModel::ur5e(),
-        "custom" => {
-            let j = &file.robot.joints;
-            RobotModel {
-                name: "custom".into(),
-                dh: core::array::from_fn(|l| DhJoint {
-                    a: j[l].a,
-                    d: j[l].d,
-                    alpha: j[l].alpha,
-                    theta_offset: j[l].theta_offset,
-                }),
-                links: core::array::from_fn(|l| LinkInertial { mass: j[l].mass, com: j[l].com, inertia: j[l].inertia }),
-                limits: core::array::from_fn(|l| JointLimits {
-                    q_min: j[l].q_min,
-                    q_max: j[l].q_max,
-                    qd_max: j[l].qd_max,
-                    tau_max: j[l].tau_max,
-                }),
-                gravity: [0.0, 0.0, -9.81],
-            }
-        }
-        _ => RobotModel::ur5(),
-    }
 }

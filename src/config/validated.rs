@@ -4,10 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use super::error::ConfigErrors;
 use super::schema::{CellEntry, ConfigFile, ControlGains, ControlSection, ControlWeights};
 use crate::control::behaviour::{BehaviourParams, JointGains, Limits, Preset, ResolverParams, Weights};
-use crate::model::RobotModel;
+use crate::model::{DhJoint, JointLimits, LinkInertial, RobotModel};
 use crate::pipeline::PipelineParams;
 use crate::pipeline::supervisor::SupervisorConfig;
 use crate::rtde::RtdeParams;
@@ -34,7 +33,7 @@ pub struct Config {
 impl Config {
     /// Builds the core's parameters of a checked `file` and its cell `rows`.
     pub(super) fn build(path: PathBuf, file: ConfigFile, rows: Vec<CellEntry>) -> Self {
-        let robot = super::resolve::robot_model(&file);
+        let robot = robot_model(&file);
         let first_box = file.skin.boxes.first().map_or(0, |b| b.id);
         let cells = rows
             .iter()
@@ -132,23 +131,33 @@ impl Config {
             rest_velocity: rt.rest_velocity,
         }
     }
+}
 
-    /// This configuration with `edit` applied to its schema, checked again as a loaded file is
-    /// (the cell rows stay). Errors name the file and key, without a line.
-    pub fn with_edits(&self, edit: impl FnOnce(&mut ConfigFile)) -> Result<Config, ConfigErrors> {
-        let mut file = self.file.clone();
-        edit(&mut file);
-        super::resolve::revalidate(&self.path, file, self.rows.clone())
-    }
-
-    /// This configuration with the cell table `rows` (in place of the inline rows or the cells
-    /// file's), checked again.
-    pub fn with_cells(&self, rows: Vec<CellEntry>) -> Result<Config, ConfigErrors> {
-        let mut file = self.file.clone();
-        if file.skin.cells_file.is_none() {
-            file.skin.cells = rows.clone();
+/// The robot of `[robot]`: a built-in model or the custom DH table.
+fn robot_model(file: &ConfigFile) -> RobotModel {
+    match file.robot.model.as_str() {
+        "ur5e" => RobotModel::ur5e(),
+        "custom" => {
+            let j = &file.robot.joints;
+            RobotModel {
+                name: "custom".into(),
+                dh: core::array::from_fn(|l| DhJoint {
+                    a: j[l].a,
+                    d: j[l].d,
+                    alpha: j[l].alpha,
+                    theta_offset: j[l].theta_offset,
+                }),
+                links: core::array::from_fn(|l| LinkInertial { mass: j[l].mass, com: j[l].com, inertia: j[l].inertia }),
+                limits: core::array::from_fn(|l| JointLimits {
+                    q_min: j[l].q_min,
+                    q_max: j[l].q_max,
+                    qd_max: j[l].qd_max,
+                    tau_max: j[l].tau_max,
+                }),
+                gravity: [0.0, 0.0, -9.81],
+            }
         }
-        super::resolve::revalidate(&self.path, file, rows)
+        _ => RobotModel::ur5(),
     }
 }
 
