@@ -43,7 +43,8 @@ pub struct ThreadSample {
     pub core: Option<usize>,
 }
 
-fn clock_ticks_per_s() -> f64 {
+/// Clock ticks per second of /proc's CPU times (`_SC_CLK_TCK`; 100 when unknown).
+pub fn clock_ticks_per_s() -> f64 {
     // SAFETY: sysconf has no preconditions.
     let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
     if t > 0 { t as f64 } else { 100.0 }

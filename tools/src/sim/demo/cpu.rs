@@ -1,12 +1,6 @@
 //! CPU seconds of the process and of named threads, from /proc (Linux).
 
-use skind::daemon::cpu::{process_cpu_s, stat_ticks};
-
-fn ticks_per_s() -> f64 {
-    // SAFETY: sysconf has no preconditions.
-    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    if t > 0 { t as f64 } else { 100.0 }
-}
+use skind::daemon::cpu::{clock_ticks_per_s, process_cpu_s, stat_ticks};
 
 /// user + sys of the whole process [s].
 pub fn process_s() -> f64 {
@@ -26,5 +20,5 @@ pub fn threads_s(name: &str) -> f64 {
             ticks += t;
         }
     }
-    ticks as f64 / ticks_per_s()
+    ticks as f64 / clock_ticks_per_s()
 }
