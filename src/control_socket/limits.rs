@@ -28,9 +28,9 @@ pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(2);
 /// reply be taken within this of being ready; then it is closed.
 pub const RESERVED_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// The connection limits; [`Limits::DEFAULT`] in the daemon, shorter ones in tests.
+/// The connection limits; [`ConnectionLimits::DEFAULT`] in the daemon, shorter ones in tests.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Limits {
+pub struct ConnectionLimits {
     /// [`MAX_CONNECTIONS`].
     pub connections: usize,
     /// [`RESERVED_CONNECTIONS`].
@@ -43,8 +43,8 @@ pub struct Limits {
     pub reserved_request: Duration,
 }
 
-impl Limits {
-    pub const DEFAULT: Limits = Limits {
+impl ConnectionLimits {
+    pub const DEFAULT: ConnectionLimits = ConnectionLimits {
         connections: MAX_CONNECTIONS,
         reserved: RESERVED_CONNECTIONS,
         idle: IDLE_TIMEOUT,
@@ -65,9 +65,9 @@ impl Limits {
     }
 }
 
-impl Default for Limits {
+impl Default for ConnectionLimits {
     fn default() -> Self {
-        Limits::DEFAULT
+        ConnectionLimits::DEFAULT
     }
 }
 
@@ -103,7 +103,7 @@ enum Wait {
 #[derive(Debug, Clone, Copy)]
 pub struct Deadline {
     slot: Slot,
-    limits: Limits,
+    limits: ConnectionLimits,
     wait: Wait,
     /// Where an ordinary connection's idle time runs from: the connect or the last reply.
     idle_from: Instant,
@@ -112,7 +112,7 @@ pub struct Deadline {
 
 impl Deadline {
     /// A connection accepted at `now`.
-    pub fn new(slot: Slot, limits: Limits, now: Instant) -> Self {
+    pub fn new(slot: Slot, limits: ConnectionLimits, now: Instant) -> Self {
         let until = match slot {
             Slot::Ordinary => now + limits.idle,
             Slot::Reserved => now + limits.reserved_request,
@@ -183,7 +183,7 @@ mod tests {
     #[test]
     fn an_ordinary_connection_runs_idle_line_and_reply_deadlines() {
         let t0 = Instant::now();
-        let mut d = Deadline::new(Slot::Ordinary, Limits::DEFAULT, t0);
+        let mut d = Deadline::new(Slot::Ordinary, ConnectionLimits::DEFAULT, t0);
         assert_eq!((d.until(), d.expiry()), (t0 + 10 * S, Expiry::Idle));
         d.line_started(t0 + 9 * S);
         assert_eq!((d.until(), d.expiry()), (t0 + 11 * S, Expiry::Stalled));
@@ -199,7 +199,7 @@ mod tests {
     #[test]
     fn blank_lines_do_not_keep_a_connection_open() {
         let t0 = Instant::now();
-        let mut d = Deadline::new(Slot::Ordinary, Limits::DEFAULT, t0);
+        let mut d = Deadline::new(Slot::Ordinary, ConnectionLimits::DEFAULT, t0);
         for k in 1..10 {
             d.line_started(t0 + k * S);
             d.blank_line();
@@ -212,7 +212,7 @@ mod tests {
     #[test]
     fn a_reserved_connection_serves_one_request_within_its_timeout() {
         let t0 = Instant::now();
-        let mut d = Deadline::new(Slot::Reserved, Limits::DEFAULT, t0);
+        let mut d = Deadline::new(Slot::Reserved, ConnectionLimits::DEFAULT, t0);
         assert_eq!((d.until(), d.expiry()), (t0 + S, Expiry::Idle));
         d.line_started(t0 + S / 2);
         assert_eq!((d.until(), d.expiry()), (t0 + S, Expiry::Stalled));
@@ -227,7 +227,7 @@ mod tests {
     #[test]
     fn the_full_refusal_counts_every_slot() {
         assert_eq!(
-            Limits::DEFAULT.full_message(),
+            ConnectionLimits::DEFAULT.full_message(),
             "control socket full: 18 connections busy (16 ordinary, 2 reserved for status, get_params, recover, \
              set_mode, set_behaviour); idle ones close after 10 s, try again"
         );

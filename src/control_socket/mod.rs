@@ -37,8 +37,8 @@ pub mod writeback;
 pub use baselines::{BaselineReader, BaselineSlot};
 pub use client::{Client, ClientError};
 pub use limits::{
-    Deadline, Expiry, IDLE_TIMEOUT, Limits, MAX_CONNECTIONS, REQUEST_TIMEOUT, RESERVED_CONNECTIONS, RESERVED_TIMEOUT,
-    Slot,
+    ConnectionLimits, Deadline, Expiry, IDLE_TIMEOUT, MAX_CONNECTIONS, REQUEST_TIMEOUT, RESERVED_CONNECTIONS,
+    RESERVED_TIMEOUT, Slot,
 };
 pub use noise::SharedNoise;
 pub use params::{PARAM_KEYS, Params, ParamsReader, ParamsSlot};

@@ -19,7 +19,7 @@ use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 use super::finite::non_finite_in;
-use super::limits::{Deadline, Expiry, Limits, Slot};
+use super::limits::{ConnectionLimits, Deadline, Expiry, Slot};
 use super::params::Params;
 use super::proto::{
     CellBaseline, MAX_BASELINES_PER_REQUEST, MAX_REQUEST_BYTES, Reply, Request, RequestCounters, StatusReport,
@@ -297,13 +297,17 @@ impl<H: ControlHandler> Dispatcher<H> {
 }
 
 /// Serves the socket forever (until the task is dropped or accept fails fatally), with
-/// [`Limits::DEFAULT`].
+/// [`ConnectionLimits::DEFAULT`].
 pub async fn serve<H: ControlHandler>(listener: UnixListener, handler: Arc<H>) -> io::Result<()> {
-    serve_with(listener, handler, Limits::DEFAULT).await
+    serve_with(listener, handler, ConnectionLimits::DEFAULT).await
 }
 
 /// [`serve`] with other limits (tests use shorter timeouts).
-pub async fn serve_with<H: ControlHandler>(listener: UnixListener, handler: Arc<H>, limits: Limits) -> io::Result<()> {
+pub async fn serve_with<H: ControlHandler>(
+    listener: UnixListener,
+    handler: Arc<H>,
+    limits: ConnectionLimits,
+) -> io::Result<()> {
     let dispatcher = Arc::new(Dispatcher::new(handler));
     let ordinary = Arc::new(Semaphore::new(limits.connections));
     let reserved = Arc::new(Semaphore::new(limits.reserved));
@@ -390,7 +394,7 @@ async fn connection<H: ControlHandler>(
     stream: UnixStream,
     d: &Arc<Dispatcher<H>>,
     slot: Slot,
-    limits: Limits,
+    limits: ConnectionLimits,
     permit: OwnedSemaphorePermit,
 ) {
     let (r, mut w) = stream.into_split();
@@ -413,7 +417,7 @@ async fn exchange<H: ControlHandler>(
     w: &mut tokio::net::unix::OwnedWriteHalf,
     d: &Arc<Dispatcher<H>>,
     slot: Slot,
-    limits: Limits,
+    limits: ConnectionLimits,
 ) -> io::Result<Option<Expiry>> {
     let mut buf = Vec::with_capacity(1024);
     let mut deadline = Deadline::new(slot, limits, Instant::now());

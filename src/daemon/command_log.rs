@@ -11,7 +11,7 @@ use crate::skin::SkinMode;
 
 /// An acknowledged request to a box.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Request {
+pub enum BoxRequest {
     /// SET_MODE with the set-up (a mode switch).
     Mode(SkinMode),
     /// SET_THRESHOLD of the send-on-delta thresholds.
@@ -38,7 +38,7 @@ pub enum FireAndForget {
 #[derive(Debug, Clone, Copy)]
 struct Kind {
     limiter: LogLimiter,
-    newest: Option<Request>,
+    newest: Option<BoxRequest>,
 }
 
 /// The limiters of one box's command lines.
@@ -58,7 +58,7 @@ impl CommandLog {
     }
 
     /// `request` ended in `outcome` at `now_ns` (`error`: why it was not sent).
-    pub fn outcome(&mut self, request: Request, outcome: Outcome, error: Option<&std::io::Error>, now_ns: u64) {
+    pub fn outcome(&mut self, request: BoxRequest, outcome: Outcome, error: Option<&std::io::Error>, now_ns: u64) {
         let kind = &mut self.outcomes[request_index(request)][outcome as usize];
         kind.newest = Some(request);
         if let Some(folded) = kind.limiter.admit(now_ns) {
@@ -103,28 +103,28 @@ impl CommandLog {
 /// In the order of [`CommandLog::outcomes`]' second index.
 const OUTCOMES: [Outcome; 3] = [Outcome::Acknowledged, Outcome::NotAcknowledged, Outcome::NotSent];
 
-fn request_index(r: Request) -> usize {
+fn request_index(r: BoxRequest) -> usize {
     match r {
-        Request::Mode(_) => 0,
-        Request::EventDeltas { .. } => 1,
+        BoxRequest::Mode(_) => 0,
+        BoxRequest::EventDeltas { .. } => 1,
     }
 }
 
 /// The line of one outcome; `tail` ends it (the error, the count).
-fn log_outcome(box_id: u16, request: Request, outcome: Outcome, tail: &str) {
+fn log_outcome(box_id: u16, request: BoxRequest, outcome: Outcome, tail: &str) {
     match (request, outcome) {
-        (Request::Mode(mode), Outcome::Acknowledged) => tracing::info!(box_id, ?mode, "box switched mode{tail}"),
-        (Request::Mode(mode), Outcome::NotAcknowledged) => {
+        (BoxRequest::Mode(mode), Outcome::Acknowledged) => tracing::info!(box_id, ?mode, "box switched mode{tail}"),
+        (BoxRequest::Mode(mode), Outcome::NotAcknowledged) => {
             tracing::warn!(box_id, ?mode, "mode switch not acknowledged{tail}")
         }
-        (Request::Mode(mode), Outcome::NotSent) => tracing::warn!(box_id, ?mode, "mode switch not sent{tail}"),
-        (Request::EventDeltas { force, proximity }, Outcome::Acknowledged) => {
+        (BoxRequest::Mode(mode), Outcome::NotSent) => tracing::warn!(box_id, ?mode, "mode switch not sent{tail}"),
+        (BoxRequest::EventDeltas { force, proximity }, Outcome::Acknowledged) => {
             tracing::info!(box_id, force, proximity, "box took the event thresholds{tail}")
         }
-        (Request::EventDeltas { force, proximity }, Outcome::NotAcknowledged) => {
+        (BoxRequest::EventDeltas { force, proximity }, Outcome::NotAcknowledged) => {
             tracing::warn!(box_id, force, proximity, "event thresholds not acknowledged{tail}")
         }
-        (Request::EventDeltas { force, proximity }, Outcome::NotSent) => {
+        (BoxRequest::EventDeltas { force, proximity }, Outcome::NotSent) => {
             tracing::warn!(box_id, force, proximity, "event thresholds not sent{tail}")
         }
     }
@@ -148,7 +148,7 @@ mod tests {
         let mode = |i: u64| if i % 2 == 0 { SkinMode::Event } else { SkinMode::Data };
         let burst = logged(|| {
             for i in 0..200 {
-                log.outcome(Request::Mode(mode(i)), Outcome::NotAcknowledged, None, t0 + i * 5 * MS);
+                log.outcome(BoxRequest::Mode(mode(i)), Outcome::NotAcknowledged, None, t0 + i * 5 * MS);
             }
         });
         let lines: Vec<&str> = burst.lines().collect();
@@ -158,8 +158,8 @@ mod tests {
         assert!(!lines[0].contains("more in the last"), "{burst}");
 
         let later = logged(|| {
-            log.outcome(Request::Mode(SkinMode::Event), Outcome::Acknowledged, None, t0 + 2 * S);
-            log.outcome(Request::Mode(SkinMode::Data), Outcome::NotAcknowledged, None, t0 + 6 * S);
+            log.outcome(BoxRequest::Mode(SkinMode::Event), Outcome::Acknowledged, None, t0 + 2 * S);
+            log.outcome(BoxRequest::Mode(SkinMode::Data), Outcome::NotAcknowledged, None, t0 + 6 * S);
         });
         let lines: Vec<&str> = later.lines().collect();
         assert_eq!(lines.len(), 2, "{later}");
@@ -174,10 +174,10 @@ mod tests {
         let mut log = CommandLog::new(1);
         let t0 = 100 * S;
         let log_text = logged(|| {
-            log.outcome(Request::Mode(SkinMode::Event), Outcome::Acknowledged, None, t0);
-            log.outcome(Request::Mode(SkinMode::Data), Outcome::Acknowledged, None, t0 + 100 * MS);
-            log.outcome(Request::Mode(SkinMode::Event), Outcome::Acknowledged, None, t0 + 200 * MS);
-            log.outcome(Request::Mode(SkinMode::Data), Outcome::Acknowledged, None, t0 + 300 * MS);
+            log.outcome(BoxRequest::Mode(SkinMode::Event), Outcome::Acknowledged, None, t0);
+            log.outcome(BoxRequest::Mode(SkinMode::Data), Outcome::Acknowledged, None, t0 + 100 * MS);
+            log.outcome(BoxRequest::Mode(SkinMode::Event), Outcome::Acknowledged, None, t0 + 200 * MS);
+            log.outcome(BoxRequest::Mode(SkinMode::Data), Outcome::Acknowledged, None, t0 + 300 * MS);
             log.flush(t0 + 4 * S);
             log.flush(t0 + 5 * S);
             log.flush(t0 + 9 * S);
@@ -197,7 +197,7 @@ mod tests {
                 log.not_sent(FireAndForget::KeyframeRequest, &e, i * 100 * MS);
                 log.not_sent(FireAndForget::ModeResend, &e, i * 100 * MS);
             }
-            log.outcome(Request::EventDeltas { force: 7, proximity: 90 }, Outcome::NotSent, Some(&e), S);
+            log.outcome(BoxRequest::EventDeltas { force: 7, proximity: 90 }, Outcome::NotSent, Some(&e), S);
             log.flush(6 * S);
         });
         let lines: Vec<&str> = text.lines().collect();

@@ -16,7 +16,7 @@ use skin_protocol::{ALL_CELLS, ALL_CHANNELS, Command, Flags, FrameHeader, MAX_FR
 
 use socket2::Socket;
 
-use super::command_log::{CommandLog, FireAndForget, Outcome, Request};
+use super::command_log::{BoxRequest, CommandLog, FireAndForget, Outcome};
 use crate::pipeline::EVENT_MODALITIES;
 use crate::skin::{InterfaceBox, SkinMode, SkinParams, Transport};
 
@@ -298,7 +298,7 @@ impl BoxCommander {
 
     /// Logs what became of `request` ([`Self::set_mode`], [`Self::set_event_deltas`]); nothing
     /// for a receive-only box. Repeats of an outcome are folded ([`CommandLog`]).
-    pub fn report(&self, request: Request, result: &std::io::Result<bool>) {
+    pub fn report(&self, request: BoxRequest, result: &std::io::Result<bool>) {
         let (outcome, error) = match result {
             Ok(true) => (Outcome::Acknowledged, None),
             Ok(false) if !self.has_link() => return,

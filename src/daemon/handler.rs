@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use crossbeam_channel::Sender;
 
-use super::command_log::Request;
+use super::command_log::BoxRequest;
 use super::control::ControlRequest;
 use super::{Shared, cpu};
 use crate::calibration::NoiseReport;
@@ -191,7 +191,7 @@ impl ControlHandler for DaemonHandler {
             let commander = b.commander.clone();
             tokio::spawn(async move {
                 let result = commander.set_mode(mode).await;
-                commander.report(Request::Mode(mode), &result);
+                commander.report(BoxRequest::Mode(mode), &result);
             });
         }
         Ok(())
@@ -202,7 +202,7 @@ impl ControlHandler for DaemonHandler {
             let commander = b.commander.clone();
             tokio::spawn(async move {
                 let result = commander.set_event_deltas(force, proximity).await;
-                commander.report(Request::EventDeltas { force, proximity }, &result);
+                commander.report(BoxRequest::EventDeltas { force, proximity }, &result);
             });
         }
         Ok(format!(

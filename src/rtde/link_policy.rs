@@ -4,7 +4,7 @@
 //! performs the [`Action`]s that come back in their order. Nothing here reads a clock, touches a
 //! socket or logs: times are passed in and log lines are [`LinkEvent`]s.
 //!
-//! The link's states ([`LinkState`], docs/runtime.md "The daemon's wiring", docs/robot-program.md
+//! The link's states ([`RobotLinkState`], docs/runtime.md "The daemon's wiring", docs/robot-program.md
 //! "Startup order"): **Connecting** (the whole handshake, with backoff) -> **SessionStarted** (the
 //! session's first write is the neutral command) -> **Streaming** (per robot state: publish it,
 //! send the newest command, upload the program when it is due) -> on a loss back to Connecting
@@ -166,7 +166,7 @@ impl LinkPolicyConfig {
 
 /// The link's states (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LinkState {
+pub enum RobotLinkState {
     /// The whole handshake, with backoff; after a loss, once the reconnect wait has passed.
     Connecting,
     /// The handshake went through: the neutral command is the session's first write.
@@ -280,7 +280,7 @@ struct Program {
 #[derive(Debug, Clone)]
 pub struct LinkPolicy {
     cfg: LinkPolicyConfig,
-    state: LinkState,
+    state: RobotLinkState,
     /// The newest watchdog counter written (every send increments it).
     counter: i32,
     /// The wait before a reconnect after a session without a robot state.
@@ -300,7 +300,7 @@ impl LinkPolicy {
         let stateless = Backoff::new(cfg.stateless_max.min(Duration::from_millis(50)), cfg.stateless_max);
         Self {
             cfg,
-            state: LinkState::Connecting,
+            state: RobotLinkState::Connecting,
             counter: 0,
             stateless,
             program: Program {
@@ -322,13 +322,13 @@ impl LinkPolicy {
         &self.cfg
     }
 
-    pub fn state(&self) -> LinkState {
+    pub fn state(&self) -> RobotLinkState {
         self.state
     }
 
     /// A session is up (SessionStarted or Streaming).
     pub fn connected(&self) -> bool {
-        matches!(self.state, LinkState::SessionStarted | LinkState::Streaming)
+        matches!(self.state, RobotLinkState::SessionStarted | RobotLinkState::Streaming)
     }
 
     /// skind's program plays: a program plays and it echoed a counter of this session. The
@@ -358,7 +358,7 @@ impl LinkPolicy {
     /// Connecting -> SessionStarted: the handshake went through at `now_ns`. Before anything
     /// else the session overwrites the last session's command in the input registers.
     pub fn session_started(&mut self, info: &SessionInfo, now_ns: u64, out: &mut Vec<Action>) {
-        self.state = LinkState::SessionStarted;
+        self.state = RobotLinkState::SessionStarted;
         self.playing = false;
         self.foreign = false;
         out.push(Action::Log(LinkEvent::SessionStarted(*info)));
@@ -369,8 +369,8 @@ impl LinkPolicy {
 
     /// SessionStarted -> Streaming: the neutral command went out.
     pub fn neutral_sent(&mut self) {
-        if self.state == LinkState::SessionStarted {
-            self.state = LinkState::Streaming;
+        if self.state == RobotLinkState::SessionStarted {
+            self.state = RobotLinkState::Streaming;
         }
     }
 
@@ -378,16 +378,16 @@ impl LinkPolicy {
     /// failed): Done if the program was told to stop, otherwise Connecting again,
     /// after the stateless wait if the session got no robot state.
     pub fn stream_lost(&mut self, out: &mut Vec<Action>) {
-        let streamed = self.state == LinkState::Streaming;
+        let streamed = self.state == RobotLinkState::Streaming;
         self.playing = false;
         self.foreign = false;
         out.push(Action::Log(LinkEvent::StreamLost));
         if self.program_stopped {
-            self.state = LinkState::Done;
+            self.state = RobotLinkState::Done;
             out.push(Action::Finish);
             return;
         }
-        self.state = LinkState::Connecting;
+        self.state = RobotLinkState::Connecting;
         let after = if streamed && !self.session.got_state && !self.cfg.stateless_max.is_zero() {
             self.stateless.next_delay()
         } else {
@@ -513,7 +513,7 @@ impl LinkPolicy {
         }
         if was_ours && !ours {
             if self.program_stopped {
-                self.state = LinkState::Done;
+                self.state = RobotLinkState::Done;
                 out.push(Action::Finish);
                 return;
             }
@@ -756,7 +756,7 @@ mod tests {
                 Action::Send { command: neutral_command(1.0, 1), stale: false },
             ]
         );
-        assert_eq!(l.p.state(), LinkState::Streaming);
+        assert_eq!(l.p.state(), RobotLinkState::Streaming);
         assert!(l.p.connected() && !l.p.playing());
         let moving = OutputCommand { qd: [0.1; 6], stop: false };
         l.t += 2 * MS;
@@ -948,7 +948,7 @@ mod tests {
         // The neutral command did not go out: at once.
         l.take(|p, t, out| p.session_started(&info(), t, out));
         assert_eq!(l.take(|p, _, out| p.stream_lost(out))[1], Action::Reconnect { after: Duration::ZERO });
-        assert_eq!(l.p.state(), LinkState::Connecting);
+        assert_eq!(l.p.state(), RobotLinkState::Connecting);
     }
 
     /// The stateless wait never keeps the sessions' neutral commands from feeding the hold
@@ -1040,7 +1040,7 @@ mod tests {
         assert!(l.p.program_stopped());
         l.t += 2 * MS;
         assert_eq!(l.state(ended(program_status::STOPPED, echo)), [Action::Finish]);
-        assert_eq!(l.p.state(), LinkState::Done);
+        assert_eq!(l.p.state(), RobotLinkState::Done);
         let mut l = playing_link();
         l.take(|p, _, out| p.send(stop, false, out));
         assert_eq!(l.take(|p, _, out| p.stream_lost(out)), [Action::Log(LinkEvent::StreamLost), Action::Finish]);

@@ -32,7 +32,9 @@ pub use client::{
     Backoff, CommandWriter, RtdeSession, SessionConfig, SessionInfo, StateBuffer, StateReader, connect_with_backoff,
 };
 pub use error::{CodecError, RtdeError};
-pub use link_policy::{Action, LinkEvent, LinkPolicy, LinkPolicyConfig, LinkState, Newest, OutputCommand, UploadEnd};
+pub use link_policy::{
+    Action, LinkEvent, LinkPolicy, LinkPolicyConfig, Newest, OutputCommand, RobotLinkState, UploadEnd,
+};
 pub use ownership::{ProgramOwner, ProgramOwnership};
 pub use params::{E_SERIES_CONTROLLER_HZ, RtdeParams, SLOWEST_CONTROLLER_HZ};
 pub use program::{ProgramParams, render_program, upload_program};

@@ -12,8 +12,8 @@ use std::time::Duration;
 use skind::control::behaviour::Preset;
 use skind::control_socket::mock::MockHandler;
 use skind::control_socket::{
-    Client, ClientError, Limits, MAX_CONNECTIONS, MAX_REQUEST_BYTES, Params, ParamsReader, RESERVED_CONNECTIONS, Reply,
-    Request, RequestCounters, bind, serve, serve_with,
+    Client, ClientError, ConnectionLimits, MAX_CONNECTIONS, MAX_REQUEST_BYTES, Params, ParamsReader,
+    RESERVED_CONNECTIONS, Reply, Request, RequestCounters, bind, serve, serve_with,
 };
 use skind::skin::{Gains, SkinMode, Thresholds};
 
@@ -31,10 +31,10 @@ struct Server {
 }
 
 fn start(name: &str) -> Server {
-    start_with(name, Limits::DEFAULT)
+    start_with(name, ConnectionLimits::DEFAULT)
 }
 
-fn start_with(name: &str, limits: Limits) -> Server {
+fn start_with(name: &str, limits: ConnectionLimits) -> Server {
     let dir = std::env::temp_dir().join(format!("skind-cs-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("skind.sock");
@@ -48,8 +48,8 @@ fn start_with(name: &str, limits: Limits) -> Server {
 /// Timeouts no test outlasts: clients that stall hold their slots for the whole test.
 const HOUR: Duration = Duration::from_secs(3600);
 
-fn held_limits() -> Limits {
-    Limits { idle: HOUR, request: HOUR, reserved_request: HOUR, ..Limits::DEFAULT }
+fn held_limits() -> ConnectionLimits {
+    ConnectionLimits { idle: HOUR, request: HOUR, reserved_request: HOUR, ..ConnectionLimits::DEFAULT }
 }
 
 /// The request counters alone (the connection counters depend on how many clients a test used).
@@ -396,7 +396,7 @@ fn a_refusal_is_read_even_when_the_request_could_not_be_sent() {
 /// timeout is an hour; counted as stalled.
 #[test]
 fn half_lines_and_trickles_are_closed_after_the_request_timeout() {
-    let limits = Limits { request: Duration::from_millis(200), ..held_limits() };
+    let limits = ConnectionLimits { request: Duration::from_millis(200), ..held_limits() };
     let s = start_with("trickle", limits);
     let mut watcher = client(&s);
     let mut half = UnixStream::connect(&s.path).unwrap();
@@ -419,7 +419,7 @@ fn half_lines_and_trickles_are_closed_after_the_request_timeout() {
 /// nothing is closed after its own timeout (300 ms here) though the ordinary ones wait an hour.
 #[test]
 fn idle_connections_are_closed_and_free_their_slots() {
-    let s = start_with("idle", Limits { idle: Duration::from_millis(300), ..held_limits() });
+    let s = start_with("idle", ConnectionLimits { idle: Duration::from_millis(300), ..held_limits() });
     let idle: Vec<UnixStream> = (0..MAX_CONNECTIONS).map(|_| UnixStream::connect(&s.path).unwrap()).collect();
     for st in idle {
         closed_by_server(st, Duration::from_secs(60));
@@ -437,7 +437,8 @@ fn idle_connections_are_closed_and_free_their_slots() {
     assert_eq!((counters.idle_timeouts, counters.stall_timeouts), (MAX_CONNECTIONS as u64 + 1, 0));
     assert_eq!((counters.connections, counters.reserved_connections), (MAX_CONNECTIONS as u64 + 2, 0));
 
-    let limits = Limits { connections: 1, reserved: 1, reserved_request: Duration::from_millis(300), ..held_limits() };
+    let limits =
+        ConnectionLimits { connections: 1, reserved: 1, reserved_request: Duration::from_millis(300), ..held_limits() };
     let s = start_with("idle-reserved", limits);
     let mut watcher = client(&s);
     assert!(watcher.call(&Request::GetParams).unwrap().ok);

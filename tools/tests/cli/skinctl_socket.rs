@@ -8,7 +8,7 @@ use std::sync::Arc;
 use skind::calibration::NoiseCollector;
 use skind::control::behaviour::Preset;
 use skind::control_socket::mock::{Feeder, MockHandler};
-use skind::control_socket::{Limits, MAX_CONNECTIONS, Params, bind, serve_with};
+use skind::control_socket::{ConnectionLimits, MAX_CONNECTIONS, Params, bind, serve_with};
 use skind::skin::{Gains, SkinMode, Thresholds};
 
 fn params() -> Params {
@@ -32,10 +32,10 @@ impl Drop for Server {
 }
 
 fn start(name: &str, ids: &[u16], feeder: Option<Feeder>) -> Server {
-    start_with(name, ids, feeder, Limits::DEFAULT)
+    start_with(name, ids, feeder, ConnectionLimits::DEFAULT)
 }
 
-fn start_with(name: &str, ids: &[u16], feeder: Option<Feeder>, limits: Limits) -> Server {
+fn start_with(name: &str, ids: &[u16], feeder: Option<Feeder>, limits: ConnectionLimits) -> Server {
     let dir = std::env::temp_dir().join(format!("skinctl-sock-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("skind.sock");
@@ -196,9 +196,9 @@ fn mode_behaviour_recover() {
 }
 
 /// Clients that stall hold their connections for the whole test (their timeouts are an hour).
-fn held_limits() -> Limits {
+fn held_limits() -> ConnectionLimits {
     let hour = std::time::Duration::from_secs(3600);
-    Limits { idle: hour, request: hour, reserved_request: hour, ..Limits::DEFAULT }
+    ConnectionLimits { idle: hour, request: hour, reserved_request: hour, ..ConnectionLimits::DEFAULT }
 }
 
 /// 16 stuck clients (half a request line, or nothing) hold every ordinary connection: `skinctl
@@ -232,7 +232,7 @@ fn recover_and_status_get_through_stuck_clients() {
 /// pipe") and exits 1; with --json, as the reply's error.
 #[test]
 fn a_full_socket_is_reported_as_the_daemons_refusal() {
-    let s = start_with("full", &[1], None, Limits { connections: 1, reserved: 1, ..held_limits() });
+    let s = start_with("full", &[1], None, ConnectionLimits { connections: 1, reserved: 1, ..held_limits() });
     let held: Vec<std::os::unix::net::UnixStream> =
         (0..2).map(|_| std::os::unix::net::UnixStream::connect(&s.path).unwrap()).collect();
     let full = "skind refused: control socket full: 2 connections busy (1 ordinary, 1 reserved for status, \
