@@ -640,7 +640,7 @@ fn check_skin(file: &ConfigFile, problems: &mut Problems) {
                 if b.interface.as_deref().is_none_or(str::is_empty) {
                     problems.push(at("transport"), "an Ethernet box needs `interface = \"NAME\"`");
                 }
-                if parse_mac(&b.source).is_none() {
+                if crate::runtime::net::parse_mac(&b.source).is_err() {
                     problems.push(
                         at("source"),
                         format!("an Ethernet box's source must be a MAC aa:bb:cc:dd:ee:ff, got `{}`", b.source),
@@ -772,18 +772,4 @@ fn check_host(host: &str) -> Result<(), String> {
         let shown: String = host.chars().take(64).collect();
         Err(format!("`{shown}` is neither an IP address nor a host name (letters, digits, `-` and `.`)"))
     }
-}
-
-/// Parses `aa:bb:cc:dd:ee:ff`.
-pub fn parse_mac(s: &str) -> Option<[u8; 6]> {
-    let mut out = [0u8; 6];
-    let mut parts = s.split(':');
-    for byte in &mut out {
-        let part = parts.next()?;
-        if part.len() != 2 {
-            return None;
-        }
-        *byte = u8::from_str_radix(part, 16).ok()?;
-    }
-    parts.next().is_none().then_some(out)
 }

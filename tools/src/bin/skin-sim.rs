@@ -8,10 +8,11 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
+use skind::runtime::net::parse_mac;
 use skind::skin::SkinMode;
 use skind_tools::skinsim::rtde_q;
 use skind_tools::skinsim::runner::{RunOptions, SharedQ, run_realtime, run_virtual};
-use skind_tools::skinsim::transport::{Transport, parse_mac, resolve};
+use skind_tools::skinsim::transport::{Transport, resolve};
 use skind_tools::skinsim::{CellFault, FaultKind, LinkFaults, Scenario, ScenarioClock, SimOptions, SkinSim};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -200,7 +201,7 @@ fn run(args: Args) -> Result<(), String> {
 
     let mut transport = match &args.interface {
         Some(ifname) => {
-            let mac = parse_mac(&args.dest_mac).ok_or_else(|| format!("--dest-mac {}: not a MAC", args.dest_mac))?;
+            let mac = parse_mac(&args.dest_mac).map_err(|_| format!("--dest-mac {}: not a MAC", args.dest_mac))?;
             Transport::ethernet(ifname, &config.skin().boxes, mac).map_err(|e| e.to_string())?
         }
         None => {

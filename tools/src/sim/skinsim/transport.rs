@@ -108,7 +108,8 @@ impl Transport {
     /// A raw-Ethernet socket on `interface` for `boxes` (source MAC of each box: its `source` when
     /// that is a MAC, else 02:00:00:00:<box id>), sending to `dest_mac`.
     pub fn ethernet(interface: &str, boxes: &[InterfaceBox], dest_mac: [u8; 6]) -> io::Result<Transport> {
-        let macs = boxes.iter().map(|b| (b.id, parse_mac(&b.source).unwrap_or_else(|| default_mac(b.id)))).collect();
+        let macs =
+            boxes.iter().map(|b| (b.id, net::parse_mac(&b.source).unwrap_or_else(|_| default_mac(b.id)))).collect();
         Ok(Transport::Ethernet(BoxesSocket::open(interface, macs, dest_mac)?))
     }
 
@@ -168,16 +169,6 @@ impl Transport {
             Transport::Ethernet(_) => ethernet::HEADER_LEN + ethernet::MIN_FRAME_LEN.saturating_sub(len + 14),
         }
     }
-}
-
-/// `aa:bb:cc:dd:ee:ff`.
-pub fn parse_mac(s: &str) -> Option<[u8; 6]> {
-    let mut mac = [0u8; 6];
-    let mut parts = s.split(':');
-    for m in mac.iter_mut() {
-        *m = u8::from_str_radix(parts.next()?, 16).ok()?;
-    }
-    parts.next().is_none().then_some(mac)
 }
 
 /// Locally administered MAC for box `id`.
